@@ -1,0 +1,33 @@
+# blindloc: `make demo` runs the main job on a shipped map, `make test` passes the tests.
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed
+
+.PHONY: demo test bench lint clean
+
+$(BIN)/python:
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+
+$(STAMP): pyproject.toml | $(BIN)/python
+	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	touch $(STAMP)
+
+demo: $(STAMP)
+	$(BIN)/blindloc discretize maps/lab.yaml
+	$(BIN)/blindloc visibility maps/lab.yaml
+	$(BIN)/blindloc track maps/lab.yaml --headings 1.5708,0,-1.5708,3.1416,0.7854,-2.3562
+
+lint: $(STAMP)
+	$(BIN)/ruff check blindloc tests benchmarks
+	$(BIN)/mypy blindloc
+
+test: lint
+	$(BIN)/python -m pytest
+
+bench: $(STAMP)
+	$(BIN)/python benchmarks/run.py --out docs/benchmarks.md
+
+clean:
+	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache .hypothesis

@@ -1,0 +1,32 @@
+"""blindloc: probabilistic localization for a robot with only a bump switch and a clock.
+
+The core is pure: values in, values out. :mod:`blindloc.cli` does the I/O.
+"""
+
+from blindloc.belief import entropy, peak, point_prior, region_prior, step, uniform_prior
+from blindloc.cells import Cells, discretize
+from blindloc.cspace import CSpace, configuration_space
+from blindloc.errors import BlindlocError, MapError
+from blindloc.maps import Map, parse_map
+from blindloc.visibility import Profiles, visibility_profiles
+
+__all__ = [
+    "BlindlocError",
+    "CSpace",
+    "Cells",
+    "Map",
+    "MapError",
+    "Profiles",
+    "configuration_space",
+    "discretize",
+    "entropy",
+    "parse_map",
+    "peak",
+    "point_prior",
+    "region_prior",
+    "step",
+    "uniform_prior",
+    "visibility_profiles",
+]
+
+__version__ = "0.1.0"

@@ -1,0 +1,124 @@
+"""Reading and writing ``.npz`` files of cells and visibility profiles, and the profile cache.
+
+This is I/O, used by the CLI only. A cache file is keyed by the map's SHA-256, epsilon, the
+robot radius and :data:`FORMAT_VERSION`; its metadata repeats the key and a SHA-256 of the
+arrays, so a stale, truncated or corrupted file is detected and never trusted.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import tempfile
+import zipfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from blindloc.cells import Cells
+from blindloc.errors import CacheError
+from blindloc.visibility import Profiles
+
+#: Bump when the meaning or layout of the stored profiles changes.
+FORMAT_VERSION = 1
+PROFILE_ARRAYS = ("offsets", "lo", "hi", "target", "normal_angle")
+CELL_ARRAYS = ("start", "end", "mid", "length", "edge", "ring", "normal", "edge_first")
+
+
+def default_cache_dir() -> Path:
+    """Return ``$XDG_CACHE_HOME/blindloc`` (``~/.cache/blindloc`` when unset)."""
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "blindloc"
+
+
+def cache_key(sha256: str, epsilon: float, robot_radius: float) -> dict[str, Any]:
+    """Return the metadata a cached profile must match."""
+    return {"kind": "blindloc.visibility", "version": FORMAT_VERSION, "map_sha256": sha256,
+            "epsilon": float(epsilon), "robot_radius": float(robot_radius)}
+
+
+def cache_path(cache_dir: Path, key: dict[str, Any]) -> Path:
+    """Return the file name of a cache entry for ``key``."""
+    tag = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:20]
+    return cache_dir / f"visibility-{key['map_sha256'][:12]}-{tag}.npz"
+
+
+def _digest(arrays: dict[str, NDArray[Any]]) -> str:
+    h = hashlib.sha256()
+    for name in sorted(arrays):
+        a = np.ascontiguousarray(arrays[name])
+        h.update(name.encode())
+        h.update(str(a.dtype).encode() + str(a.shape).encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
+def _write(path: Path, arrays: dict[str, NDArray[Any]], meta: dict[str, Any]) -> None:
+    meta = {**meta, "digest": _digest(arrays)}
+    path.parent.mkdir(parents=True, exist_ok=True)
+    # Write beside the target and rename, so a reader never sees half a file.
+    fd, tmp = tempfile.mkstemp(prefix=path.name, suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            np.savez(fh, meta=np.array(json.dumps(meta, sort_keys=True)), **arrays)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _read(path: Path, names: tuple[str, ...]) -> tuple[dict[str, NDArray[Any]], dict[str, Any]]:
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            meta = json.loads(str(data["meta"][()]))
+            arrays = {name: np.array(data[name]) for name in names}
+    except FileNotFoundError:
+        raise
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile,
+            json.JSONDecodeError) as exc:
+        raise CacheError(f"{path}: unreadable ({type(exc).__name__}: {exc})") from None
+    if not isinstance(meta, dict) or meta.get("digest") != _digest(arrays):
+        raise CacheError(f"{path}: contents do not match their checksum (corrupt)")
+    return arrays, meta
+
+
+def save_profiles(path: Path, profiles: Profiles, key: dict[str, Any],
+                  cells: Cells | None = None) -> None:
+    """Write profiles (and optionally their cells) to ``path`` atomically."""
+    arrays: dict[str, NDArray[Any]] = {n: getattr(profiles, n) for n in PROFILE_ARRAYS}
+    if cells is not None:
+        arrays.update({f"cells_{n}": getattr(cells, n) for n in CELL_ARRAYS})
+    _write(path, arrays, key)
+
+
+def load_profiles(path: Path, key: dict[str, Any], cells: int) -> Profiles:
+    """Read profiles written by :func:`save_profiles` and check them.
+
+    Raises
+    ------
+    FileNotFoundError
+        When there is no such file (a cache miss, not an error).
+    CacheError
+        When the file is truncated, corrupt, stale (another key) or inconsistent.
+    """
+    arrays, meta = _read(path, PROFILE_ARRAYS)
+    stale = [k for k, v in key.items() if meta.get(k) != v]
+    if stale:
+        raise CacheError(f"{path}: stale (differs in {', '.join(stale)})")
+    profiles = Profiles(
+        offsets=arrays["offsets"].astype(np.int64), lo=arrays["lo"].astype(np.float64),
+        hi=arrays["hi"].astype(np.float64), target=arrays["target"].astype(np.int32),
+        normal_angle=arrays["normal_angle"].astype(np.float64))
+    problem = profiles.check(cells)
+    if problem is not None:
+        raise CacheError(f"{path}: inconsistent ({problem})")
+    return profiles
+
+
+def save_cells(path: Path, cells: Cells, meta: dict[str, Any]) -> None:
+    """Write cells to ``path`` (the ``discretize -o`` file)."""
+    _write(path, {n: getattr(cells, n) for n in CELL_ARRAYS},
+           {**meta, "kind": "blindloc.cells", "version": FORMAT_VERSION})

@@ -1,0 +1,363 @@
+"""The ``blindloc`` command line: parse, call one core function, present the result.
+
+Data goes to stdout, talk (summaries, progress, warnings, errors) to stderr. Every error on
+bad input is one red line naming the file and what is wrong, with exit code 1.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from enum import IntEnum
+from pathlib import Path
+from typing import Annotated, Any
+
+import numpy as np
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.table import Table
+from shapely.geometry import box
+
+from blindloc import __version__
+from blindloc.belief import entropy, peak, point_prior, region_prior, step, uniform_prior
+from blindloc.cache import (
+    cache_key,
+    cache_path,
+    default_cache_dir,
+    load_profiles,
+    save_cells,
+    save_profiles,
+)
+from blindloc.cells import Cells, discretize
+from blindloc.cspace import CSpace, configuration_space
+from blindloc.errors import BlindlocError, CacheError, InputError, MapError
+from blindloc.maps import Map, parse_map
+from blindloc.visibility import Profiles, visibility_profiles
+
+
+class ExitCode(IntEnum):
+    """Exit codes a shell script can rely on."""
+
+    OK = 0
+    #: Bad input: a malformed map, an unreadable file, a value out of range.
+    BAD_INPUT = 1
+    #: Bad usage: an unknown option or a missing argument.
+    USAGE = 2
+    #: The job ran but did not reach its goal (a plan that does not localize).
+    NOT_REACHED = 3
+    INTERRUPTED = 130
+
+
+EPILOG = ("Exit codes: 0 ok, 1 bad input (one line on stderr says what), 2 bad usage, "
+          "3 goal not reached. Lengths are metres, angles radians counter-clockwise from +x.")
+
+app = typer.Typer(
+    name="blindloc",
+    help="Localize a blind robot (bump switch + clock) in a known polygonal map.",
+    epilog=EPILOG,
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+    context_settings={"help_option_names": ["-h", "--help"]},
+)
+err = Console(stderr=True, highlight=False)
+
+MapArg = Annotated[str, typer.Argument(
+    metavar="MAP", help="Map file (YAML, JSON or GeoJSON; see the map format), or - for stdin.",
+    show_default=False)]
+EpsilonOpt = Annotated[float, typer.Option(
+    "--epsilon", "-e", min=1e-4, help="Cell half-length in metres: cells are at most "
+    "2*epsilon long, and arcs of C are cut into segments no longer than epsilon.")]
+RadiusOpt = Annotated[float | None, typer.Option(
+    "--robot-radius", "-r", min=0.0, show_default="the map's own",
+    help="Robot radius in metres, overriding the map's (GeoJSON default: 0.17, a Roomba).")]
+CacheDirOpt = Annotated[Path | None, typer.Option(
+    "--cache-dir", show_default="$XDG_CACHE_HOME/blindloc",
+    help="Where visibility profiles are cached, keyed by map SHA-256, epsilon and radius.")]
+NoCacheOpt = Annotated[bool, typer.Option(
+    "--no-cache", help="Neither read nor write the visibility cache.")]
+QuietOpt = Annotated[bool, typer.Option(
+    "--quiet", "-q", help="No summary or progress on stderr (errors still show).")]
+
+
+@app.callback()
+def _root(
+    traceback: Annotated[bool, typer.Option(
+        "--traceback", help="On an error, show the Python traceback (for debugging).")] = False,
+    version: Annotated[bool, typer.Option("--version", help="Print the version and exit.",
+                                          is_eager=True)] = False,
+) -> None:
+    """Localize a blind robot (bump switch + clock) in a known polygonal map.
+
+    Read a map, build the configuration space of the disk robot, cut its boundary into
+    cells, compute what a straight drive from each cell reaches, and track the belief.
+    """
+    if version:
+        typer.echo(f"blindloc {__version__}")
+        raise typer.Exit()
+
+
+# ---------------------------------------------------------------------------- loading
+
+
+def read_map(path: str, robot_radius: float | None) -> Map:
+    """Read and parse a map file, ``-`` for stdin."""
+    if path == "-":
+        return parse_map(sys.stdin.buffer.read(), "<stdin>", robot_radius)
+    try:
+        data = Path(path).read_bytes()
+    except OSError as exc:
+        raise MapError(path, f"cannot read the map: {exc.strerror or exc}") from None
+    return parse_map(data, path, robot_radius)
+
+
+@dataclass(frozen=True)
+class World:
+    """A map with its configuration space and cells."""
+
+    map: Map
+    cspace: CSpace
+    cells: Cells
+
+
+def build(path: str, epsilon: float, robot_radius: float | None) -> World:
+    """Read a map and discretize its configuration space."""
+    world = read_map(path, robot_radius)
+    cspace = configuration_space(world, epsilon)
+    return World(world, cspace, discretize(cspace))
+
+
+@contextmanager
+def progress_bar(label: str, quiet: bool) -> Iterator[Any]:
+    """Yield a ``callback(done, total)`` that drives a rich progress bar on stderr."""
+    with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/"
+                  "{task.total}"), TimeElapsedColumn(), console=err, transient=True,
+                  disable=quiet or not err.is_terminal) as bar:
+        task = bar.add_task(label, total=None)
+
+        def update(done: int, total: int) -> None:
+            bar.update(task, completed=done, total=total)
+
+        yield update
+
+
+def profiles_for(w: World, cache_dir: Path | None, no_cache: bool,
+                 quiet: bool) -> tuple[Profiles, str]:
+    """Return the visibility profiles, from the cache when a sound entry exists."""
+    key = cache_key(w.map.sha256, w.cells.epsilon, w.map.robot_radius)
+    path = cache_path(cache_dir or default_cache_dir(), key)
+    if not no_cache:
+        try:
+            return load_profiles(path, key, len(w.cells)), f"cache {path}"
+        except FileNotFoundError:
+            pass
+        except CacheError as exc:
+            err.print(f"[yellow]warning:[/] ignoring the visibility cache: {exc}; recomputing")
+    with progress_bar("visibility", quiet) as update:
+        profiles = visibility_profiles(w.cspace, w.cells, progress=update)
+    if no_cache:
+        return profiles, "computed"
+    try:
+        save_profiles(path, profiles, key)
+    except OSError as exc:
+        err.print(f"[yellow]warning:[/] could not write the visibility cache {path}: {exc}")
+        return profiles, "computed"
+    return profiles, f"computed, cached in {path}"
+
+
+def parse_floats(text: str, what: str, count: int | None = None) -> list[float]:
+    """Parse a comma-separated list of finite numbers."""
+    try:
+        values = [float(v) for v in text.replace(" ", "").split(",") if v != ""]
+    except ValueError:
+        raise InputError(f"{what}: expected comma-separated numbers, got {text!r}") from None
+    if not values or not all(math.isfinite(v) for v in values):
+        raise InputError(f"{what}: expected finite numbers, got {text!r}")
+    if count is not None and len(values) != count:
+        raise InputError(f"{what}: expected {count} numbers, got {len(values)}")
+    return values
+
+
+def _rounded(a: Any) -> Any:
+    return np.round(np.asarray(a, dtype=np.float64), 9).tolist()
+
+
+# ---------------------------------------------------------------------------- commands
+
+
+@app.command(epilog="Example: blindloc discretize maps/lab.yaml --epsilon 0.05 --json > cells.json")
+def discretize_cmd(
+    map_file: MapArg,
+    epsilon: EpsilonOpt = 0.05,
+    robot_radius: RadiusOpt = None,
+    output: Annotated[Path | None, typer.Option(
+        "--output", "-o", help="Write the cells to this .npz file.")] = None,
+    as_json: Annotated[bool, typer.Option(
+        "--json", help="Print the cells as one JSON object on stdout.")] = False,
+    quiet: QuietOpt = False,
+) -> None:
+    """Build the configuration space and cut its boundary into cells.
+
+    A summary (cells, perimeter, edges, shortest and longest cell) goes to stderr; the cells
+    go to the -o file and, with --json, to stdout.
+    """
+    w = build(map_file, epsilon, robot_radius)
+    c = w.cells
+    summary = {
+        "map": {"name": w.map.name, "sha256": w.map.sha256},
+        "epsilon": epsilon, "robot_radius": w.map.robot_radius,
+        "cells": len(c), "edges": len(c.edge_first) - 1, "rings": len(w.cspace.rings),
+        "perimeter": round(c.perimeter, 9), "shortest": round(float(c.length.min()), 9),
+        "longest": round(float(c.length.max()), 9),
+    }
+    if not quiet:
+        err.print(f"{w.map.name}: {len(c)} cells on {summary['edges']} edges "
+                  f"({summary['rings']} rings), perimeter {c.perimeter:.3f} m, "
+                  f"cells {c.length.min():.4f}..{c.length.max():.4f} m")
+    if output is not None:
+        save_cells(output, c, {"map_sha256": w.map.sha256, "epsilon": epsilon,
+                               "robot_radius": w.map.robot_radius})
+        if not quiet:
+            err.print(f"wrote {output}")
+    if as_json:
+        data = {**summary, "cell_data": {
+            "start": _rounded(c.start), "end": _rounded(c.end), "mid": _rounded(c.mid),
+            "length": _rounded(c.length), "edge": c.edge.tolist(), "ring": c.ring.tolist(),
+            "normal": _rounded(c.normal)}}
+        typer.echo(json.dumps(data))
+
+
+@app.command(epilog="Example: blindloc visibility maps/office.yaml -o office-vis.npz")
+def visibility(
+    map_file: MapArg,
+    epsilon: EpsilonOpt = 0.05,
+    robot_radius: RadiusOpt = None,
+    output: Annotated[Path | None, typer.Option(
+        "--output", "-o", help="Also write the profiles and cells to this .npz file.")] = None,
+    cache_dir: CacheDirOpt = None,
+    no_cache: NoCacheOpt = False,
+    quiet: QuietOpt = False,
+) -> None:
+    """Compute each cell's visibility profile: which cell a drive reaches at each heading.
+
+    Profiles are cached (see --cache-dir); a summary goes to stderr.
+    """
+    t0 = time.perf_counter()
+    w = build(map_file, epsilon, robot_radius)
+    profiles, origin = profiles_for(w, cache_dir, no_cache, quiet)
+    seconds = time.perf_counter() - t0
+    if output is not None:
+        key = cache_key(w.map.sha256, epsilon, w.map.robot_radius)
+        save_profiles(output, profiles, key, cells=w.cells)
+    if not quiet:
+        per = np.diff(profiles.offsets)
+        err.print(f"{w.map.name}: {len(w.cells)} cells, {len(profiles.lo)} intervals "
+                  f"({per.mean():.1f} per cell, at most {per.max()}), {seconds:.2f} s ({origin})")
+        if output is not None:
+            err.print(f"wrote {output}")
+
+
+@app.command(epilog="Example: blindloc track maps/lab.yaml --headings 1.57,0,-1.57 --json")
+def track(
+    map_file: MapArg,
+    headings: Annotated[str, typer.Option(
+        "--headings", "-u", show_default=False,
+        help="Commanded absolute headings, radians, comma-separated, one per stage; "
+             "- reads them from stdin (commas or one per line).")],
+    sigma: Annotated[float, typer.Option(
+        min=0.0, help="Per-stage heading error std. dev., radians (it accumulates: "
+                      "sigma*sqrt(k) at stage k).")] = 0.01,
+    epsilon: EpsilonOpt = 0.05,
+    robot_radius: RadiusOpt = None,
+    start: Annotated[str | None, typer.Option(
+        help="Known start point X,Y in metres: all mass on the nearest cell.")] = None,
+    start_region: Annotated[str | None, typer.Option(
+        help="Start region box X0,Y0,X1,Y1 in metres: uniform along the boundary inside it "
+             "(default: uniform over the whole boundary).")] = None,
+    entropy_kind: Annotated[str, typer.Option(
+        "--entropy", help="true: the differential entropy -sum P log(P/len); paper: the "
+                          "paper's eq. (6).")] = "true",
+    as_json: Annotated[bool, typer.Option(
+        "--json", help="One JSON object per stage on stdout (JSON lines).")] = False,
+    cache_dir: CacheDirOpt = None,
+    no_cache: NoCacheOpt = False,
+    quiet: QuietOpt = False,
+) -> None:
+    """Passive localization: follow the belief over cells through given headings.
+
+    For an external decision maker: after each stage, print the entropy, the most probable
+    cell, its mass (peak) and its midpoint.
+    """
+    if entropy_kind not in ("true", "paper"):
+        raise InputError(f"--entropy: expected 'true' or 'paper', got {entropy_kind!r}")
+    if headings == "-":
+        if map_file == "-":
+            raise InputError("the map and --headings cannot both come from stdin")
+        headings = sys.stdin.read().replace("\n", ",")
+    us = parse_floats(headings, "--headings")
+    w = build(map_file, epsilon, robot_radius)
+    if start is not None and start_region is not None:
+        raise InputError("give --start or --start-region, not both")
+    if start is not None:
+        x, y = parse_floats(start, "--start", 2)
+        belief = point_prior(w.cells, (x, y))
+    elif start_region is not None:
+        x0, y0, x1, y1 = parse_floats(start_region, "--start-region", 4)
+        belief = region_prior(w.cells, box(min(x0, x1), min(y0, y1), max(x0, x1), max(y0, y1)))
+    else:
+        belief = uniform_prior(w.cells)
+    profiles, _ = profiles_for(w, cache_dir, no_cache, quiet)
+    rows = []
+    for k, u in enumerate(us, start=1):
+        belief = step(belief, profiles, u, k, sigma)
+        cell, mass = peak(belief)
+        row = {"stage": k, "heading": u,
+               "entropy": round(entropy(belief, w.cells, entropy_kind), 9),  # type: ignore[arg-type]
+               "peak": round(mass, 12), "cell": cell,
+               "point": [round(float(v), 9) for v in w.cells.mid[cell]]}
+        rows.append(row)
+        if as_json:
+            typer.echo(json.dumps(row))
+    if not as_json:
+        table = Table(title=f"{w.map.name}: belief after each stage (sigma {sigma:g} rad)")
+        for col in ("stage", "heading", "entropy", "peak", "cell", "point"):
+            table.add_column(col, justify="right")
+        for r in rows:
+            table.add_row(str(r["stage"]), f"{r['heading']:.4f}", f"{r['entropy']:.4f}",
+                          f"{r['peak']:.4f}", str(r["cell"]),
+                          f"({r['point'][0]:.3f}, {r['point'][1]:.3f})")
+        Console(highlight=False).print(table)
+
+
+# Typer names commands after functions; "discretize" would shadow the core function.
+discretize_cmd_info = app.registered_commands[0]
+discretize_cmd_info.name = "discretize"
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the CLI; return the exit code (the console script's entry point)."""
+    args = sys.argv[1:] if argv is None else argv
+    try:
+        # Standalone mode: Typer reports its own usage errors (exit 2) and exits.
+        app(args=args, prog_name="blindloc")
+    except SystemExit as exc:
+        return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+    except BlindlocError as exc:
+        if "--traceback" in args:
+            raise
+        err.print(f"[red]error:[/] {exc}", soft_wrap=True)
+        return ExitCode.BAD_INPUT
+    except KeyboardInterrupt:
+        err.print("[red]interrupted[/]")
+        return ExitCode.INTERRUPTED
+    return ExitCode.OK
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,194 @@
+"""Configuration space C of a disk robot: W eroded by the robot radius, rings normalized.
+
+Erosion is shapely's negative buffer. Its round joins are circular arcs around vertices of W;
+we re-cut each arc into equal segments between epsilon/2 and epsilon long, so that a rounded
+corner gives a few cells, not a fan of sub-millimetre slivers.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from shapely.geometry import MultiPolygon, Polygon
+from shapely.geometry.polygon import orient
+
+from blindloc.errors import MapError
+from blindloc.maps import Map
+
+#: Distance tolerance, metres, for recognising buffer points on an arc around a vertex of W.
+ARC_TOL = 1e-7
+
+
+@dataclass(frozen=True)
+class CSpace:
+    """The free configuration space C, a polygon with holes.
+
+    Attributes
+    ----------
+    rings : tuple of ndarray of shape (n_r, 2)
+        ``rings[0]`` is the outer ring (counter-clockwise), the rest are holes (clockwise), so
+        the interior is on the left of every edge. No duplicate or collinear vertices.
+    robot_radius : float
+        Radius in metres the map was eroded by.
+    epsilon : float
+        Half the largest cell length, metres; arcs were cut into segments no longer than it.
+    """
+
+    rings: tuple[NDArray[np.float64], ...]
+    robot_radius: float
+    epsilon: float
+
+    def polygon(self) -> Polygon:
+        """Return C as a shapely polygon."""
+        return Polygon(self.rings[0], list(self.rings[1:]))
+
+    def edges(self) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64]]:
+        """Return every edge of C.
+
+        Returns
+        -------
+        start, end : ndarray of shape (E, 2)
+            Edge endpoints, ring by ring, in ring order (interior on the left).
+        ring : ndarray of shape (E,)
+            Index of the ring each edge belongs to.
+        """
+        start = np.concatenate(self.rings)
+        end = np.concatenate([np.roll(r, -1, axis=0) for r in self.rings])
+        ring = np.concatenate([np.full(len(r), i, dtype=np.int64)
+                               for i, r in enumerate(self.rings)])
+        return start, end, ring
+
+    @property
+    def vertices(self) -> NDArray[np.float64]:
+        """All vertices of C, ndarray of shape (V, 2)."""
+        return np.concatenate(self.rings)
+
+
+def configuration_space(world: Map, epsilon: float) -> CSpace:
+    """Erode a map by its robot radius and normalize the rings.
+
+    Parameters
+    ----------
+    world : Map
+        The workspace W.
+    epsilon : float
+        Cell half-length in metres; arcs become segments between epsilon/2 and epsilon long.
+
+    Returns
+    -------
+    CSpace
+        C with the outer ring counter-clockwise and holes clockwise.
+
+    Raises
+    ------
+    MapError
+        When the erosion leaves no free space or splits it into several pieces.
+    """
+    if not (epsilon > 0 and math.isfinite(epsilon)):
+        raise MapError(world.source, f"epsilon must be a positive number of metres, got {epsilon}")
+    w = world.polygon()
+    r = world.robot_radius
+    if r == 0:
+        free = w
+    else:
+        # Fine arcs first (chords << epsilon), re-cut below to the size we want.
+        quad_segs = max(8, math.ceil(r * math.pi / 2 / (epsilon / 8)))
+        free = w.buffer(-r, quad_segs=quad_segs, join_style="round")
+    if free.is_empty or free.area <= 0:
+        raise MapError(world.source, f"a robot of radius {r:g} m leaves no free space in this map")
+    if isinstance(free, MultiPolygon):
+        parts = sorted(free.geoms, key=lambda g: -g.area)
+        desc = "; ".join(
+            f"#{i} area {g.area:.3g} m^2 near ({p.x:.2f}, {p.y:.2f})"
+            for i, g in enumerate(parts) for p in [g.representative_point()])
+        raise MapError(world.source, f"a robot of radius {r:g} m splits the free space into "
+                                     f"{len(parts)} pieces it cannot travel between: {desc}")
+    assert isinstance(free, Polygon)
+    free = orient(free, sign=1.0)
+    centres = np.concatenate([world.outer, *world.holes]) if r > 0 else np.empty((0, 2))
+    for mitre in (True, False):
+        rings = tuple(_clean(_recut_arcs(np.asarray(ring.coords)[:-1], centres, r, epsilon,
+                                         mitre))
+                      for ring in [free.exterior, *free.interiors])
+        poly = Polygon(rings[0], list(rings[1:]))
+        if poly.is_valid and all(len(x) >= 3 for x in rings):
+            break
+    else:
+        raise MapError(world.source, "could not build a valid configuration space "
+                                     f"(robot radius {r:g} m, epsilon {epsilon:g} m)")
+    for ring in rings:
+        ring.setflags(write=False)
+    return CSpace(rings=rings, robot_radius=r, epsilon=epsilon)
+
+
+def _recut_arcs(ring: NDArray[np.float64], centres: NDArray[np.float64], r: float,
+                epsilon: float, mitre: bool) -> NDArray[np.float64]:
+    """Replace each run of ring vertices on a circle of radius r around one vertex of W."""
+    n = len(ring)
+    if len(centres) == 0 or n < 3:
+        return ring
+    dist = np.linalg.norm(ring[:, None, :] - centres[None, :, :], axis=2)
+    near = np.where(np.abs(dist - r) < ARC_TOL, np.arange(len(centres))[None, :], -1).max(axis=1)
+    if np.all(near == near[0]):
+        return ring
+    # Start at a vertex that begins a run, so no run wraps around the ring's end.
+    start = int(np.flatnonzero(near != np.roll(near, 1))[0])
+    ring, near = np.roll(ring, -start, axis=0), np.roll(near, -start)
+    out: list[NDArray[np.float64]] = []
+    j = 0
+    while j < n:
+        k = j
+        while k + 1 < n and near[k + 1] == near[j]:
+            k += 1
+        if near[j] < 0 or k == j:
+            out.extend(ring[j:k + 1])
+        else:
+            out.extend(_arc(ring[j], ring[k], ring[j:k + 1], centres[near[j]], r, epsilon, mitre))
+        j = k + 1
+    return np.array(out)
+
+
+def _arc(first: NDArray[np.float64], last: NDArray[np.float64], run: NDArray[np.float64],
+         centre: NDArray[np.float64], r: float, epsilon: float,
+         mitre: bool) -> list[NDArray[np.float64]]:
+    angles = np.arctan2(run[:, 1] - centre[1], run[:, 0] - centre[0])
+    steps = np.angle(np.exp(1j * np.diff(angles)))
+    sweep = float(steps.sum())
+    length = abs(sweep) * r
+    a0 = float(angles[0])
+    if length < epsilon / 2:
+        if mitre and abs(sweep) < math.pi / 2:
+            # The tangents at the arc's ends meet just outside it: one vertex, no sliver.
+            mid = a0 + sweep / 2
+            d = r / math.cos(sweep / 2)
+            return [centre + d * np.array([math.cos(mid), math.sin(mid)])]
+        return [first, last]
+    count = math.ceil(length / epsilon)
+    t = a0 + sweep * np.arange(count + 1) / count
+    pts = centre + r * np.stack([np.cos(t), np.sin(t)], axis=1)
+    pts[0], pts[-1] = first, last
+    return list(pts)
+
+
+def _clean(ring: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Drop duplicate, collinear and spike vertices until none is left."""
+    pts = np.asarray(ring, dtype=np.float64)
+    while len(pts) >= 3:
+        prev = np.roll(pts, 1, axis=0)
+        nxt = np.roll(pts, -1, axis=0)
+        a, b = pts - prev, nxt - pts
+        la, lb = np.hypot(*a.T), np.hypot(*b.T)
+        cross = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+        dup = la <= 1e-12
+        flat = np.abs(cross) <= 1e-12 * np.maximum(la * lb, 1e-300)
+        bad = dup | flat
+        if not bad.any():
+            break
+        # Remove one vertex of each bad run per pass, so neighbours are re-judged.
+        first = np.flatnonzero(bad & ~np.roll(bad, 1))
+        drop = first if len(first) else np.flatnonzero(bad)[:1]
+        pts = np.delete(pts, drop, axis=0)
+    return np.ascontiguousarray(pts)

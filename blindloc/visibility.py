@@ -1,0 +1,241 @@
+"""Angular visibility profiles: for each cell, which cell a straight drive reaches at each heading.
+
+For the midpoint m_i of cell i the inward half-plane of headings (width pi) is cut at sorted
+breakpoints; inside each interval the first cell a ray meets is constant. The profile is the
+whole of Algorithm 1's geometry, computed once per map; a stage of the belief update then only
+integrates the heading density over the intervals (see :mod:`blindloc.belief`).
+
+Construction, per source midpoint: the directions to the vertices of C cut the half-plane into
+wedges inside which the first edge hit is constant, so one ray per wedge finds it; the cell
+endpoints on that edge that fall inside the wedge are then its only other breakpoints.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from blindloc.cells import Cells
+from blindloc.cspace import CSpace
+
+#: Intervals narrower than this (radians) are dropped: they carry no measurable mass.
+MIN_WIDTH = 1e-12
+#: A ray hit closer than this (metres) to its own midpoint is its own wall line, not a hit.
+MIN_RANGE = 1e-9
+HALF_PI = np.pi / 2
+
+
+@dataclass(frozen=True)
+class Profiles:
+    """Visibility profiles of every cell, in flat CSR-like arrays.
+
+    The intervals of source cell ``i`` are ``offsets[i]:offsets[i + 1]``, sorted, disjoint,
+    inside ``[phi_i - pi/2, phi_i + pi/2]`` where ``phi_i`` is the cell's inward normal angle.
+
+    Attributes
+    ----------
+    offsets : ndarray of shape (m + 1,)
+        Start of each source's intervals.
+    lo, hi : ndarray of shape (T,)
+        Interval bounds: absolute headings in radians (counter-clockwise from +x), not wrapped,
+        so that ``lo < hi`` and both lie within pi/2 of the source's normal angle.
+    target : ndarray of shape (T,)
+        The cell a drive with heading in ``(lo, hi)`` stops on.
+    normal_angle : ndarray of shape (m,)
+        Inward normal angle ``phi_i`` of each source cell, radians in (-pi, pi].
+    """
+
+    offsets: NDArray[np.int64]
+    lo: NDArray[np.float64]
+    hi: NDArray[np.float64]
+    target: NDArray[np.int32]
+    normal_angle: NDArray[np.float64]
+
+    def __len__(self) -> int:
+        """Return the number of source cells m."""
+        return len(self.normal_angle)
+
+    @property
+    def source(self) -> NDArray[np.int64]:
+        """Source cell of each interval, shape (T,)."""
+        return np.repeat(np.arange(len(self), dtype=np.int64), np.diff(self.offsets))
+
+    def intervals(self, i: int) -> tuple[NDArray[np.float64], NDArray[np.float64],
+                                         NDArray[np.int32]]:
+        """Return ``(lo, hi, target)`` of source cell ``i``."""
+        s = slice(int(self.offsets[i]), int(self.offsets[i + 1]))
+        return self.lo[s], self.hi[s], self.target[s]
+
+    def check(self, cells: int) -> str | None:
+        """Return what is inconsistent in these arrays for ``cells`` cells, or None if sound."""
+        o = self.offsets
+        if o.ndim != 1 or len(o) != cells + 1 or len(self.normal_angle) != cells:
+            return "wrong number of source cells"
+        if o[0] != 0 or o[-1] != len(self.lo) or np.any(np.diff(o) < 0):
+            return "offsets are not a partition of the intervals"
+        if not (len(self.lo) == len(self.hi) == len(self.target)):
+            return "interval arrays differ in length"
+        if len(self.lo) == 0:
+            return None
+        if not (np.all(np.isfinite(self.lo)) and np.all(np.isfinite(self.hi))):
+            return "non-finite interval bounds"
+        if np.any(self.hi <= self.lo):
+            return "an interval is empty or reversed"
+        if np.any(self.target < 0) or np.any(self.target >= cells):
+            return "a target cell is out of range"
+        phi = self.normal_angle[self.source]
+        if np.any(self.lo < phi - HALF_PI - 1e-9) or np.any(self.hi > phi + HALF_PI + 1e-9):
+            return "an interval leaves its cell's inward half-plane"
+        same = np.repeat(np.arange(cells), np.diff(o))
+        inner = same[1:] == same[:-1]
+        if np.any(self.lo[1:][inner] < self.hi[:-1][inner] - 1e-12):
+            return "intervals overlap or are unsorted"
+        return None
+
+
+def visibility_profiles(
+    cspace: CSpace,
+    cells: Cells,
+    progress: Callable[[int, int], None] | None = None,
+) -> Profiles:
+    """Compute the visibility profile of every cell.
+
+    Parameters
+    ----------
+    cspace : CSpace
+        The configuration space the cells were cut from.
+    cells : Cells
+        The cells of C's boundary.
+    progress : callable, optional
+        Called as ``progress(done, total)`` now and then, for a progress bar.
+
+    Returns
+    -------
+    Profiles
+        Sorted heading intervals and first-hit cells, float64 throughout.
+
+    Examples
+    --------
+    >>> from blindloc.maps import parse_map
+    >>> from blindloc.cspace import configuration_space
+    >>> from blindloc.cells import discretize
+    >>> c = configuration_space(parse_map("outer: [[0, 0], [4, 0], [4, 4], [0, 4]]"), 0.5)
+    >>> p = visibility_profiles(c, discretize(c))
+    >>> lo, hi, target = p.intervals(0)     # cell 0 is [0, 1] on the bottom wall
+    >>> target.tolist()[:3]
+    [7, 6, 5]
+    """
+    a, b, _ = cspace.edges()
+    e = b - a
+    vertices = a
+    counts = np.diff(cells.edge_first)
+    # Interior cell endpoints: the cut points that are not vertices of C.
+    cut = cells.edge_first[cells.edge] != np.arange(len(cells))
+    cut_pts, cut_edge = cells.start[cut], cells.edge[cut]
+    phis = cells.normal_angle
+    m = len(cells)
+    offsets = np.zeros(m + 1, dtype=np.int64)
+    los: list[NDArray[np.float64]] = []
+    his: list[NDArray[np.float64]] = []
+    targets: list[NDArray[np.int64]] = []
+    for i in range(m):
+        lo, hi, tgt = _profile(cells.mid[i], float(phis[i]), int(cells.edge[i]), a, e, vertices,
+                               cut_pts, cut_edge, cells.edge_first, counts)
+        los.append(lo)
+        his.append(hi)
+        targets.append(tgt)
+        offsets[i + 1] = offsets[i] + len(lo)
+        if progress is not None and (i % 64 == 63 or i == m - 1):
+            progress(i + 1, m)
+    out = Profiles(
+        offsets=offsets,
+        lo=np.concatenate(los) if los else np.empty(0),
+        hi=np.concatenate(his) if his else np.empty(0),
+        target=(np.concatenate(targets) if targets else np.empty(0)).astype(np.int32),
+        normal_angle=np.array(phis, dtype=np.float64),
+    )
+    for value in (out.offsets, out.lo, out.hi, out.target, out.normal_angle):
+        value.setflags(write=False)
+    return out
+
+
+def _rel_angles(points: NDArray[np.float64], origin: NDArray[np.float64],
+                phi: float) -> NDArray[np.float64]:
+    """Angles of ``points`` seen from ``origin``, relative to ``phi``, wrapped to (-pi, pi]."""
+    d = points - origin
+    rel = np.arctan2(d[:, 1], d[:, 0]) - phi
+    return np.asarray((rel + np.pi) % (2 * np.pi) - np.pi, dtype=np.float64)
+
+
+def _profile(
+    mid: NDArray[np.float64], phi: float, own: int,
+    a: NDArray[np.float64], e: NDArray[np.float64], vertices: NDArray[np.float64],
+    cut_pts: NDArray[np.float64], cut_edge: NDArray[np.int64],
+    edge_first: NDArray[np.int64], counts: NDArray[np.int64],
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64]]:
+    # Only edges that face the midpoint (it lies on their interior side) can be hit first.
+    rel_a = a - mid
+    facing = (e[:, 0] * rel_a[:, 1] - e[:, 1] * rel_a[:, 0]) < 0
+    facing[own] = False
+    fe = np.flatnonzero(facing)
+    fa, fv = a[fe], e[fe]
+    ends = np.concatenate([fa, fa + fv])
+    theta = _rel_angles(ends, mid, phi)
+    theta = theta[np.abs(theta) < HALF_PI]
+    events = np.unique(np.concatenate([[-HALF_PI, HALF_PI], theta]))
+    events = events[np.concatenate([[True], np.diff(events) >= MIN_WIDTH])]
+    events[-1] = HALF_PI
+    wedge_edge = _first_hit(mid, phi + (events[:-1] + events[1:]) / 2, fa, fv)
+    wedge_edge = np.where(wedge_edge >= 0, fe[np.maximum(wedge_edge, 0)], -1)
+    # Cell endpoints on the wedge's own first-hit edge are the remaining breakpoints.
+    on_front = facing[cut_edge]
+    c_theta = _rel_angles(cut_pts[on_front], mid, phi)
+    c_edge = cut_edge[on_front]
+    inside = np.abs(c_theta) < HALF_PI
+    c_theta, c_edge = c_theta[inside], c_edge[inside]
+    w = np.searchsorted(events, c_theta, side="right") - 1
+    seen = wedge_edge[np.clip(w, 0, len(wedge_edge) - 1)] == c_edge
+    bounds = np.unique(np.concatenate([events, c_theta[seen]]))
+    lo, hi = bounds[:-1], bounds[1:]
+    keep = hi - lo >= MIN_WIDTH
+    lo, hi = lo[keep], hi[keep]
+    centre = (lo + hi) / 2
+    w = np.searchsorted(events, centre, side="right") - 1
+    edge = wedge_edge[w]
+    hit = edge >= 0
+    lo, hi, centre, edge = lo[hit], hi[hit], centre[hit], edge[hit]
+    d = np.stack([np.cos(phi + centre), np.sin(phi + centre)], axis=1)
+    ea, ev = a[edge], e[edge]
+    denom = d[:, 0] * ev[:, 1] - d[:, 1] * ev[:, 0]
+    ra = ea - mid
+    t = (ra[:, 0] * d[:, 1] - ra[:, 1] * d[:, 0]) / denom
+    n = counts[edge]
+    target = edge_first[edge] + np.clip(np.floor(t * n).astype(np.int64), 0, n - 1)
+    # Merge neighbours that reach the same cell (a vertex event behind the visible edge).
+    if len(target) > 1:
+        new = np.concatenate([[True], (target[1:] != target[:-1]) | (lo[1:] != hi[:-1])])
+        starts = np.flatnonzero(new)
+        stops = np.concatenate([starts[1:], [len(target)]]) - 1
+        lo, hi, target = lo[starts], hi[stops], target[starts]
+    return phi + lo, phi + hi, target
+
+
+def _first_hit(origin: NDArray[np.float64], headings: NDArray[np.float64],
+               a: NDArray[np.float64], e: NDArray[np.float64]) -> NDArray[np.int64]:
+    """Index into the edges ``a + t e`` of the first one each ray meets, -1 where none."""
+    if len(a) == 0:
+        return np.full(len(headings), -1, dtype=np.int64)
+    dx, dy = np.cos(headings)[:, None], np.sin(headings)[:, None]
+    rx, ry = (a - origin)[:, 0][None, :], (a - origin)[:, 1][None, :]
+    ex, ey = e[:, 0][None, :], e[:, 1][None, :]
+    denom = dx * ey - dy * ex
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = (rx * ey - ry * ex) / denom
+        t = (rx * dy - ry * dx) / denom
+    ok = (denom != 0) & (s > MIN_RANGE) & (t >= 0) & (t <= 1)
+    s = np.where(ok, s, np.inf)
+    best = np.argmin(s, axis=1)
+    return np.where(np.isfinite(s[np.arange(len(headings)), best]), best, -1)
