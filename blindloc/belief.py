@@ -120,7 +120,9 @@ def step(
         windings = (0.0,)
     else:
         first, last = o[active], o[active + 1]
-        windings = (-2 * np.pi, 0.0, 2 * np.pi)
+        # Enough turns of the wrapped normal that the ones left out lie WINDOW*s away.
+        turns = int(np.ceil(WINDOW * s / (2 * np.pi))) + 1
+        windings = tuple(2 * np.pi * np.arange(-turns, turns + 1))
     count = np.maximum(last - first, 0)
     idx = np.repeat(first - np.cumsum(count) + count, count) + np.arange(int(count.sum()))
     src_u = np.repeat(u, count)

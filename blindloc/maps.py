@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import re
 from dataclasses import dataclass, field
 from pathlib import PurePath
 
@@ -24,6 +25,7 @@ FORMAT = "blindloc.map/1"
 UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001}
 KEYS = ("format", "name", "units", "robot_radius", "outer", "holes")
 GEOJSON_KEYS = ("type", "coordinates", "geometry", "properties", "bbox", "crs", "id")
+_NUMBER = re.compile(r"^[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$")
 #: Radius of a Roomba, metres: the default for formats that carry no robot size.
 ROOMBA_RADIUS = 0.17
 
@@ -162,6 +164,8 @@ def _scalar(node: yaml.Node, source: str, what: str) -> object:
 
 def _number(node: yaml.Node, source: str, what: str) -> float:
     value = _scalar(node, source, what)
+    if isinstance(value, str) and getattr(node, "style", None) is None and _NUMBER.match(value):
+        value = float(value)  # YAML 1.1 reads JSON's 1e-9 (no dot) as a string
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise MapError(source, f"{what} must be a number, got {node.value!r}",  # type: ignore[attr-defined]
                        _line(node))

@@ -1,0 +1,140 @@
+"""Slow, obviously-correct references the fast paths are tested against.
+
+Nothing here shares code with blindloc's visibility or belief modules: visibility comes from
+shapely containment tests, probabilities from the wrapped normal integrated per visible piece.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import shapely
+from numpy.typing import NDArray
+from scipy.special import ndtr
+
+from blindloc.cells import Cells
+from blindloc.cspace import CSpace
+
+
+def visible_pieces(cspace: CSpace, cells: Cells, i: int, prepared: shapely.Geometry | None = None
+                   ) -> dict[int, list[tuple[NDArray[np.float64], NDArray[np.float64]]]]:
+    """V_i with, per visible cell, the maximal visible pieces ``(p1, p2)`` of that cell.
+
+    On each cell, visibility from m_i can change only where a line from m_i through a vertex
+    of C crosses it; between two such parameters one containment test decides.
+    """
+    poly = prepared if prepared is not None else cspace.polygon()
+    m = cells.mid[i]
+    verts = cspace.vertices
+    out: dict[int, list[tuple[NDArray[np.float64], NDArray[np.float64]]]] = {}
+    tests: list[tuple[int, float, float]] = []
+    segs = []
+    for j in range(len(cells)):
+        if j == i:
+            continue
+        s, e = cells.start[j], cells.end[j]
+        d = e - s
+        ts = [0.0, 1.0]
+        for v in verts:
+            r = v - m
+            den = r[0] * d[1] - r[1] * d[0]
+            if abs(den) < 1e-15:
+                continue
+            w = s - m
+            t = (w[0] * r[1] - w[1] * r[0]) / den  # s + t d on the line m + lam r
+            lam = (w[0] * d[1] - w[1] * d[0]) / den
+            if 0 < t < 1 and lam > 0:
+                ts.append(float(t))
+        ts = sorted(set(ts))
+        for a, b in zip(ts[:-1], ts[1:], strict=True):
+            if b - a < 1e-13:
+                continue
+            q = s + d * (a + b) / 2
+            # The open segment m -> q must run through the interior of C.
+            segs.append(shapely.LineString([m + (q - m) * 1e-9, q - (q - m) * 1e-9]))
+            tests.append((j, a, b))
+    if not segs:
+        return out
+    ok = shapely.contains_properly(poly, np.array(segs, dtype=object))
+    for (j, a, b), good in zip(tests, ok, strict=True):
+        if not good:
+            continue
+        s, d = cells.start[j], cells.end[j] - cells.start[j]
+        pieces = out.setdefault(j, [])
+        if pieces and np.allclose(pieces[-1][1], s + d * a, atol=1e-12, rtol=0):
+            pieces[-1] = (pieces[-1][0], s + d * b)
+        else:
+            pieces.append((s + d * a, s + d * b))
+    return out
+
+
+def wrapped_normal_mass(a: float, width: float, u: float, s: float) -> float:
+    """Probability that u + N(0, s^2), taken modulo 2 pi, lies in the arc [a, a + width]."""
+    lo = (a - u + np.pi) % (2 * np.pi) - np.pi
+    n = np.arange(-6, 7) * 2 * np.pi
+    return float(np.sum(ndtr((lo + width + n) / s) - ndtr((lo + n) / s)))
+
+
+def literal_matrix(cspace: CSpace, cells: Cells, u: float, k: int, sigma: float,
+                   pieces: list[dict[int, list[tuple[NDArray[np.float64], NDArray[np.float64]]]]]
+                   | None = None) -> NDArray[np.float64]:
+    """Algorithm 1 as printed: R[l, i] = integral of p_k over the angles under which m_i sees s_l."""
+    mcount = len(cells)
+    s = sigma * np.sqrt(k)
+    r = np.zeros((mcount, mcount))
+    poly = cspace.polygon()
+    shapely.prepare(poly)
+    for i in range(mcount):
+        vis = pieces[i] if pieces is not None else visible_pieces(cspace, cells, i, poly)
+        m = cells.mid[i]
+        for l, parts in vis.items():
+            for p1, p2 in parts:
+                t1 = np.arctan2(*(p1 - m)[::-1])
+                t2 = np.arctan2(*(p2 - m)[::-1])
+                width = (t2 - t1 + np.pi) % (2 * np.pi) - np.pi
+                a = t1 if width > 0 else t2
+                r[l, i] += wrapped_normal_mass(float(a), abs(float(width)), u, s)
+        r[i, i] = 1.0 - r[:, i].sum()
+    return r
+
+
+def all_pieces(cspace: CSpace, cells: Cells
+               ) -> list[dict[int, list[tuple[NDArray[np.float64], NDArray[np.float64]]]]]:
+    """visible_pieces for every cell (reuse across several headings)."""
+    poly = cspace.polygon()
+    shapely.prepare(poly)
+    return [visible_pieces(cspace, cells, i, poly) for i in range(len(cells))]
+
+
+def literal_step(cspace: CSpace, cells: Cells, belief: NDArray[np.float64], u: float, k: int,
+                 sigma: float, pieces: list[dict[int, list[tuple[NDArray[np.float64],
+                                                                 NDArray[np.float64]]]]]
+                 | None = None) -> NDArray[np.float64]:
+    """P_{k+1} = R_{u,k} P_k with the literal matrix."""
+    return literal_matrix(cspace, cells, u, k, sigma, pieces) @ belief
+
+
+def brute_force_hits(cspace: CSpace, cells: Cells, i: int,
+                     headings: NDArray[np.float64]) -> NDArray[np.int64]:
+    """Cell each ray from m_i first meets (i itself when it points into the wall), by shapely."""
+    m = cells.mid[i]
+    poly = cspace.polygon()
+    boundary = poly.boundary
+    reach = 4 * float(np.hypot(*(np.ptp(cspace.vertices, axis=0))))
+    ends = m + reach * np.stack([np.cos(headings), np.sin(headings)], axis=1)
+    rays = shapely.linestrings(np.stack([np.broadcast_to(m, ends.shape), ends], axis=1))
+    hits = shapely.intersection(rays, boundary)
+    inward = np.cos(headings - cells.normal_angle[i]) > 0
+    segs = shapely.linestrings(np.stack([cells.start, cells.end], axis=1))
+    tree = shapely.STRtree(segs)
+    out = np.full(len(headings), i, dtype=np.int64)
+    for n, (hit, ok) in enumerate(zip(hits, inward, strict=True)):
+        if not ok:
+            continue
+        pts = shapely.get_coordinates(hit)
+        d = np.hypot(*(pts - m).T)
+        far = d > 1e-7
+        if not far.any():
+            continue
+        q = pts[far][np.argmin(d[far])]
+        out[n] = int(tree.query_nearest(shapely.Point(q))[0])
+    return out
