@@ -15,12 +15,13 @@ import shapely
 from numpy.typing import NDArray
 from scipy.special import ndtr
 
+from blindloc._kernels import window_step
 from blindloc.cells import Cells
 from blindloc.errors import InputError
 from blindloc.visibility import Profiles
 
-#: Intervals farther than WINDOW * s_k from the heading are skipped: Phi(-7.5) ~ 3e-14.
-WINDOW = 7.5
+#: Intervals farther than WINDOW * s_k from the heading are skipped: Phi(-6.5) ~ 4e-11.
+WINDOW = 6.5
 #: Spacing of per-source keys, larger than 2 pi plus the widest query window.
 _KEY = 8.0
 
@@ -105,29 +106,25 @@ def step(
         raise InputError(f"stage index must be >= 1, got {stage}")
     s = max(sigma * np.sqrt(stage), 1e-300)
     p = np.asarray(belief, dtype=np.float64)
+    if WINDOW * s <= np.pi / 2:
+        return _step_window(p, profiles, heading, s)
+    return _step_full(p, profiles, heading, s)
+
+
+def _step_full(p: NDArray[np.float64], profiles: Profiles, heading: float,
+               s: float) -> NDArray[np.float64]:
+    """Every interval of every source, with enough turns of the wrapped normal."""
     phi = profiles.normal_angle
     active = np.flatnonzero(p > 0)
-    # The heading, expressed in each source's frame: within pi of its normal.
     u = phi[active] + (heading - phi[active] + np.pi) % (2 * np.pi) - np.pi
-    o = profiles.offsets
-    if WINDOW * s <= np.pi / 2:
-        keys_lo, keys_hi = _keys(profiles)
-        base = active * _KEY - phi[active] + np.pi / 2
-        first = np.searchsorted(keys_hi, base + u - WINDOW * s, side="right")
-        last = np.searchsorted(keys_lo, base + u + WINDOW * s, side="left")
-        first = np.maximum(first, o[active])
-        last = np.minimum(last, o[active + 1])
-        windings = (0.0,)
-    else:
-        first, last = o[active], o[active + 1]
-        # Enough turns of the wrapped normal that the ones left out lie WINDOW*s away.
-        turns = int(np.ceil(WINDOW * s / (2 * np.pi))) + 1
-        windings = tuple(2 * np.pi * np.arange(-turns, turns + 1))
-    count = np.maximum(last - first, 0)
+    first, last = profiles.offsets[active], profiles.offsets[active + 1]
+    # The turns left out lie at least WINDOW * s away from every interval.
+    turns = int(np.ceil(WINDOW * s / (2 * np.pi))) + 1
+    count = last - first
     idx = np.repeat(first - np.cumsum(count) + count, count) + np.arange(int(count.sum()))
     src_u = np.repeat(u, count)
     w = np.zeros(len(idx))
-    for shift in windings:
+    for shift in 2 * np.pi * np.arange(-turns, turns + 1):
         w += ndtr((profiles.hi[idx] - src_u + shift) / s) - ndtr(
             (profiles.lo[idx] - src_u + shift) / s)
     src = np.repeat(active, count)
@@ -138,14 +135,65 @@ def step(
     return np.maximum(out, 0.0)
 
 
-def _keys(profiles: Profiles) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Globally sorted keys of interval bounds: source * _KEY + angle above the half-plane."""
-    cached = profiles.__dict__.get("_keys")
-    if cached is None:
+def _step_window(p: NDArray[np.float64], profiles: Profiles, heading: float,
+                 s: float) -> NDArray[np.float64]:
+    """Only the intervals within WINDOW * s of the heading, one normal CDF per breakpoint."""
+    ch = _chain(profiles)
+    out = window_step(p, profiles.normal_angle, float(heading), float(s), WINDOW * s,
+                      ch.offsets, ch.count, ch.bounds, ch.target, ch.table, ch.bin_width)
+    return np.maximum(np.asarray(out, dtype=np.float64), 0.0)
+
+
+class _Chain:
+    """Profiles re-laid for the windowed step: per source, one run of sorted breakpoints.
+
+    Source i owns ``bounds[offsets[i] : offsets[i] + count[i] + 1]`` (angles relative to its
+    normal); interval j of it runs between breakpoints j and j + 1 and reaches
+    ``target[offsets[i] + j]``. Gaps between profile intervals become intervals that reach
+    the source itself, so mass in them stays. ``table[i, q]`` is the first interval of i whose
+    upper end exceeds ``-pi/2 + q * bin_width``: a window is found with two lookups.
+    """
+
+    bins = 128
+    bin_width = np.pi / bins
+
+    def __init__(self, profiles: Profiles) -> None:
+        m = len(profiles)
         src = profiles.source
-        base = src * _KEY - profiles.normal_angle[src] + np.pi / 2
-        cached = (base + profiles.lo, base + profiles.hi)
-        object.__setattr__(profiles, "_keys", cached)
+        lo = profiles.lo - profiles.normal_angle[src]
+        hi = profiles.hi - profiles.normal_angle[src]
+        gap = (src[1:] == src[:-1]) & (lo[1:] > hi[:-1])
+        all_src = np.concatenate([src, src[:-1][gap]])
+        all_lo = np.concatenate([lo, hi[:-1][gap]])
+        all_hi = np.concatenate([hi, lo[1:][gap]])
+        all_tgt = np.concatenate([profiles.target.astype(np.intp), src[:-1][gap]])
+        order = np.lexsort((all_lo, all_src))
+        all_src, all_lo, all_hi, all_tgt = (x[order] for x in (all_src, all_lo, all_hi, all_tgt))
+        self.count = np.bincount(all_src, minlength=m)
+        self.offsets = np.concatenate([[0], np.cumsum(self.count + 1)[:-1]]).astype(np.intp)
+        total = int(self.count.sum()) + m
+        self.bounds = np.zeros(total)
+        self.target = np.full(total, m, dtype=np.intp)
+        first = np.concatenate([[0], np.cumsum(self.count)[:-1]]).astype(np.intp)
+        local = np.arange(len(all_src)) - first[all_src]
+        slot = self.offsets[all_src] + local
+        self.target[slot] = all_tgt
+        self.bounds[slot + 1] = all_hi
+        starts = local == 0
+        self.bounds[slot[starts]] = all_lo[starts]
+        edges = -np.pi / 2 + self.bin_width * np.arange(self.bins + 1)
+        keys = all_src * _KEY + all_hi
+        query = (np.arange(m)[:, None] * _KEY + edges[None, :]).ravel()
+        found = np.searchsorted(keys, query, side="right").reshape(m, self.bins + 1)
+        self.table = (found - first[:, None]).astype(np.intp)
+
+
+def _chain(profiles: Profiles) -> _Chain:
+    """Return the profiles' chain layout, built once and kept on the (immutable) profiles."""
+    cached = profiles.__dict__.get("_chain")
+    if cached is None:
+        cached = _Chain(profiles)
+        object.__setattr__(profiles, "_chain", cached)
     return cached  # type: ignore[no-any-return]
 
 

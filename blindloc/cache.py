@@ -63,7 +63,8 @@ def _write(path: Path, arrays: dict[str, NDArray[Any]], meta: dict[str, Any]) ->
     fd, tmp = tempfile.mkstemp(prefix=path.name, suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as fh:
-            np.savez(fh, meta=np.array(json.dumps(meta, sort_keys=True)), **arrays)
+            np.savez(fh, meta=np.array(json.dumps(meta, sort_keys=True)),
+                     **arrays)  # type: ignore[arg-type]
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

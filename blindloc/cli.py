@@ -191,7 +191,8 @@ def _rounded(a: Any) -> Any:
 # ---------------------------------------------------------------------------- commands
 
 
-@app.command(epilog="Example: blindloc discretize maps/lab.yaml --epsilon 0.05 --json > cells.json")
+@app.command("discretize",
+             epilog="Example: blindloc discretize maps/lab.yaml --epsilon 0.05 --json > cells.json")
 def discretize_cmd(
     map_file: MapArg,
     epsilon: EpsilonOpt = 0.05,
@@ -313,7 +314,7 @@ def track(
     else:
         belief = uniform_prior(w.cells)
     profiles, _ = profiles_for(w, cache_dir, no_cache, quiet)
-    rows = []
+    rows: list[dict[str, Any]] = []
     for k, u in enumerate(us, start=1):
         belief = step(belief, profiles, u, k, sigma)
         cell, mass = peak(belief)
@@ -333,11 +334,6 @@ def track(
                           f"{r['peak']:.4f}", str(r["cell"]),
                           f"({r['point'][0]:.3f}, {r['point'][1]:.3f})")
         Console(highlight=False).print(table)
-
-
-# Typer names commands after functions; "discretize" would shadow the core function.
-discretize_cmd_info = app.registered_commands[0]
-discretize_cmd_info.name = "discretize"
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -289,7 +289,7 @@ def _validate(rings: list[_Ring], source: str) -> tuple[NDArray[np.float64],
         _check_simple(ring, source)
     outer = rings[0]
     outer_poly = Polygon(outer.points)
-    shells = []
+    shells: list[tuple[_Ring, Polygon]] = []
     for hole in rings[1:]:
         hole_poly = Polygon(hole.points)
         if not outer_poly.intersects(hole_poly) or not outer_poly.contains(

@@ -77,7 +77,7 @@ def wrapped_normal_mass(a: float, width: float, u: float, s: float) -> float:
 def literal_matrix(cspace: CSpace, cells: Cells, u: float, k: int, sigma: float,
                    pieces: list[dict[int, list[tuple[NDArray[np.float64], NDArray[np.float64]]]]]
                    | None = None) -> NDArray[np.float64]:
-    """Algorithm 1 as printed: R[l, i] = integral of p_k over the angles under which m_i sees s_l."""
+    """Algorithm 1 as printed: R[l, i] = integral of p_k over the angles m_i sees s_l under."""
     mcount = len(cells)
     s = sigma * np.sqrt(k)
     r = np.zeros((mcount, mcount))
@@ -86,13 +86,13 @@ def literal_matrix(cspace: CSpace, cells: Cells, u: float, k: int, sigma: float,
     for i in range(mcount):
         vis = pieces[i] if pieces is not None else visible_pieces(cspace, cells, i, poly)
         m = cells.mid[i]
-        for l, parts in vis.items():
+        for j, parts in vis.items():
             for p1, p2 in parts:
                 t1 = np.arctan2(*(p1 - m)[::-1])
                 t2 = np.arctan2(*(p2 - m)[::-1])
                 width = (t2 - t1 + np.pi) % (2 * np.pi) - np.pi
                 a = t1 if width > 0 else t2
-                r[l, i] += wrapped_normal_mass(float(a), abs(float(width)), u, s)
+                r[j, i] += wrapped_normal_mass(float(a), abs(float(width)), u, s)
         r[i, i] = 1.0 - r[:, i].sum()
     return r
 

@@ -139,3 +139,24 @@ def test_stage_must_be_positive():
     _, cells, profiles = square()
     with pytest.raises(InputError, match="stage"):
         step(uniform_prior(cells), profiles, 0.0, 0, 0.01)
+
+
+def test_kernel_normal_cdf_matches_scipy():
+    from blindloc._kernels import normal_cdf
+
+    x = np.concatenate([np.linspace(-12, 12, 200001), np.random.default_rng(3).normal(0, 4, 10**5),
+                        [-9.0, 9.0, -np.inf, np.inf, 0.0]])
+    np.testing.assert_allclose(normal_cdf(x), ndtr(x), rtol=0, atol=1e-15)
+
+
+@pytest.mark.parametrize("stage", [1, 10, 2000, 10**5])
+def test_window_and_full_paths_agree(stage):
+    # Small s takes the windowed kernel, large s the full wrapped-normal path; both must match
+    # the literal algorithm, so compare them across the switch-over on one map.
+    cspace, cells, profiles = square(0.25)
+    from tests.reference import literal_step
+
+    p = np.random.default_rng(stage).dirichlet(np.ones(len(cells)))
+    fast = step(p, profiles, 0.7, stage, 0.01)
+    slow = literal_step(cspace, cells, p, 0.7, stage, 0.01)
+    np.testing.assert_allclose(fast, slow, atol=1e-10, rtol=0)

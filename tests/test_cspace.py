@@ -81,7 +81,8 @@ def test_collinear_and_duplicate_vertices_are_removed():
 
 
 def test_point_robot_keeps_the_map():
-    world = parse_map("outer: [[0, 0], [0, 3], [3, 3], [3, 0]]\nholes: [[[1, 1], [2, 1], [1.5, 2]]]")
+    world = parse_map("outer: [[0, 0], [0, 3], [3, 3], [3, 0]]\n"
+                      "holes: [[[1, 1], [2, 1], [1.5, 2]]]")
     cspace = configuration_space(world, 0.1)
     assert cspace.polygon().equals(world.polygon())
     assert LinearRing(cspace.rings[0]).is_ccw and not LinearRing(cspace.rings[1]).is_ccw

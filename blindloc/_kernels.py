@@ -1,0 +1,86 @@
+"""Compiled inner loops (numba) for the belief update.
+
+The windowed stage touches ~10^4 breakpoints; in numpy each costs a dozen array passes and one
+normal CDF, which together are slower than one pass over all breakpoints. Here each costs a
+table lookup and a short polynomial.
+
+The normal CDF comes from a table of Phi and its density at nodes x_0 = j/64 on [-9, 9] and the
+Taylor series Phi(x_0 + d) = Phi(x_0) + phi(x_0) * sum_n (-1)^(n-1) He_(n-1)(x_0) d^n / n!,
+|d| <= 1/128, cut after d^6 (the rest is below 1e-17); tests compare it with scipy's ndtr.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+from numpy.typing import NDArray
+from scipy.special import ndtr
+
+_STEPS = 64
+_LIMIT = 9.0
+_NODES = np.arange(-_LIMIT, _LIMIT + 0.5 / _STEPS, 1.0 / _STEPS)
+_CDF = ndtr(_NODES)
+_PDF = np.exp(-_NODES**2 / 2) / math.sqrt(2 * math.pi)
+
+
+@njit(cache=True, inline="always")
+def _phi(x: float, cdf: NDArray[np.float64], pdf: NDArray[np.float64]) -> float:
+    if x <= -_LIMIT:
+        return 0.0
+    if x >= _LIMIT:
+        return 1.0
+    t = (x + _LIMIT) * _STEPS
+    j = int(t + 0.5)
+    x0 = j / _STEPS - _LIMIT
+    d = x - x0
+    x2 = x0 * x0
+    # Hermite polynomials He_0..He_5 at x0, as the Taylor coefficients of Phi.
+    s = d * (1.0 + d * (-x0 / 2.0 + d * ((x2 - 1.0) / 6.0 + d * (-(x2 - 3.0) * x0 / 24.0
+             + d * ((x2 * x2 - 6.0 * x2 + 3.0) / 120.0
+                    + d * (-(x2 * x2 - 10.0 * x2 + 15.0) * x0 / 720.0))))))
+    return float(cdf[j] + pdf[j] * s)
+
+
+@njit(cache=True)
+def normal_cdf(x: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Phi at each x (the table-and-series evaluation the kernels use)."""
+    out = np.empty_like(x)
+    for i in range(len(x)):
+        out[i] = _phi(x[i], _CDF, _PDF)
+    return out
+
+
+@njit(cache=True)
+def window_step(p: NDArray[np.float64], phi: NDArray[np.float64], heading: float, s: float,
+                half: float, offsets: NDArray[np.intp], count: NDArray[np.intp],
+                bounds: NDArray[np.float64], target: NDArray[np.intp],
+                table: NDArray[np.intp], bin_width: float) -> NDArray[np.float64]:
+    """One stage over the intervals within ``half`` radians of the heading (see belief)."""
+    bins = table.shape[1] - 1
+    out = p.copy()
+    inv = 1.0 / s
+    buf = np.empty(int(count.max()) + 1 if len(count) else 1)
+    for i in range(len(p)):
+        mass = p[i]
+        if mass <= 0.0:
+            continue
+        r = (heading - phi[i] + math.pi) % (2.0 * math.pi) - math.pi
+        a = (r - half + math.pi / 2.0) / bin_width
+        b = (r + half + math.pi / 2.0) / bin_width
+        if b <= 0.0 or a >= bins:
+            continue
+        ja = table[i, min(max(int(math.floor(a)), 0), bins)]
+        jb = min(table[i, min(max(int(math.ceil(b)), 0), bins)] + 1, count[i])
+        if jb <= ja:
+            continue
+        o = offsets[i] + ja
+        n = jb - ja
+        # Independent iterations first (the CPU overlaps them), then the scatter.
+        for j in range(n + 1):
+            buf[j] = _phi((bounds[o + j] - r) * inv, _CDF, _PDF)
+        for j in range(n):
+            out[target[o + j]] += mass * (buf[j + 1] - buf[j])
+        out[i] -= mass * (buf[n] - buf[0])
+    return out
