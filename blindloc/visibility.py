@@ -182,13 +182,14 @@ def _profile(
     facing[own] = False
     fe = np.flatnonzero(facing)
     fa, fv = a[fe], e[fe]
-    ends = np.concatenate([fa, fa + fv])
-    theta = _rel_angles(ends, mid, phi)
+    ta = _rel_angles(fa, mid, phi)
+    tb = _rel_angles(fa + fv, mid, phi)
+    theta = np.concatenate([ta, tb])
     theta = theta[np.abs(theta) < HALF_PI]
     events = np.unique(np.concatenate([[-HALF_PI, HALF_PI], theta]))
     events = events[np.concatenate([[True], np.diff(events) >= MIN_WIDTH])]
     events[-1] = HALF_PI
-    wedge_edge = _first_hit(mid, phi + (events[:-1] + events[1:]) / 2, fa, fv)
+    wedge_edge = _first_hit(mid, phi, (events[:-1] + events[1:]) / 2, fa, fv, ta, tb)
     wedge_edge = np.where(wedge_edge >= 0, fe[np.maximum(wedge_edge, 0)], -1)
     # Cell endpoints on the wedge's own first-hit edge are the remaining breakpoints.
     on_front = facing[cut_edge]
@@ -223,19 +224,37 @@ def _profile(
     return phi + lo, phi + hi, target
 
 
-def _first_hit(origin: NDArray[np.float64], headings: NDArray[np.float64],
-               a: NDArray[np.float64], e: NDArray[np.float64]) -> NDArray[np.int64]:
-    """Index into the edges ``a + t e`` of the first one each ray meets, -1 where none."""
-    if len(a) == 0:
-        return np.full(len(headings), -1, dtype=np.int64)
-    dx, dy = np.cos(headings)[:, None], np.sin(headings)[:, None]
-    rx, ry = (a - origin)[:, 0][None, :], (a - origin)[:, 1][None, :]
-    ex, ey = e[:, 0][None, :], e[:, 1][None, :]
+def _first_hit(origin: NDArray[np.float64], phi: float, mids: NDArray[np.float64],
+               a: NDArray[np.float64], e: NDArray[np.float64], ta: NDArray[np.float64],
+               tb: NDArray[np.float64]) -> NDArray[np.int64]:
+    """Index into the edges ``a + t e`` of the first one each wedge's mid-ray meets, or -1.
+
+    ``mids`` are the rays' angles and ``ta``, ``tb`` those of the edge ends, all relative to
+    ``phi``. An edge can only be met by rays inside its angular span, so each edge is tested
+    against those wedges alone: a ray crosses few edges, and the work stays near linear in
+    the number of wedges instead of wedges times edges.
+    """
+    if len(a) == 0 or len(mids) == 0:
+        return np.full(len(mids), -1, dtype=np.int64)
+    # Seen from the origin on its interior side, an edge runs counter-clockwise from a to b.
+    width = (tb - ta + np.pi) % (2 * np.pi) - np.pi
+    lo = np.where(ta > HALF_PI, ta - 2 * np.pi, ta)
+    hi = lo + width
+    first = np.searchsorted(mids, lo, side="right")
+    span = np.maximum(np.searchsorted(mids, hi, side="left") - first, 0)
+    edge = np.repeat(np.arange(len(a)), span)
+    wedge = np.repeat(first - np.cumsum(span) + span, span) + np.arange(int(span.sum()))
+    heading = phi + mids[wedge]
+    dx, dy = np.cos(heading), np.sin(heading)
+    r = a[edge] - origin
+    ex, ey = e[edge, 0], e[edge, 1]
     denom = dx * ey - dy * ex
     with np.errstate(divide="ignore", invalid="ignore"):
-        s = (rx * ey - ry * ex) / denom
-        t = (rx * dy - ry * dx) / denom
-    ok = (denom != 0) & (s > MIN_RANGE) & (t >= 0) & (t <= 1)
-    s = np.where(ok, s, np.inf)
-    best = np.argmin(s, axis=1)
-    return np.where(np.isfinite(s[np.arange(len(headings)), best]), best, -1)
+        s = (r[:, 0] * ey - r[:, 1] * ex) / denom
+    s = np.where((denom != 0) & (s > MIN_RANGE), s, np.inf)
+    order = np.lexsort((s, wedge))
+    wedge, edge, s = wedge[order], edge[order], s[order]
+    lead = np.concatenate([[True], wedge[1:] != wedge[:-1]]) & np.isfinite(s)
+    out = np.full(len(mids), -1, dtype=np.int64)
+    out[wedge[lead]] = edge[lead]
+    return out
