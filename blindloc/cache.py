@@ -11,7 +11,6 @@ import hashlib
 import json
 import os
 import tempfile
-import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -73,14 +72,18 @@ def _write(path: Path, arrays: dict[str, NDArray[Any]], meta: dict[str, Any]) ->
 
 def _read(path: Path, names: tuple[str, ...]) -> tuple[dict[str, NDArray[Any]], dict[str, Any]]:
     try:
-        with np.load(path, allow_pickle=False) as data:
-            meta = json.loads(str(data["meta"][()]))
-            arrays = {name: np.array(data[name]) for name in names}
+        fh = open(path, "rb")  # noqa: SIM115 - closed below
     except FileNotFoundError:
-        raise
-    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile,
-            json.JSONDecodeError) as exc:
-        raise CacheError(f"{path}: unreadable ({type(exc).__name__}: {exc})") from None
+        raise  # a cache miss, for the caller
+    except OSError as exc:
+        raise CacheError(f"{path}: unreadable ({exc.strerror or exc})") from None
+    with fh:
+        try:
+            with np.load(fh, allow_pickle=False) as data:
+                meta = json.loads(str(data["meta"][()]))
+                arrays = {name: np.array(data[name]) for name in names}
+        except Exception as exc:  # noqa: BLE001 - a damaged zip fails in many ways
+            raise CacheError(f"{path}: unreadable ({type(exc).__name__}: {exc})") from None
     if not isinstance(meta, dict) or meta.get("digest") != _digest(arrays):
         raise CacheError(f"{path}: contents do not match their checksum (corrupt)")
     return arrays, meta

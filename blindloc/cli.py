@@ -22,6 +22,7 @@ import typer
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
+from rich.text import Text
 from shapely.geometry import box
 
 from blindloc import __version__
@@ -66,7 +67,7 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
     context_settings={"help_option_names": ["-h", "--help"]},
 )
-err = Console(stderr=True, highlight=False)
+err = Console(stderr=True, highlight=False, soft_wrap=True)
 
 MapArg = Annotated[str, typer.Argument(
     metavar="MAP", help="Map file (YAML, JSON or GeoJSON; see the map format), or - for stdin.",
@@ -86,21 +87,30 @@ QuietOpt = Annotated[bool, typer.Option(
     "--quiet", "-q", help="No summary or progress on stderr (errors still show).")]
 
 
+def _show_version(value: bool) -> None:
+    if value:
+        typer.echo(f"blindloc {__version__}")
+        raise typer.Exit()
+
+
 @app.callback()
 def _root(
     traceback: Annotated[bool, typer.Option(
         "--traceback", help="On an error, show the Python traceback (for debugging).")] = False,
-    version: Annotated[bool, typer.Option("--version", help="Print the version and exit.",
-                                          is_eager=True)] = False,
+    version: Annotated[bool, typer.Option(
+        "--version", help="Print the version and exit.", is_eager=True,
+        callback=_show_version)] = False,
 ) -> None:
     """Localize a blind robot (bump switch + clock) in a known polygonal map.
 
     Read a map, build the configuration space of the disk robot, cut its boundary into
     cells, compute what a straight drive from each cell reaches, and track the belief.
     """
-    if version:
-        typer.echo(f"blindloc {__version__}")
-        raise typer.Exit()
+
+
+def warn(message: str) -> None:
+    """Print a warning line on stderr (plain text: no markup is interpreted)."""
+    err.print(Text.assemble(("warning:", "yellow"), " ", message))
 
 
 # ---------------------------------------------------------------------------- loading
@@ -158,7 +168,7 @@ def profiles_for(w: World, cache_dir: Path | None, no_cache: bool,
         except FileNotFoundError:
             pass
         except CacheError as exc:
-            err.print(f"[yellow]warning:[/] ignoring the visibility cache: {exc}; recomputing")
+            warn(f"ignoring the visibility cache: {exc}; recomputing")
     with progress_bar("visibility", quiet) as update:
         profiles = visibility_profiles(w.cspace, w.cells, progress=update)
     if no_cache:
@@ -166,7 +176,7 @@ def profiles_for(w: World, cache_dir: Path | None, no_cache: bool,
     try:
         save_profiles(path, profiles, key)
     except OSError as exc:
-        err.print(f"[yellow]warning:[/] could not write the visibility cache {path}: {exc}")
+        warn(f"could not write the visibility cache {path}: {exc}")
         return profiles, "computed"
     return profiles, f"computed, cached in {path}"
 
@@ -347,7 +357,7 @@ def main(argv: list[str] | None = None) -> int:
     except BlindlocError as exc:
         if "--traceback" in args:
             raise
-        err.print(f"[red]error:[/] {exc}", soft_wrap=True)
+        err.print(Text.assemble(("error:", "red"), " ", str(exc)))
         return ExitCode.BAD_INPUT
     except KeyboardInterrupt:
         err.print("[red]interrupted[/]")

@@ -24,7 +24,6 @@ from blindloc.errors import MapError
 FORMAT = "blindloc.map/1"
 UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001}
 KEYS = ("format", "name", "units", "robot_radius", "outer", "holes")
-GEOJSON_KEYS = ("type", "coordinates", "geometry", "properties", "bbox", "crs", "id")
 _NUMBER = re.compile(r"^[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$")
 #: Radius of a Roomba, metres: the default for formats that carry no robot size.
 ROOMBA_RADIUS = 0.17
@@ -240,10 +239,6 @@ def _geojson(
             raise MapError(source, "GeoJSON geometry has no 'type'", _line(top["geometry"]))
         kind = _string(geometry["type"], source, "geometry.type")
         top = geometry
-    else:
-        for key, node in top.items():
-            if key not in GEOJSON_KEYS:
-                raise MapError(source, f"unknown top-level key '{key}' in GeoJSON", _line(node))
     if kind != "Polygon":
         raise MapError(source, f"GeoJSON type '{kind}' is not a map (expected Polygon or a "
                                "Feature holding one)", _line(top["type"]))
@@ -289,17 +284,18 @@ def _validate(rings: list[_Ring], source: str) -> tuple[NDArray[np.float64],
         _check_simple(ring, source)
     outer = rings[0]
     outer_poly = Polygon(outer.points)
+    outer_ring = LinearRing(outer.points)
     shells: list[tuple[_Ring, Polygon]] = []
     for hole in rings[1:]:
         hole_poly = Polygon(hole.points)
-        if not outer_poly.intersects(hole_poly) or not outer_poly.contains(
-                hole_poly.representative_point()):
-            raise MapError(source, f"{hole.name} lies outside outer", hole.line)
-        if LinearRing(hole.points).intersects(LinearRing(outer.points)):
-            where = LinearRing(hole.points).intersection(LinearRing(outer.points))
-            x, y = where.representative_point().coords[0]
+        hole_ring = LinearRing(hole.points)
+        if hole_ring.intersects(outer_ring):
+            x, y = hole_ring.intersection(outer_ring).representative_point().coords[0]
             raise MapError(source, f"{hole.name} crosses or touches outer near "
                                    f"[{x:g}, {y:g}]", hole.line)
+        if not outer_poly.contains(hole_poly):
+            where = "encloses outer" if hole_poly.contains(outer_poly) else "lies outside outer"
+            raise MapError(source, f"{hole.name} {where}", hole.line)
         for other, other_poly in shells:
             if hole_poly.intersects(other_poly):
                 verb = "overlaps" if hole_poly.intersection(other_poly).area > 0 else "touches"
@@ -317,7 +313,9 @@ def _oriented(points: NDArray[np.float64], ccw: bool) -> NDArray[np.float64]:
 
 def _check_simple(ring: _Ring, source: str) -> None:
     p = ring.points
-    if shapely.area(Polygon(p)) == 0.0:
+    d = p - p[0]
+    cross = d[1:, 0, None] * d[None, 1:, 1] - d[1:, 1, None] * d[None, 1:, 0]
+    if np.all(cross == 0):
         raise MapError(source, f"{ring.name} has zero area (all vertices collinear)", ring.line)
     if LinearRing(p).is_simple:
         return
