@@ -17,7 +17,7 @@ $(STAMP): pyproject.toml | $(BIN)/python
 demo: $(STAMP)
 	$(BIN)/blindloc discretize maps/lab.yaml
 	$(BIN)/blindloc visibility maps/lab.yaml
-	$(BIN)/blindloc track maps/lab.yaml --headings 1.5708,0,-1.5708,3.1416,0.7854,-2.3562
+	$(BIN)/blindloc track maps/lab.yaml --headings -1.5708,0,0,-1.8326,0.2618,-1.8326,0.2618
 
 lint: $(STAMP)
 	$(BIN)/ruff check blindloc tests benchmarks
@@ -27,7 +27,7 @@ test: lint
 	$(BIN)/python -m pytest
 
 bench: $(STAMP)
-	$(BIN)/python benchmarks/run.py --out docs/benchmarks.md
+	$(BIN)/python -m benchmarks.run --out docs/benchmarks.md
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache .hypothesis

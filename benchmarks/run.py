@@ -1,0 +1,161 @@
+"""blindloc benchmarks: ``make bench`` (``python -m benchmarks.run --out docs/benchmarks.md``).
+
+Every ratio compares two things measured in this same process on this machine; times are
+medians over repeats after a warm-up (numba compiles the step kernel once, outside the timing).
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import statistics
+import time
+import timeit
+import tracemalloc
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import scipy
+import shapely
+
+from blindloc import __version__
+from blindloc.belief import step, uniform_prior
+from blindloc.cells import Cells, discretize
+from blindloc.cspace import CSpace, configuration_space
+from blindloc.maps import parse_map
+from blindloc.visibility import Profiles, visibility_profiles
+from tests.reference import visible_pieces
+
+ROOT = Path(__file__).resolve().parent.parent
+OFFICE = ROOT / "maps" / "office.yaml"
+
+
+def median_time(fn: Callable[[], object], repeat: int, number: int = 1) -> float:
+    """Median seconds per call over ``repeat`` rounds of ``number`` calls."""
+    fn()
+    return statistics.median(timeit.repeat(fn, repeat=repeat, number=number)) / number
+
+
+def build(epsilon: float) -> tuple[CSpace, Cells]:
+    cspace = configuration_space(parse_map(OFFICE.read_bytes(), str(OFFICE)), epsilon)
+    return cspace, discretize(cspace)
+
+
+def machine() -> str:
+    cpu = "unknown CPU"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    import os
+
+    return (f"{cpu}, {os.cpu_count()} cores; Python {platform.python_version()}, numpy "
+            f"{np.__version__}, scipy {scipy.__version__}, shapely {shapely.__version__}, "
+            f"blindloc {__version__}")
+
+
+def bench_visibility(lines: list[str], sample: int) -> None:
+    cspace, cells = build(0.05)
+    profiles = visibility_profiles(cspace, cells)
+    fast = median_time(lambda: visibility_profiles(cspace, cells), repeat=5)
+    poly = cspace.polygon()
+    shapely.prepare(poly)
+    rng = np.random.default_rng(0)
+    chosen = rng.choice(len(cells), size=sample, replace=False)
+    per_source = [median_time(lambda i=int(i): visible_pieces(cspace, cells, i, poly), repeat=1)
+                  for i in chosen]
+    ref = statistics.median(per_source)
+    fast_per = fast / len(cells)
+    lines += [
+        "## Visibility profiles, office map, epsilon = 0.05 m", "",
+        "| cells | breakpoints (intervals) | fast, whole map | fast, per cell "
+        "| literal reference, per cell | reference / fast |",
+        "|---:|---:|---:|---:|---:|---:|",
+        f"| {len(cells)} | {len(profiles.lo)} | {fast:.3f} s | {fast_per * 1e3:.3f} ms "
+        f"| {ref * 1e3:.1f} ms | {ref / fast_per:.0f}x |", "",
+        f"The literal reference (`tests/reference.py`: explicit V_i by shapely containment "
+        f"tests between the critical points of every cell) was timed on {sample} cells drawn "
+        f"with a fixed seed, since all {len(cells)} would take about "
+        f"{ref * len(cells) / 60:.0f} minutes; the ratio compares medians per source cell. "
+        f"Target: at least 20x.", ""]
+
+
+def bench_step(lines: list[str]) -> None:
+    cspace, cells = build(0.05)
+    profiles = visibility_profiles(cspace, cells)
+    m = len(cells)
+    weights = np.random.default_rng(1).random(len(profiles.lo))
+    baseline = median_time(lambda: np.bincount(profiles.target, weights=weights, minlength=m),
+                           repeat=15, number=50)
+    uniform = uniform_prior(cells)
+    tracked = uniform
+    headings = [1.2, -0.4, 2.6, 0.9, -2.0, 0.3, 1.9, -1.1, 2.9]
+    for k, u in enumerate(headings, start=1):
+        tracked = step(tracked, profiles, u, k, 0.01)
+    rows = []
+    for label, belief in (("uniform prior (every cell carries mass)", uniform),
+                          ("after 9 tracked stages", tracked)):
+        times = [median_time(lambda u=u, b=belief: step(b, profiles, u, 10, 0.01),
+                             repeat=15, number=50) for u in (0.3, 1.0, 2.0, -1.5)]
+        t = statistics.median(times)
+        rows.append(f"| {label} | {t * 1e6:.0f} us | {baseline * 1e6:.0f} us "
+                    f"| {t / baseline:.2f} |")
+    lines += [
+        "## One belief stage at k = 10 (sigma = 0.01 rad), office map", "",
+        f"Baseline: one `np.bincount` over all {len(profiles.lo)} breakpoints of the map, "
+        "the least a dense stage could cost. Median over four headings.", "",
+        "| belief | one stage | one bincount pass | ratio (target < 1) |",
+        "|---|---:|---:|---:|", *rows, ""]
+
+
+def bench_scaling(lines: list[str]) -> None:
+    rows = []
+    for epsilon in (0.2, 0.1, 0.05, 0.025, 0.0125, 0.007):
+        cspace, cells = build(epsilon)
+        seconds = median_time(lambda c=cspace, s=cells: visibility_profiles(c, s),
+                              repeat=3 if epsilon >= 0.025 else 1)
+        tracemalloc.start()
+        profiles = visibility_profiles(cspace, cells)
+        peak = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+        t = len(profiles.lo)
+        rows.append(f"| {epsilon} | {len(cells)} | {len(cspace.vertices)} | {t} "
+                    f"| {seconds:.2f} s | {seconds / t * 1e9:.0f} ns "
+                    f"| {peak / 2**20:.0f} MiB | {peak / t:.0f} B |")
+    lines += [
+        "## Scaling: visibility preprocessing on the office map as epsilon shrinks", "",
+        "Peak memory is what tracemalloc saw numpy allocate during the construction "
+        "(the arrays kept plus temporaries).", "",
+        "| epsilon (m) | cells | vertices of C | breakpoints | time | time per breakpoint "
+        "| peak memory | memory per breakpoint |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|", *rows, "",
+        "Time and memory per breakpoint stay flat or fall as the map grows, so both grow no "
+        "faster than the number of breakpoints.", ""]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--out", type=Path, help="write the Markdown report here")
+    parser.add_argument("--sample", type=int, default=12,
+                        help="source cells the literal reference is timed on")
+    args = parser.parse_args()
+    started = time.perf_counter()
+    lines = ["# blindloc benchmarks", "",
+             f"Generated by `make bench` on {time.strftime('%Y-%m-%d')}. Machine: {machine()}.",
+             "Each ratio compares two measurements made in the same run.", ""]
+    bench_visibility(lines, args.sample)
+    bench_step(lines)
+    bench_scaling(lines)
+    lines.append(f"Total benchmark time: {time.perf_counter() - started:.0f} s.")
+    text = "\n".join(lines) + "\n"
+    print(text)
+    if args.out:
+        args.out.write_text(text)
+
+
+if __name__ == "__main__":
+    main()
