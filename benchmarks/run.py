@@ -24,7 +24,7 @@ from blindloc.belief import step, uniform_prior
 from blindloc.cells import Cells, discretize
 from blindloc.cspace import CSpace, configuration_space
 from blindloc.maps import parse_map
-from blindloc.visibility import Profiles, visibility_profiles
+from blindloc.visibility import visibility_profiles
 from tests.reference import visible_pieces
 
 ROOT = Path(__file__).resolve().parent.parent
