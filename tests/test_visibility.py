@@ -95,3 +95,37 @@ def test_monte_carlo_rays_land_where_the_profile_says(name):
         inside = (k < len(hi)) & (lo[np.minimum(k, len(lo) - 1)] < rel)
         fast = np.where(inside, target[np.minimum(k, len(target) - 1)], i)
         assert np.mean(fast == truth) >= 0.999
+
+
+def _widths_by_target(profiles, cells, i):  # type: ignore[no-untyped-def]
+    lo, hi, target = profiles.intervals(i)
+    return np.bincount(target, weights=hi - lo, minlength=len(cells))
+
+
+@pytest.mark.parametrize("name", ["two-holes", "arms", "jagged", "lab"])
+def test_shipped_profiles_match_shapely_visibility(name):
+    # The thin corridor of two-holes, the arms' narrow mouths, the teeth of jagged: on sampled
+    # cells of each shipped map, every target's angular width equals shapely's visible pieces.
+    import shapely
+
+    from tests.reference import visible_pieces
+
+    path = next(p for p in MAPS if p.stem == name)
+    cspace, cells, profiles = load(path)
+    poly = cspace.polygon()
+    shapely.prepare(poly)
+    rng = np.random.default_rng(11)
+    chosen = list(rng.choice(len(cells), size=6, replace=False))
+    if name == "two-holes":   # cells on the walls of the 4 cm corridor (C's strip x 3.17..3.21)
+        corridor = np.flatnonzero((cells.mid[:, 0] > 3.16) & (cells.mid[:, 0] < 3.22))
+        assert len(corridor) >= 4
+        chosen += list(corridor[:: max(1, len(corridor) // 6)])
+    for i in chosen:
+        m = cells.mid[i]
+        slow = np.zeros(len(cells))
+        for j, parts in visible_pieces(cspace, cells, int(i), poly).items():
+            for p1, p2 in parts:
+                a, b = np.arctan2(*(p1 - m)[::-1]), np.arctan2(*(p2 - m)[::-1])
+                slow[j] += abs((b - a + np.pi) % (2 * np.pi) - np.pi)
+        np.testing.assert_allclose(_widths_by_target(profiles, cells, int(i)), slow, atol=1e-9,
+                                   err_msg=f"{name} cell {i}")
