@@ -11,6 +11,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import shapely
 from numpy.typing import NDArray
 from shapely.geometry import MultiPolygon, Polygon
 from shapely.geometry.polygon import orient
@@ -18,8 +19,8 @@ from shapely.geometry.polygon import orient
 from blindloc.errors import MapError
 from blindloc.maps import Map
 
-#: Distance tolerance, metres, for recognising buffer points on an arc around a vertex of W.
-ARC_TOL = 1e-7
+#: Grid, metres, that C's vertices are snapped to (removes slits and pinches thinner than it).
+SNAP = 1e-9
 
 
 @dataclass(frozen=True)
@@ -91,12 +92,19 @@ def configuration_space(world: Map, epsilon: float) -> CSpace:
         raise MapError(world.source, f"epsilon must be a positive number of metres, got {epsilon}")
     w = world.polygon()
     r = world.robot_radius
+    tol = 0.0
     if r == 0:
         free = w
     else:
         # Fine arcs first (chords << epsilon), re-cut below to the size we want.
         quad_segs = max(8, math.ceil(r * math.pi / 2 / (epsilon / 8)))
         free = w.buffer(-r, quad_segs=quad_segs, join_style="round")
+        # A vertex where two fine arcs cross lies on a chord, inside its circle by at most
+        # the chord's sagitta: that is how far from the circle a vertex may be and count.
+        tol = 1.01 * r * (1 - math.cos(math.pi / 4 / quad_segs)) + 1e-9
+        # Snap to a nanometre grid: a wall exactly 2r from an obstacle otherwise leaves, by
+        # rounding, a slit 1e-16 m wide that rays cannot see and cells cannot leave.
+        free = shapely.set_precision(free, SNAP)
     if free.is_empty or free.area <= 0:
         raise MapError(world.source, f"a robot of radius {r:g} m leaves no free space in this map")
     if isinstance(free, MultiPolygon):
@@ -106,12 +114,13 @@ def configuration_space(world: Map, epsilon: float) -> CSpace:
             for i, g in enumerate(parts) for p in [g.representative_point()])
         raise MapError(world.source, f"a robot of radius {r:g} m splits the free space into "
                                      f"{len(parts)} pieces it cannot travel between: {desc}")
-    assert isinstance(free, Polygon)
+    if not isinstance(free, Polygon):
+        raise MapError(world.source, f"a robot of radius {r:g} m leaves no area of free space")
     free = orient(free, sign=1.0)
     centres = np.concatenate([world.outer, *world.holes]) if r > 0 else np.empty((0, 2))
     for mitre in (True, False):
         rings = tuple(_clean(_recut_arcs(np.asarray(ring.coords)[:-1], centres, r, epsilon,
-                                         mitre))
+                                         tol + SNAP, mitre))
                       for ring in [free.exterior, *free.interiors])
         poly = Polygon(rings[0], list(rings[1:]))
         if poly.is_valid and all(len(x) >= 3 for x in rings):
@@ -125,38 +134,67 @@ def configuration_space(world: Map, epsilon: float) -> CSpace:
 
 
 def _recut_arcs(ring: NDArray[np.float64], centres: NDArray[np.float64], r: float,
-                epsilon: float, mitre: bool) -> NDArray[np.float64]:
-    """Replace each run of ring vertices on a circle of radius r around one vertex of W."""
+                epsilon: float, tol: float, mitre: bool) -> NDArray[np.float64]:
+    """Re-cut each run of ring vertices that lies on the circle of radius r around a vertex of W.
+
+    A run may share its end vertex with the next run (where two arcs, or an arc and an
+    offset wall, cross): the crossing belongs to both, so no partial chord is left over.
+    """
     n = len(ring)
     if len(centres) == 0 or n < 3:
         return ring
-    dist = np.linalg.norm(ring[:, None, :] - centres[None, :, :], axis=2)
-    near = np.where(np.abs(dist - r) < ARC_TOL, np.arange(len(centres))[None, :], -1).max(axis=1)
-    if np.all(near == near[0]):
+    tree = shapely.STRtree(shapely.points(centres))
+    vi, ci = tree.query(shapely.points(ring), predicate="dwithin", distance=r + tol)
+    d = np.hypot(*(ring[vi] - centres[ci]).T)
+    on = np.abs(d - r) <= tol
+    vi, ci = vi[on], ci[on]
+    runs: list[tuple[int, int, int]] = []   # (first vertex, length in edges, centre)
+    for c in np.unique(ci):
+        idx = np.sort(vi[ci == c])
+        breaks = np.flatnonzero(np.diff(idx) != 1)
+        starts = np.concatenate([[0], breaks + 1])
+        stops = np.concatenate([breaks, [len(idx) - 1]])
+        groups = [(int(idx[a]), int(idx[b])) for a, b in zip(starts, stops, strict=True)]
+        if len(groups) > 1 and groups[0][0] == 0 and groups[-1][1] == n - 1:
+            groups = [(groups[-1][0], groups[0][1] + n)] + groups[1:-1]
+        runs += [(a, b - a, int(c)) for a, b in groups if b > a and b - a < n]
+    if not runs:
         return ring
-    # Start at a vertex that begins a run, so no run wraps around the ring's end.
-    start = int(np.flatnonzero(near != np.roll(near, 1))[0])
-    ring, near = np.roll(ring, -start, axis=0), np.roll(near, -start)
+    interior = np.zeros(n, dtype=bool)
+    for a, length, _ in runs:
+        interior[(a + np.arange(1, length)) % n] = True
+    if interior.all():
+        return ring
+    start = int(np.flatnonzero(~interior)[0])
+    by_start: dict[int, tuple[int, int]] = {}
+    for a, length, c in runs:
+        key = (a - start) % n
+        if key not in by_start or by_start[key][0] < length:
+            by_start[key] = (length, c)
+    shared = {(a + length - start) % n for a, length, _ in runs} & set(by_start)
+    ring = np.roll(ring, -start, axis=0)
     out: list[NDArray[np.float64]] = []
     j = 0
     while j < n:
-        k = j
-        while k + 1 < n and near[k + 1] == near[j]:
-            k += 1
-        if near[j] < 0 or k == j:
-            out.extend(ring[j:k + 1])
-        else:
-            out.extend(_arc(ring[j], ring[k], ring[j:k + 1], centres[near[j]], r, epsilon, mitre))
-        j = k + 1
+        if j not in by_start:
+            out.append(ring[j])
+            j += 1
+            continue
+        length, c = by_start[j]
+        end = j + length
+        run = ring[np.arange(j, end + 1) % n]
+        # A tiny arc between two tangent walls becomes their mitre; elsewhere its chord.
+        tangent = mitre and j not in shared and end % n not in by_start
+        out.extend(_arc(run, centres[c], r, epsilon, tangent)[:-1])
+        j = end
     return np.array(out)
 
 
-def _arc(first: NDArray[np.float64], last: NDArray[np.float64], run: NDArray[np.float64],
-         centre: NDArray[np.float64], r: float, epsilon: float,
+def _arc(run: NDArray[np.float64], centre: NDArray[np.float64], r: float, epsilon: float,
          mitre: bool) -> list[NDArray[np.float64]]:
+    """Points replacing an arc run, its first and last point included."""
     angles = np.arctan2(run[:, 1] - centre[1], run[:, 0] - centre[0])
-    steps = np.angle(np.exp(1j * np.diff(angles)))
-    sweep = float(steps.sum())
+    sweep = float(np.angle(np.exp(1j * np.diff(angles))).sum())
     length = abs(sweep) * r
     a0 = float(angles[0])
     if length < epsilon / 2:
@@ -164,12 +202,12 @@ def _arc(first: NDArray[np.float64], last: NDArray[np.float64], run: NDArray[np.
             # The tangents at the arc's ends meet just outside it: one vertex, no sliver.
             mid = a0 + sweep / 2
             d = r / math.cos(sweep / 2)
-            return [centre + d * np.array([math.cos(mid), math.sin(mid)])]
-        return [first, last]
+            return [centre + d * np.array([math.cos(mid), math.sin(mid)]), run[-1]]
+        return [run[0], run[-1]]
     count = math.ceil(length / epsilon)
     t = a0 + sweep * np.arange(count + 1) / count
     pts = centre + r * np.stack([np.cos(t), np.sin(t)], axis=1)
-    pts[0], pts[-1] = first, last
+    pts[0], pts[-1] = run[0], run[-1]
     return list(pts)
 
 
@@ -182,8 +220,11 @@ def _clean(ring: NDArray[np.float64]) -> NDArray[np.float64]:
         a, b = pts - prev, nxt - pts
         la, lb = np.hypot(*a.T), np.hypot(*b.T)
         cross = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
-        dup = la <= 1e-12
-        flat = np.abs(cross) <= 1e-12 * np.maximum(la * lb, 1e-300)
+        dup = la <= SNAP
+        # Within a few snapping steps of the line through its neighbours (or folding back).
+        chord = np.hypot(*(a + b).T)
+        flat = (np.abs(cross) <= 4 * SNAP * np.maximum(chord, 1e-300)) | (
+            np.abs(cross) <= 1e-12 * np.maximum(la * lb, 1e-300))
         bad = dup | flat
         if not bad.any():
             break

@@ -23,8 +23,6 @@ from blindloc.cspace import CSpace
 
 #: Intervals narrower than this (radians) are dropped: they carry no measurable mass.
 MIN_WIDTH = 1e-12
-#: A ray hit closer than this (metres) to its own midpoint is its own wall line, not a hit.
-MIN_RANGE = 1e-9
 HALF_PI = np.pi / 2
 
 
@@ -93,6 +91,11 @@ class Profiles:
         inner = same[1:] == same[:-1]
         if np.any(self.lo[1:][inner] < self.hi[:-1][inner] - 1e-12):
             return "intervals overlap or are unsorted"
+        # In a closed room every inward heading reaches some cell: only slivers are missing.
+        cover = np.bincount(same, weights=self.hi - self.lo, minlength=cells)
+        if np.any(np.abs(cover - np.pi) > 1e-6):
+            return f"the intervals of cell {int(np.argmax(np.abs(cover - np.pi)))} do not " \
+                   "cover its half-plane of headings"
         return None
 
 
@@ -251,7 +254,8 @@ def _first_hit(origin: NDArray[np.float64], phi: float, mids: NDArray[np.float64
     denom = dx * ey - dy * ex
     with np.errstate(divide="ignore", invalid="ignore"):
         s = (r[:, 0] * ey - r[:, 1] * ex) / denom
-    s = np.where((denom != 0) & (s > MIN_RANGE), s, np.inf)
+    # Any hit ahead counts, however close: the source's own wall is not among these edges.
+    s = np.where((denom != 0) & (s > 0), s, np.inf)
     order = np.lexsort((s, wedge))
     wedge, edge, s = wedge[order], edge[order], s[order]
     lead = np.concatenate([[True], wedge[1:] != wedge[:-1]]) & np.isfinite(s)

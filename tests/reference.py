@@ -25,6 +25,7 @@ def visible_pieces(cspace: CSpace, cells: Cells, i: int, prepared: shapely.Geome
     poly = prepared if prepared is not None else cspace.polygon()
     m = cells.mid[i]
     verts = cspace.vertices
+    scale = float(np.abs(verts).max()) + 1.0
     out: dict[int, list[tuple[NDArray[np.float64], NDArray[np.float64]]]] = {}
     tests: list[tuple[int, float, float]] = []
     segs = []
@@ -50,7 +51,9 @@ def visible_pieces(cspace: CSpace, cells: Cells, i: int, prepared: shapely.Geome
                 continue
             q = s + d * (a + b) / 2
             # The open segment m -> q must run through the interior of C.
-            segs.append(shapely.LineString([m + (q - m) * 1e-9, q - (q - m) * 1e-9]))
+            # Shrunk by a nanometre-scale margin, larger than the coordinates' rounding.
+            f = max(1e-9, 1e-13 * scale / max(float(np.hypot(*(q - m))), 1e-300))
+            segs.append(shapely.LineString([m + (q - m) * f, q - (q - m) * f]))
             tests.append((j, a, b))
     if not segs:
         return out
@@ -132,7 +135,7 @@ def brute_force_hits(cspace: CSpace, cells: Cells, i: int,
             continue
         pts = shapely.get_coordinates(hit)
         d = np.hypot(*(pts - m).T)
-        far = d > 1e-7
+        far = d > 1e-12 * reach
         if not far.any():
             continue
         q = pts[far][np.argmin(d[far])]
