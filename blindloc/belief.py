@@ -22,6 +22,8 @@ from blindloc.visibility import Profiles
 
 #: Intervals farther than WINDOW * s_k from the heading are skipped: Phi(-6.5) ~ 4e-11.
 WINDOW = 6.5
+#: From this heading spread on (radians) the wrapped normal is uniform to 1e-14.
+UNIFORM = 8.0
 #: Spacing of per-source keys, larger than 2 pi plus the widest query window.
 _KEY = 8.0
 
@@ -56,11 +58,17 @@ def region_prior(cells: Cells, region: shapely.Geometry) -> NDArray[np.float64]:
     return np.asarray(inside / total, dtype=np.float64)
 
 
+def nearest_cell(cells: Cells, point: tuple[float, float]) -> tuple[int, float]:
+    """Return the cell nearest to ``point`` and its distance in metres."""
+    d = _segment_distance(cells, np.asarray(point, dtype=np.float64))
+    i = int(np.argmin(d))
+    return i, float(d[i])
+
+
 def point_prior(cells: Cells, point: tuple[float, float]) -> NDArray[np.float64]:
     """Return a prior with all mass on the cell nearest to ``point``."""
-    d = _segment_distance(cells, np.asarray(point, dtype=np.float64))
     p = np.zeros(len(cells))
-    p[int(np.argmin(d))] = 1.0
+    p[nearest_cell(cells, point)[0]] = 1.0
     return p
 
 
@@ -104,6 +112,8 @@ def step(
     """
     if stage < 1:
         raise InputError(f"stage index must be >= 1, got {stage}")
+    if not (np.isfinite(sigma) and sigma >= 0):
+        raise InputError(f"sigma must be a finite number >= 0 (radians), got {sigma}")
     s = max(sigma * np.sqrt(stage), 1e-300)
     p = np.asarray(belief, dtype=np.float64)
     if WINDOW * s <= np.pi / 2:
@@ -118,15 +128,19 @@ def _step_full(p: NDArray[np.float64], profiles: Profiles, heading: float,
     active = np.flatnonzero(p > 0)
     u = phi[active] + (heading - phi[active] + np.pi) % (2 * np.pi) - np.pi
     first, last = profiles.offsets[active], profiles.offsets[active + 1]
-    # The turns left out lie at least WINDOW * s away from every interval.
-    turns = int(np.ceil(WINDOW * s / (2 * np.pi))) + 1
     count = last - first
     idx = np.repeat(first - np.cumsum(count) + count, count) + np.arange(int(count.sum()))
-    src_u = np.repeat(u, count)
-    w = np.zeros(len(idx))
-    for shift in 2 * np.pi * np.arange(-turns, turns + 1):
-        w += ndtr((profiles.hi[idx] - src_u + shift) / s) - ndtr(
-            (profiles.lo[idx] - src_u + shift) / s)
+    if s >= UNIFORM:
+        # The wrapped normal is uniform to within exp(-s^2 / 2) < 1e-14.
+        w = (profiles.hi[idx] - profiles.lo[idx]) / (2 * np.pi)
+    else:
+        # The turns left out lie at least WINDOW * s away from every interval.
+        turns = int(np.ceil(WINDOW * s / (2 * np.pi))) + 1
+        src_u = np.repeat(u, count)
+        w = np.zeros(len(idx))
+        for shift in 2 * np.pi * np.arange(-turns, turns + 1):
+            w += ndtr((profiles.hi[idx] - src_u + shift) / s) - ndtr(
+                (profiles.lo[idx] - src_u + shift) / s)
     src = np.repeat(active, count)
     moved = p[src] * w
     m = len(p)

@@ -22,7 +22,7 @@ from blindloc.errors import CacheError
 from blindloc.visibility import Profiles
 
 #: Bump when the meaning or layout of the stored profiles changes.
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 PROFILE_ARRAYS = ("offsets", "lo", "hi", "target", "normal_angle")
 CELL_ARRAYS = ("start", "end", "mid", "length", "edge", "ring", "normal", "edge_first")
 
@@ -33,10 +33,19 @@ def default_cache_dir() -> Path:
     return Path(base) / "blindloc"
 
 
-def cache_key(sha256: str, epsilon: float, robot_radius: float) -> dict[str, Any]:
-    """Return the metadata a cached profile must match."""
-    return {"kind": "blindloc.visibility", "version": FORMAT_VERSION, "map_sha256": sha256,
-            "epsilon": float(epsilon), "robot_radius": float(robot_radius)}
+def cache_key(sha256: str, epsilon: float, robot_radius: float,
+              cells: Cells | None = None) -> dict[str, Any]:
+    """Return the metadata a cached profile must match.
+
+    With ``cells``, the key also holds a digest of the cell endpoints, so that profiles built
+    on other cells (another shapely, a changed erosion) are never reused.
+    """
+    key: dict[str, Any] = {"kind": "blindloc.visibility", "version": FORMAT_VERSION,
+                           "map_sha256": sha256, "epsilon": float(epsilon),
+                           "robot_radius": float(robot_radius)}
+    if cells is not None:
+        key["cells_sha256"] = _digest({"start": cells.start, "end": cells.end})
+    return key
 
 
 def cache_path(cache_dir: Path, key: dict[str, Any]) -> Path:
@@ -61,6 +70,9 @@ def _write(path: Path, arrays: dict[str, NDArray[Any]], meta: dict[str, Any]) ->
     # Write beside the target and rename, so a reader never sees half a file.
     fd, tmp = tempfile.mkstemp(prefix=path.name, suffix=".tmp", dir=path.parent)
     try:
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # as open() would, not mkstemp's private 0600
         with os.fdopen(fd, "wb") as fh:
             np.savez(fh, meta=np.array(json.dumps(meta, sort_keys=True)),
                      **arrays)  # type: ignore[arg-type]

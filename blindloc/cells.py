@@ -8,6 +8,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from blindloc.cspace import CSpace
+from blindloc.errors import InputError
 
 
 @dataclass(frozen=True)
@@ -61,18 +62,29 @@ class Cells:
         return float(self.length.sum())
 
 
-def discretize(cspace: CSpace) -> Cells:
+#: More cells than this would need quadratic memory for visibility: refuse, and say why.
+MAX_CELLS = 100_000
+
+
+def discretize(cspace: CSpace, max_cells: int = MAX_CELLS) -> Cells:
     """Split every edge of C into ``ceil(len / (2 epsilon))`` equal cells.
 
     Parameters
     ----------
     cspace : CSpace
         The configuration space; its ``epsilon`` sets the cell size.
+    max_cells : int
+        The most cells allowed.
 
     Returns
     -------
     Cells
         The cells, with endpoints, midpoints, lengths, edge and ring indices, inward normals.
+
+    Raises
+    ------
+    InputError
+        When more than ``max_cells`` cells would be needed.
 
     Examples
     --------
@@ -87,7 +99,12 @@ def discretize(cspace: CSpace) -> Cells:
     d = b - a
     edge_len = np.hypot(d[:, 0], d[:, 1])
     # The tolerance keeps an edge of exactly k*2*eps from gaining a cell to rounding.
-    counts = np.maximum(1, np.ceil(edge_len / (2 * cspace.epsilon) - 1e-9)).astype(np.int64)
+    wanted = np.maximum(1, np.ceil(edge_len / (2 * cspace.epsilon) - 1e-9))
+    if not wanted.sum() <= max_cells:
+        raise InputError(f"epsilon {cspace.epsilon:g} m would cut the {edge_len.sum():.6g} m "
+                         f"boundary into {wanted.sum():.3g} cells (at most {max_cells}); "
+                         "raise --epsilon")
+    counts = wanted.astype(np.int64)
     edge = np.repeat(np.arange(len(a)), counts)
     first = np.concatenate([[0], np.cumsum(counts)])
     j = np.arange(len(edge)) - first[edge]

@@ -8,12 +8,13 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import sys
 import time
-from collections.abc import Iterator
-from contextlib import contextmanager
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager, suppress
 from dataclasses import dataclass
-from enum import IntEnum
+from enum import IntEnum, StrEnum
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -26,7 +27,15 @@ from rich.text import Text
 from shapely.geometry import box
 
 from blindloc import __version__
-from blindloc.belief import entropy, peak, point_prior, region_prior, step, uniform_prior
+from blindloc.belief import (
+    entropy,
+    nearest_cell,
+    peak,
+    point_prior,
+    region_prior,
+    step,
+    uniform_prior,
+)
 from blindloc.cache import (
     cache_key,
     cache_path,
@@ -53,10 +62,20 @@ class ExitCode(IntEnum):
     #: The job ran but did not reach its goal (a plan that does not localize).
     NOT_REACHED = 3
     INTERRUPTED = 130
+    #: The reader of stdout went away (128 + SIGPIPE).
+    BROKEN_PIPE = 141
+
+
+class EntropyChoice(StrEnum):
+    """Which entropy to report."""
+
+    true = "true"
+    paper = "paper"
 
 
 EPILOG = ("Exit codes: 0 ok, 1 bad input (one line on stderr says what), 2 bad usage, "
-          "3 goal not reached. Lengths are metres, angles radians counter-clockwise from +x.")
+          "130 interrupted, 141 stdout closed by its reader. Lengths are metres, angles "
+          "radians counter-clockwise from +x.")
 
 app = typer.Typer(
     name="blindloc",
@@ -65,21 +84,22 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    rich_markup_mode=None,
     context_settings={"help_option_names": ["-h", "--help"]},
 )
-err = Console(stderr=True, highlight=False, soft_wrap=True)
+err = Console(stderr=True, highlight=False, soft_wrap=True, markup=False)
 
 MapArg = Annotated[str, typer.Argument(
     metavar="MAP", help="Map file (YAML, JSON or GeoJSON; see the map format), or - for stdin.",
     show_default=False)]
 EpsilonOpt = Annotated[float, typer.Option(
-    "--epsilon", "-e", min=1e-4, help="Cell half-length in metres: cells are at most "
+    "--epsilon", "-e", min=1e-4, metavar="M", help="Cell half-length in metres: cells are at most "
     "2*epsilon long, and arcs of C are cut into segments no longer than epsilon.")]
 RadiusOpt = Annotated[float | None, typer.Option(
-    "--robot-radius", "-r", min=0.0, show_default="the map's own",
+    "--robot-radius", "-r", min=0.0, metavar="M", show_default="the map's own",
     help="Robot radius in metres, overriding the map's (GeoJSON default: 0.17, a Roomba).")]
 CacheDirOpt = Annotated[Path | None, typer.Option(
-    "--cache-dir", show_default="$XDG_CACHE_HOME/blindloc",
+    "--cache-dir", metavar="DIR", show_default="$XDG_CACHE_HOME/blindloc",
     help="Where visibility profiles are cached, keyed by map SHA-256, epsilon and radius.")]
 NoCacheOpt = Annotated[bool, typer.Option(
     "--no-cache", help="Neither read nor write the visibility cache.")]
@@ -160,7 +180,7 @@ def progress_bar(label: str, quiet: bool) -> Iterator[Any]:
 def profiles_for(w: World, cache_dir: Path | None, no_cache: bool,
                  quiet: bool) -> tuple[Profiles, str]:
     """Return the visibility profiles, from the cache when a sound entry exists."""
-    key = cache_key(w.map.sha256, w.cells.epsilon, w.map.robot_radius)
+    key = cache_key(w.map.sha256, w.cells.epsilon, w.map.robot_radius, w.cells)
     path = cache_path(cache_dir or default_cache_dir(), key)
     if not no_cache:
         try:
@@ -179,6 +199,31 @@ def profiles_for(w: World, cache_dir: Path | None, no_cache: bool,
         warn(f"could not write the visibility cache {path}: {exc}")
         return profiles, "computed"
     return profiles, f"computed, cached in {path}"
+
+
+class _PipeClosed(Exception):
+    """Stdout's reader went away; not an OSError, so that no layer below reports it."""
+
+
+def emit(data: str | Table) -> None:
+    """Write a line (or a rich table) of data to stdout."""
+    try:
+        if isinstance(data, str):
+            sys.stdout.write(data + "\n")
+        else:
+            Console(highlight=False).print(data)
+        sys.stdout.flush()
+    except BrokenPipeError:
+        raise _PipeClosed() from None
+
+
+def write_output(path: Path, write: Callable[[], None]) -> None:
+    """Run ``write``; a file system error becomes a one-line InputError naming ``path``."""
+    try:
+        write()
+    except OSError as exc:
+        where = f" ({exc.filename})" if exc.filename and str(exc.filename) != str(path) else ""
+        raise InputError(f"{path}: cannot write: {exc.strerror or exc}{where}") from None
 
 
 def parse_floats(text: str, what: str, count: int | None = None) -> list[float]:
@@ -208,7 +253,7 @@ def discretize_cmd(
     epsilon: EpsilonOpt = 0.05,
     robot_radius: RadiusOpt = None,
     output: Annotated[Path | None, typer.Option(
-        "--output", "-o", help="Write the cells to this .npz file.")] = None,
+        "--output", "-o", metavar="FILE", help="Write the cells to this .npz file.")] = None,
     as_json: Annotated[bool, typer.Option(
         "--json", help="Print the cells as one JSON object on stdout.")] = False,
     quiet: QuietOpt = False,
@@ -232,8 +277,9 @@ def discretize_cmd(
                   f"({summary['rings']} rings), perimeter {c.perimeter:.3f} m, "
                   f"cells {c.length.min():.4f}..{c.length.max():.4f} m")
     if output is not None:
-        save_cells(output, c, {"map_sha256": w.map.sha256, "epsilon": epsilon,
-                               "robot_radius": w.map.robot_radius})
+        meta = {"map_sha256": w.map.sha256, "epsilon": epsilon,
+                "robot_radius": w.map.robot_radius}
+        write_output(output, lambda: save_cells(output, c, meta))
         if not quiet:
             err.print(f"wrote {output}")
     if as_json:
@@ -241,7 +287,7 @@ def discretize_cmd(
             "start": _rounded(c.start), "end": _rounded(c.end), "mid": _rounded(c.mid),
             "length": _rounded(c.length), "edge": c.edge.tolist(), "ring": c.ring.tolist(),
             "normal": _rounded(c.normal)}}
-        typer.echo(json.dumps(data))
+        emit(json.dumps(data))
 
 
 @app.command(epilog="Example: blindloc visibility maps/office.yaml -o office-vis.npz")
@@ -250,7 +296,8 @@ def visibility(
     epsilon: EpsilonOpt = 0.05,
     robot_radius: RadiusOpt = None,
     output: Annotated[Path | None, typer.Option(
-        "--output", "-o", help="Also write the profiles and cells to this .npz file.")] = None,
+        "--output", "-o", metavar="FILE",
+        help="Also write the profiles and cells to this .npz file.")] = None,
     cache_dir: CacheDirOpt = None,
     no_cache: NoCacheOpt = False,
     quiet: QuietOpt = False,
@@ -264,8 +311,8 @@ def visibility(
     profiles, origin = profiles_for(w, cache_dir, no_cache, quiet)
     seconds = time.perf_counter() - t0
     if output is not None:
-        key = cache_key(w.map.sha256, epsilon, w.map.robot_radius)
-        save_profiles(output, profiles, key, cells=w.cells)
+        key = cache_key(w.map.sha256, epsilon, w.map.robot_radius, w.cells)
+        write_output(output, lambda: save_profiles(output, profiles, key, cells=w.cells))
     if not quiet:
         per = np.diff(profiles.offsets)
         err.print(f"{w.map.name}: {len(w.cells)} cells, {len(profiles.lo)} intervals "
@@ -278,22 +325,25 @@ def visibility(
 def track(
     map_file: MapArg,
     headings: Annotated[str, typer.Option(
-        "--headings", "-u", show_default=False,
+        "--headings", "-u", show_default=False, metavar="U1,U2,...",
         help="Commanded absolute headings, radians, comma-separated, one per stage; "
              "- reads them from stdin (commas or one per line).")],
     sigma: Annotated[float, typer.Option(
-        min=0.0, help="Per-stage heading error std. dev., radians (it accumulates: "
-                      "sigma*sqrt(k) at stage k).")] = 0.01,
+        min=0.0, max=10.0, metavar="RAD",
+        help="Per-stage heading error std. dev., radians (it accumulates: sigma*sqrt(k) at "
+             "stage k).")] = 0.01,
     epsilon: EpsilonOpt = 0.05,
     robot_radius: RadiusOpt = None,
     start: Annotated[str | None, typer.Option(
+        metavar="X,Y",
         help="Known start point X,Y in metres: all mass on the nearest cell.")] = None,
     start_region: Annotated[str | None, typer.Option(
+        metavar="X0,Y0,X1,Y1",
         help="Start region box X0,Y0,X1,Y1 in metres: uniform along the boundary inside it "
              "(default: uniform over the whole boundary).")] = None,
-    entropy_kind: Annotated[str, typer.Option(
+    entropy_kind: Annotated[EntropyChoice, typer.Option(
         "--entropy", help="true: the differential entropy -sum P log(P/len); paper: the "
-                          "paper's eq. (6).")] = "true",
+                          "paper's eq. (6).")] = EntropyChoice.true,
     as_json: Annotated[bool, typer.Option(
         "--json", help="One JSON object per stage on stdout (JSON lines).")] = False,
     cache_dir: CacheDirOpt = None,
@@ -305,8 +355,6 @@ def track(
     For an external decision maker: after each stage, print the entropy, the most probable
     cell, its mass (peak) and its midpoint.
     """
-    if entropy_kind not in ("true", "paper"):
-        raise InputError(f"--entropy: expected 'true' or 'paper', got {entropy_kind!r}")
     if headings == "-":
         if map_file == "-":
             raise InputError("the map and --headings cannot both come from stdin")
@@ -317,6 +365,10 @@ def track(
         raise InputError("give --start or --start-region, not both")
     if start is not None:
         x, y = parse_floats(start, "--start", 2)
+        _, near = nearest_cell(w.cells, (x, y))
+        if near > 2 * epsilon + w.map.robot_radius:
+            raise InputError(f"--start {x:g},{y:g} is {near:.3g} m from the boundary of the "
+                             "configuration space; a robot starts against a wall")
         belief = point_prior(w.cells, (x, y))
     elif start_region is not None:
         x0, y0, x1, y1 = parse_floats(start_region, "--start-region", 4)
@@ -329,12 +381,12 @@ def track(
         belief = step(belief, profiles, u, k, sigma)
         cell, mass = peak(belief)
         row = {"stage": k, "heading": u,
-               "entropy": round(entropy(belief, w.cells, entropy_kind), 9),  # type: ignore[arg-type]
+               "entropy": round(entropy(belief, w.cells, entropy_kind.value), 9),
                "peak": round(mass, 12), "cell": cell,
                "point": [round(float(v), 9) for v in w.cells.mid[cell]]}
         rows.append(row)
         if as_json:
-            typer.echo(json.dumps(row))
+            emit(json.dumps(row))
     if not as_json:
         table = Table(title=f"{w.map.name}: belief after each stage (sigma {sigma:g} rad)")
         for col in ("stage", "heading", "entropy", "peak", "cell", "point"):
@@ -343,7 +395,7 @@ def track(
             table.add_row(str(r["stage"]), f"{r['heading']:.4f}", f"{r['entropy']:.4f}",
                           f"{r['peak']:.4f}", str(r["cell"]),
                           f"({r['point'][0]:.3f}, {r['point'][1]:.3f})")
-        Console(highlight=False).print(table)
+        emit(table)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -351,8 +403,12 @@ def main(argv: list[str] | None = None) -> int:
     args = sys.argv[1:] if argv is None else argv
     try:
         # Standalone mode: Typer reports its own usage errors (exit 2) and exits.
-        app(args=args, prog_name="blindloc")
+        try:
+            app(args=args, prog_name="blindloc")
+        finally:
+            sys.stdout.flush()  # a closed pipe shows here, not at interpreter exit
     except SystemExit as exc:
+        sys.stdout.flush()
         return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
     except BlindlocError as exc:
         if "--traceback" in args:
@@ -360,8 +416,13 @@ def main(argv: list[str] | None = None) -> int:
         err.print(Text.assemble(("error:", "red"), " ", str(exc)))
         return ExitCode.BAD_INPUT
     except KeyboardInterrupt:
-        err.print("[red]interrupted[/]")
+        err.print(Text("interrupted", style="red"))
         return ExitCode.INTERRUPTED
+    except (BrokenPipeError, _PipeClosed):
+        # The reader closed the pipe (``| head``): stop quietly, as a killed Unix tool would.
+        with suppress(OSError):
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return ExitCode.BROKEN_PIPE
     return ExitCode.OK
 
 

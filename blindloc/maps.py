@@ -25,6 +25,8 @@ FORMAT = "blindloc.map/1"
 UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001}
 KEYS = ("format", "name", "units", "robot_radius", "outer", "holes")
 _NUMBER = re.compile(r"^[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$")
+#: Largest coordinate accepted, in the file's units (10,000 km in metres).
+MAX_COORD = 1e7
 #: Radius of a Roomba, metres: the default for formats that carry no robot size.
 ROOMBA_RADIUS = 0.17
 
@@ -187,7 +189,7 @@ def _blindloc(
     for key, node in top.items():
         if key not in KEYS:
             raise MapError(source, f"unknown top-level key '{key}' (valid: {', '.join(KEYS)})",
-                           _line(node) - (0 if isinstance(node, yaml.ScalarNode) else 0))
+                           _line(node))
     if "format" in top:
         fmt = _string(top["format"], source, "format")
         if fmt != FORMAT:
@@ -262,6 +264,9 @@ def _ring(node: yaml.Node, source: str, name: str, max_dim: int) -> _Ring:
             raise MapError(source, f"{what} must be an [x, y] pair", _line(vertex))
         x = _number(vertex.value[0], source, f"{what} x")
         y = _number(vertex.value[1], source, f"{what} y")
+        if max(abs(x), abs(y)) > MAX_COORD:
+            raise MapError(source, f"{what} [{x:g}, {y:g}] is out of range (coordinates "
+                                   f"must lie within +-{MAX_COORD:g})", _line(vertex))
         points.append((x, y))
         lines.append(_line(vertex))
     if len(points) > 1 and points[0] == points[-1]:

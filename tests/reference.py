@@ -73,7 +73,8 @@ def visible_pieces(cspace: CSpace, cells: Cells, i: int, prepared: shapely.Geome
 def wrapped_normal_mass(a: float, width: float, u: float, s: float) -> float:
     """Probability that u + N(0, s^2), taken modulo 2 pi, lies in the arc [a, a + width]."""
     lo = (a - u + np.pi) % (2 * np.pi) - np.pi
-    n = np.arange(-6, 7) * 2 * np.pi
+    turns = int(np.ceil(10 * s / (2 * np.pi))) + 2
+    n = np.arange(-turns, turns + 1) * 2 * np.pi
     return float(np.sum(ndtr((lo + width + n) / s) - ndtr((lo + n) / s)))
 
 

@@ -160,3 +160,49 @@ def test_window_and_full_paths_agree(stage):
     fast = step(p, profiles, 0.7, stage, 0.01)
     slow = literal_step(cspace, cells, p, 0.7, stage, 0.01)
     np.testing.assert_allclose(fast, slow, atol=1e-10, rtol=0)
+
+
+@pytest.mark.parametrize("sigma", [0.5, 4.0])
+def test_huge_heading_spread_is_the_wrapped_normal(sigma):
+    # s = sigma * sqrt(k) of 8.5 and 40 rad: the uniform closed form, checked against the
+    # literal algorithm's own wrapped normal.
+    cspace, cells, profiles = square(0.25)
+    p = np.random.default_rng(5).dirichlet(np.ones(len(cells)))
+    fast = step(p, profiles, 1.1, 289 if sigma == 0.5 else 100, sigma)
+    slow = literal_step(cspace, cells, p, 1.1, 289 if sigma == 0.5 else 100, sigma)
+    np.testing.assert_allclose(fast, slow, atol=1e-12, rtol=0)
+
+
+@pytest.mark.parametrize("sigma", [float("nan"), float("inf"), -0.1])
+def test_sigma_must_be_finite_and_non_negative(sigma):
+    _, cells, profiles = square()
+    with pytest.raises(InputError, match="sigma"):
+        step(uniform_prior(cells), profiles, 0.0, 1, sigma)
+
+
+@pytest.mark.parametrize(("name", "cell", "u", "stage"), [
+    ("two-holes", 40, 1.2, 9), ("office", 500, -2.0, 30), ("jagged", 100, 0.4, 4)])
+def test_step_matches_monte_carlo_physics(name, cell, u, stage):
+    # A robot on one cell, rotated to u with the accumulated error of stage k, drives until
+    # it bumps: the step's distribution is the histogram of brute-force shapely rays.
+    from pathlib import Path
+
+    from blindloc.visibility import visibility_profiles
+    from tests.reference import brute_force_hits
+
+    path = Path(__file__).parent.parent / "maps" / f"{name}.yaml"
+    cspace = configuration_space(parse_map(path.read_bytes(), str(path)), 0.05)
+    cells = discretize(cspace)
+    profiles = visibility_profiles(cspace, cells)
+    sigma = 0.05
+    p = np.zeros(len(cells))
+    p[cell] = 1.0
+    predicted = step(p, profiles, u, stage, sigma)
+    rng = np.random.default_rng(stage)
+    n = 6000
+    headings = u + rng.normal(0, sigma * np.sqrt(stage), n)
+    observed = np.bincount(brute_force_hits(cspace, cells, cell, headings),
+                           minlength=len(cells)) / n
+    se = np.sqrt(predicted * (1 - predicted) / n)
+    assert np.all(np.abs(observed - predicted) <= 5 * se + 2 / n)
+    assert predicted.max() < 0.999   # the case spreads over several cells

@@ -7,6 +7,7 @@ import hashlib
 import io
 import json
 import math
+import os
 import re
 import shutil
 import subprocess
@@ -310,8 +311,8 @@ def old_version(entry: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str])
     (corrupt, r"unreadable|checksum"),
     (truncate, r"unreadable"),
     (empty, r"unreadable"),
-    (other_map, r"stale \(differs in map_sha256, robot_radius\)"),
-    (other_epsilon, r"stale \(differs in epsilon\)"),
+    (other_map, r"stale \(differs in map_sha256, robot_radius, cells_sha256\)"),
+    (other_epsilon, r"stale \(differs in epsilon, cells_sha256\)"),
     (old_version, r"stale \(differs in version\)"),
 ], ids=["corrupt", "truncated", "empty", "other-map", "other-epsilon", "old-version"])
 def test_visibility_recomputes_a_bad_cache_entry(capsys: pytest.CaptureFixture[str],
@@ -505,8 +506,9 @@ def test_track_headings_from_stdin(capsys: pytest.CaptureFixture[str], tmp_path:
     (["--headings", "1", "--start", "2"], "--start: expected 2 numbers, got 1"),
     (["--headings", "1", "--start-region", "0,0,1"], "--start-region: expected 4 numbers"),
     (["--headings", "1", "--start", "1,1", "--start-region", "0,0,1,1"], "not both"),
-    (["--headings", "1", "--entropy", "shannon"], "--entropy: expected 'true' or 'paper'"),
-], ids=["not-a-number", "nan", "inf", "empty", "start", "region", "both-starts", "entropy"])
+    (["--headings", "1", "--start", "2,0.17"], "from the boundary of the configuration space"),
+], ids=["not-a-number", "nan", "inf", "empty", "start", "region", "both-starts",
+        "start-inside-a-pillar"])
 def test_track_bad_values(capsys: pytest.CaptureFixture[str], tmp_path: Path,
                           args: list[str], says: str) -> None:
     code, out, err = run(capsys, "track", LAB, *args, "-e", "0.1", "--cache-dir",
@@ -529,16 +531,16 @@ def test_track_map_and_headings_both_from_stdin(capsys: pytest.CaptureFixture[st
 def test_track_known_start(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
     cache = tmp_path / "cache"
     _, uniform, _ = track(capsys, cache)
-    code, out, _ = track(capsys, cache, "--start", "2,0.17", "--sigma", "0")
+    code, out, _ = track(capsys, cache, "--start", "1.5,0.17", "--sigma", "0")
     assert code == 0
     rows = [json.loads(line) for line in out.splitlines()]
-    # All mass starts on the cell nearest (2, 0.17), beside the pillar notch (x <= 1.63);
+    # All mass starts on the cell nearest (1.5, 0.17), beside the pillar notch (x <= 1.63);
     # with no heading error, driving north puts all of it on the north wall of C (3.6 - 0.17).
     assert rows[0]["peak"] == 1.0
     assert rows[0]["point"][1] == pytest.approx(3.43, abs=1e-9)
     assert 1.4 < rows[0]["point"][0] < 1.63
     assert out != uniform
-    code, out, _ = track(capsys, cache, "--start", "2,0.17")
+    code, out, _ = track(capsys, cache, "--start", "1.5,0.17")
     first = json.loads(out.splitlines()[0])
     assert first["peak"] > 0.5 > json.loads(uniform.splitlines()[0])["peak"]
 
@@ -588,3 +590,51 @@ def test_version(capsys: pytest.CaptureFixture[str]) -> None:
     code, out, _ = run(capsys, "--version")
     assert code == 0
     assert out == f"blindloc {__version__}\n"
+
+
+def test_track_unknown_entropy_is_a_usage_error(capsys: pytest.CaptureFixture[str],
+                                               tmp_path: Path) -> None:
+    code, out, err = run(capsys, "track", LAB, "-u", "1", "--entropy", "shannon",
+                         "--cache-dir", tmp_path)
+    assert code == 2 and out == "" and "shannon" in err
+
+
+@pytest.mark.parametrize("command", ["discretize", "visibility"])
+def test_unwritable_output_is_one_line(capsys: pytest.CaptureFixture[str], tmp_path: Path,
+                                       command: str) -> None:
+    (tmp_path / "afile").write_text("x")
+    cache = ["--cache-dir", tmp_path / "c"] if command == "visibility" else []
+    code, out, err = run(capsys, command, LAB, "-e", "0.1", *cache,
+                         "-o", tmp_path / "afile" / "out.npz")
+    lines = [line for line in err.splitlines() if line.startswith("error:")]
+    assert code == 1 and len(lines) == 1 and "cannot write" in lines[0]
+    assert "Traceback" not in err
+
+
+def test_output_files_follow_the_umask(capsys: pytest.CaptureFixture[str],
+                                       tmp_path: Path) -> None:
+    old = os.umask(0o022)
+    try:
+        assert run(capsys, "discretize", LAB, "-e", "0.1", "-o", tmp_path / "c.npz")[0] == 0
+    finally:
+        os.umask(old)
+    assert (tmp_path / "c.npz").stat().st_mode & 0o777 == 0o644
+
+
+def test_closed_pipe_exits_141_quietly(tmp_path: Path) -> None:
+    with subprocess.Popen(
+            [sys.executable, "-m", "blindloc.cli", "track", str(LAB), "-e", "0.1", "--json",
+             "--cache-dir", str(tmp_path), "-u", ",".join(["0.5"] * 4000)],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE) as proc:
+        assert proc.stdout is not None and proc.stderr is not None
+        proc.stdout.readline()
+        proc.stdout.close()
+        assert proc.wait(timeout=120) == 141
+        assert proc.stderr.read() == b""
+
+
+def test_sigma_out_of_range_is_a_usage_error(capsys: pytest.CaptureFixture[str],
+                                             tmp_path: Path) -> None:
+    code, out, err = run(capsys, "track", LAB, "-u", "0", "--sigma", "inf",
+                         "--cache-dir", tmp_path)
+    assert code == 2 and out == "" and "--sigma" in err

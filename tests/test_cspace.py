@@ -110,3 +110,19 @@ def test_tiny_arc_becomes_a_mitre_not_a_sliver():
     edges = np.hypot(*np.diff(np.vstack([cspace.rings[0], cspace.rings[0][:1]]), axis=0).T)
     assert edges.min() > 0.5
     assert Point(3, 0.17).distance(cspace.polygon().boundary) < 1e-3
+
+
+@pytest.mark.parametrize("epsilon", [0.01, 0.03, 0.05])
+@pytest.mark.parametrize("path", MAPS, ids=[p.stem for p in MAPS])
+def test_no_sliver_cells_at_any_epsilon(path, epsilon):
+    # Where arcs meet arcs or walls no partial chord may survive as a millimetre cell.
+    cells = discretize(configuration_space(parse_map(path.read_bytes(), str(path)), epsilon))
+    assert cells.length.min() >= 0.4 * epsilon
+
+
+def test_too_many_cells_is_refused():
+    from blindloc.errors import InputError
+
+    cspace = configuration_space(parse_map("outer: [[0, 0], [2000, 0], [2000, 2000]]"), 1e-3)
+    with pytest.raises(InputError, match="raise --epsilon"):
+        discretize(cspace)

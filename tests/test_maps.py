@@ -587,3 +587,8 @@ def test_shipped_maps_parse(path: Path) -> None:
     assert m.polygon().is_valid
     c = configuration_space(m, 0.1)
     assert 0 < c.polygon().area <= m.polygon().area
+
+
+def test_rejects_coordinates_out_of_range() -> None:
+    text = "outer:\n  - [0, 0]\n  - [1e20, 0]\n  - [0, 4]\n"
+    rejects(text, r"outer vertex 1 \[1e\+20, 0\] is out of range", 3)

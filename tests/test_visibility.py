@@ -129,3 +129,56 @@ def test_shipped_profiles_match_shapely_visibility(name):
                 slow[j] += abs((b - a + np.pi) % (2 * np.pi) - np.pi)
         np.testing.assert_allclose(_widths_by_target(profiles, cells, int(i)), slow, atol=1e-9,
                                    err_msg=f"{name} cell {i}")
+
+
+@pytest.mark.parametrize("shift", [0.0, 0.01, 0.03, 0.07, 0.13])
+def test_pillar_exactly_one_diameter_from_a_wall(shift):
+    # The robot just fits under the pillar: rounding must neither leave a slit whose cells
+    # see nothing, nor let a drive pass through the pillar. Physics, not C, is the judge:
+    # the disk's straight path to each interval's landing point keeps r from the pillar.
+    import shapely
+    from shapely.geometry import LineString, Polygon
+
+    y0 = 1.0 + shift
+    pillar = [[1, y0 + 0.34], [2, y0 + 0.34], [2, y0 + 1.2], [1, y0 + 1.2]]
+    text = (f"robot_radius: 0.17\nouter: [[0, {y0}], [3, {y0}], [3, {y0 + 2}], [0, {y0 + 2}]]"
+            f"\nholes: [{pillar}]")
+    cspace = configuration_space(parse_map(text, "pillar.yaml"), 0.1)
+    cells = discretize(cspace)
+    profiles = visibility_profiles(cspace, cells)
+    assert profiles.check(len(cells)) is None
+    block = Polygon(pillar)
+    near = np.flatnonzero(shapely.distance(shapely.points(cells.mid), block) < 0.5)
+    for i in near:
+        lo, hi, target = profiles.intervals(int(i))
+        m = cells.mid[i]
+        for a, b, t in zip(lo, hi, target, strict=True):
+            u = (a + b) / 2
+            d = np.array([np.cos(u), np.sin(u)])
+            s0, e = cells.start[t], cells.end[t] - cells.start[t]
+            den = d[0] * e[1] - d[1] * e[0]
+            reach = ((s0 - m)[0] * e[1] - (s0 - m)[1] * e[0]) / den
+            path = LineString([m, m + reach * d])
+            # Arcs of C are chords, inside the true circle by at most their sagitta.
+            assert path.distance(block) > 0.17 * np.cos(0.1 / 0.34) - 1e-6, (i, u, t)
+
+
+def test_far_from_the_origin_profiles_are_the_same():
+    # A room at (1e5, 1e5) sees, from every cell, each other cell under the same angles as
+    # the same room at the origin (up to the coordinates' rounding, ~1e-11 m there).
+    import re
+
+    room = ("outer: [[0, 0], [4, 0], [4, 1], [2, 1], [2, 3], [0, 3]]\n"
+            "holes: [[[0.5, 0.5], [1, 0.5], [1, 1.5], [0.5, 1.5]]]")
+    shifted = re.sub(r"\[([\d.]+), ([\d.]+)\]",
+                     lambda m: f"[{float(m[1]) + 1e5}, {float(m[2]) + 1e5}]", room)
+    widths = []
+    for text in (room, shifted):
+        cspace = configuration_space(parse_map(text, "room.yaml"), 0.1)
+        cells = discretize(cspace)
+        profiles = visibility_profiles(cspace, cells)
+        assert profiles.check(len(cells)) is None
+        key = profiles.source * len(cells) + profiles.target
+        widths.append(np.bincount(key, weights=profiles.hi - profiles.lo,
+                                  minlength=len(cells) ** 2))
+    np.testing.assert_allclose(widths[0], widths[1], atol=1e-8)
