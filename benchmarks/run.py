@@ -89,8 +89,6 @@ def bench_step(lines: list[str]) -> None:
     profiles = visibility_profiles(cspace, cells)
     m = len(cells)
     weights = np.random.default_rng(1).random(len(profiles.lo))
-    baseline = median_time(lambda: np.bincount(profiles.target, weights=weights, minlength=m),
-                           repeat=15, number=50)
     uniform = uniform_prior(cells)
     tracked = uniform
     headings = [1.2, -0.4, 2.6, 0.9, -2.0, 0.3, 1.9, -1.1, 2.9]
@@ -99,17 +97,26 @@ def bench_step(lines: list[str]) -> None:
     rows = []
     for label, belief in (("uniform prior (every cell carries mass)", uniform),
                           ("after 9 tracked stages", tracked)):
-        times = [median_time(lambda u=u, b=belief: step(b, profiles, u, 10, 0.01),
-                             repeat=15, number=50) for u in (0.3, 1.0, 2.0, -1.5)]
-        t = statistics.median(times)
-        rows.append(f"| {label} | {t * 1e6:.0f} us | {baseline * 1e6:.0f} us "
-                    f"| {t / baseline:.2f} |")
+        # Each heading's stage is timed back to back with the baseline, so that drift in the
+        # machine's speed cancels in the ratio.
+        pairs = [(median_time(lambda u=u, b=belief: step(b, profiles, u, 10, 0.01),
+                              repeat=15, number=50),
+                  median_time(lambda: np.bincount(profiles.target, weights=weights,
+                                                  minlength=m), repeat=15, number=50))
+                 for u in (0.3, 1.0, 2.0, -1.5, -2.7, 2.9)]
+        t = statistics.median(p[0] for p in pairs)
+        base = statistics.median(p[1] for p in pairs)
+        ratio = statistics.median(p[0] / p[1] for p in pairs)
+        worst = max(p[0] / p[1] for p in pairs)
+        rows.append(f"| {label} | {t * 1e6:.0f} us | {base * 1e6:.0f} us "
+                    f"| {ratio:.2f} | {worst:.2f} |")
     lines += [
         "## One belief stage at k = 10 (sigma = 0.01 rad), office map", "",
         f"Baseline: one `np.bincount` over all {len(profiles.lo)} breakpoints of the map, "
-        "the least a dense stage could cost. Median over four headings.", "",
-        "| belief | one stage | one bincount pass | ratio (target < 1) |",
-        "|---|---:|---:|---:|", *rows, ""]
+        "the least a dense stage could cost. Medians over six headings; the worst heading's "
+        "ratio beside them.", "",
+        "| belief | one stage | one bincount pass | ratio (target < 1) | worst heading |",
+        "|---|---:|---:|---:|---:|", *rows, ""]
 
 
 def bench_scaling(lines: list[str]) -> None:

@@ -27,10 +27,8 @@ _PDF = np.exp(-_NODES**2 / 2) / math.sqrt(2 * math.pi)
 
 @njit(cache=True, inline="always")
 def _phi(x: float, cdf: NDArray[np.float64], pdf: NDArray[np.float64]) -> float:
-    if x <= -_LIMIT:
-        return 0.0
-    if x >= _LIMIT:
-        return 1.0
+    # Clamped, not branched, so that loops over it vectorize; Phi(-9) is 1e-19.
+    x = min(max(x, -_LIMIT), _LIMIT)
     t = (x + _LIMIT) * _STEPS
     j = int(t + 0.5)
     x0 = j / _STEPS - _LIMIT
@@ -52,7 +50,8 @@ def normal_cdf(x: NDArray[np.float64]) -> NDArray[np.float64]:
     return out
 
 
-@njit(cache=True)
+# Fused multiply-adds and reciprocals only: no reassociation, no assumptions about NaN or inf.
+@njit(cache=True, fastmath={"contract", "arcp", "nsz"})
 def window_step(p: NDArray[np.float64], phi: NDArray[np.float64], heading: float, s: float,
                 half: float, offsets: NDArray[np.intp], count: NDArray[np.intp],
                 bounds: NDArray[np.float64], target: NDArray[np.intp],
