@@ -638,3 +638,23 @@ def test_sigma_out_of_range_is_a_usage_error(capsys: pytest.CaptureFixture[str],
     code, out, err = run(capsys, "track", LAB, "-u", "0", "--sigma", "inf",
                          "--cache-dir", tmp_path)
     assert code == 2 and out == "" and "--sigma" in err
+
+
+@pytest.mark.parametrize("path", sorted(MAPS.glob("*.yaml")), ids=lambda p: p.stem)
+def test_track_on_every_shipped_map(capsys: pytest.CaptureFixture[str], tmp_path: Path,
+                                    path: Path) -> None:
+    code, out, _ = run(capsys, "track", path, "-u", "0.3,1.9,-1.2,2.8", "--json",
+                       "--cache-dir", tmp_path)
+    rows = [json.loads(line) for line in out.splitlines()]
+    assert code == 0 and [r["stage"] for r in rows] == [1, 2, 3, 4]
+    assert all(0 < r["peak"] <= 1 for r in rows)
+
+
+def test_readme_tour_output_is_what_track_prints(capsys: pytest.CaptureFixture[str],
+                                                 tmp_path: Path) -> None:
+    readme = (MAPS.parent / "README.md").read_text()
+    shown = next(line for line in readme.splitlines() if line.startswith('{"stage": 7'))
+    code, out, _ = run(capsys, "track", LAB, "--headings",
+                       "-1.5708,0,0,-1.8326,0.2618,-1.8326,0.2618", "--json",
+                       "--cache-dir", tmp_path)
+    assert code == 0 and out.splitlines()[-1] == shown
