@@ -8,6 +8,8 @@ from blindloc.cells import Cells, discretize
 from blindloc.cspace import CSpace, configuration_space
 from blindloc.errors import BlindlocError, MapError
 from blindloc.maps import Map, parse_map
+from blindloc.planner import Plan, Settings
+from blindloc.planner import plan_map as plan
 from blindloc.visibility import Profiles, visibility_profiles
 
 __all__ = [
@@ -15,13 +17,16 @@ __all__ = [
     "CSpace",
     "Cells",
     "Map",
+    "Plan",
     "MapError",
     "Profiles",
+    "Settings",
     "configuration_space",
     "discretize",
     "entropy",
     "parse_map",
     "peak",
+    "plan",
     "point_prior",
     "region_prior",
     "step",

@@ -19,6 +19,7 @@ from numpy.typing import NDArray
 
 from blindloc.cells import Cells
 from blindloc.errors import CacheError
+from blindloc.paths import PathGraph
 from blindloc.visibility import Profiles
 
 #: Bump when the meaning or layout of the stored profiles changes.
@@ -51,7 +52,30 @@ def cache_key(sha256: str, epsilon: float, robot_radius: float,
 def cache_path(cache_dir: Path, key: dict[str, Any]) -> Path:
     """Return the file name of a cache entry for ``key``."""
     tag = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:20]
-    return cache_dir / f"visibility-{key['map_sha256'][:12]}-{tag}.npz"
+    kind = str(key["kind"]).rsplit(".", 1)[-1]
+    return cache_dir / f"{kind}-{key['map_sha256'][:12]}-{tag}.npz"
+
+
+def graph_key(visibility_key: dict[str, Any]) -> dict[str, Any]:
+    """Return the key of the path graph cached beside the profiles with ``visibility_key``."""
+    return {**visibility_key, "kind": "blindloc.paths"}
+
+
+def save_graph(path: Path, graph: PathGraph, key: dict[str, Any]) -> None:
+    """Write a path graph to ``path`` atomically."""
+    _write(path, {"points": graph.points, "dist": graph.dist}, key)
+
+
+def load_graph(path: Path, key: dict[str, Any]) -> PathGraph:
+    """Read a path graph written by :func:`save_graph`; errors as :func:`load_profiles`."""
+    arrays, meta = _read(path, ("points", "dist"))
+    stale = [k for k, v in key.items() if meta.get(k) != v]
+    if stale:
+        raise CacheError(f"{path}: stale (differs in {', '.join(stale)})")
+    pts, dist = arrays["points"].astype(np.float64), arrays["dist"].astype(np.float64)
+    if pts.ndim != 2 or pts.shape[1:] != (2,) or dist.shape != (len(pts), len(pts)):
+        raise CacheError(f"{path}: inconsistent (array shapes)")
+    return PathGraph(points=pts, dist=dist)
 
 
 def _digest(arrays: dict[str, NDArray[Any]]) -> str:

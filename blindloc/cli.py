@@ -14,7 +14,7 @@ import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager, suppress
 from dataclasses import dataclass
-from enum import IntEnum, StrEnum
+from enum import IntEnum
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -28,6 +28,7 @@ from shapely.geometry import box
 
 from blindloc import __version__
 from blindloc.belief import (
+    EntropyKind,
     entropy,
     nearest_cell,
     peak,
@@ -40,14 +41,21 @@ from blindloc.cache import (
     cache_key,
     cache_path,
     default_cache_dir,
+    graph_key,
+    load_graph,
     load_profiles,
     save_cells,
+    save_graph,
     save_profiles,
 )
 from blindloc.cells import Cells, discretize
 from blindloc.cspace import CSpace, configuration_space
 from blindloc.errors import BlindlocError, CacheError, InputError, MapError
 from blindloc.maps import Map, parse_map
+from blindloc.paths import Geometry, path_graph
+from blindloc.planio import dumps
+from blindloc.planner import Settings
+from blindloc.planner import plan as make_plan
 from blindloc.visibility import Profiles, visibility_profiles
 
 
@@ -64,13 +72,6 @@ class ExitCode(IntEnum):
     INTERRUPTED = 130
     #: The reader of stdout went away (128 + SIGPIPE).
     BROKEN_PIPE = 141
-
-
-class EntropyChoice(StrEnum):
-    """Which entropy to report."""
-
-    true = "true"
-    paper = "paper"
 
 
 EPILOG = ("Exit codes: 0 ok, 1 bad input (one line on stderr says what), 2 bad usage, "
@@ -93,16 +94,19 @@ MapArg = Annotated[str, typer.Argument(
     metavar="MAP", help="Map file (YAML, JSON or GeoJSON; see the map format), or - for stdin.",
     show_default=False)]
 EpsilonOpt = Annotated[float, typer.Option(
-    "--epsilon", "-e", min=1e-4, metavar="M", help="Cell half-length in metres: cells are at most "
+    "--epsilon", "-e", metavar="M", help="Cell half-length in metres: cells are at most "
     "2*epsilon long, and arcs of C are cut into segments no longer than epsilon.")]
 RadiusOpt = Annotated[float | None, typer.Option(
-    "--robot-radius", "-r", min=0.0, metavar="M", show_default="the map's own",
+    "--robot-radius", "-r", metavar="M", show_default="the map's own",
     help="Robot radius in metres, overriding the map's (GeoJSON default: 0.17, a Roomba).")]
 CacheDirOpt = Annotated[Path | None, typer.Option(
     "--cache-dir", metavar="DIR", show_default="$XDG_CACHE_HOME/blindloc",
     help="Where visibility profiles are cached, keyed by map SHA-256, epsilon and radius.")]
 NoCacheOpt = Annotated[bool, typer.Option(
     "--no-cache", help="Neither read nor write the visibility cache.")]
+EntropyOpt = Annotated[str, typer.Option(
+    "--entropy", metavar="true|paper",
+    help="true: the differential entropy -sum P log(P/len); paper: the paper's eq. (6).")]
 QuietOpt = Annotated[bool, typer.Option(
     "--quiet", "-q", help="No summary or progress on stderr (errors still show).")]
 
@@ -158,6 +162,10 @@ class World:
 
 def build(path: str, epsilon: float, robot_radius: float | None) -> World:
     """Read a map and discretize its configuration space."""
+    if not (math.isfinite(epsilon) and epsilon > 0):
+        raise InputError(f"--epsilon must be a positive number of metres, got {epsilon:g}")
+    if robot_radius is not None and not (math.isfinite(robot_radius) and robot_radius >= 0):
+        raise InputError(f"--robot-radius must be a number of metres >= 0, got {robot_radius:g}")
     world = read_map(path, robot_radius)
     cspace = configuration_space(world, epsilon)
     return World(world, cspace, discretize(cspace))
@@ -217,6 +225,19 @@ def emit(data: str | Table) -> None:
         raise _PipeClosed() from None
 
 
+def check_sigma(sigma: float) -> None:
+    """Reject a heading error outside [0, 10] radians."""
+    if not (math.isfinite(sigma) and 0 <= sigma <= 10):
+        raise InputError(f"--sigma must be a number of radians in [0, 10], got {sigma:g}")
+
+
+def check_entropy(kind: str) -> EntropyKind:
+    """Return a valid --entropy value."""
+    if kind not in ("true", "paper"):
+        raise InputError(f"--entropy must be 'true' or 'paper', got {kind!r}")
+    return "true" if kind == "true" else "paper"
+
+
 def write_output(path: Path, write: Callable[[], None]) -> None:
     """Run ``write``; a file system error becomes a one-line InputError naming ``path``."""
     try:
@@ -224,6 +245,28 @@ def write_output(path: Path, write: Callable[[], None]) -> None:
     except OSError as exc:
         where = f" ({exc.filename})" if exc.filename and str(exc.filename) != str(path) else ""
         raise InputError(f"{path}: cannot write: {exc.strerror or exc}{where}") from None
+
+
+def geometry_for(w: World, cache_dir: Path | None, no_cache: bool) -> Geometry:
+    """Return the path geometry of C, its reflex-vertex graph from the cache when sound."""
+    key = graph_key(cache_key(w.map.sha256, w.cells.epsilon, w.map.robot_radius, w.cells))
+    path = cache_path(cache_dir or default_cache_dir(), key)
+    graph = None
+    if not no_cache:
+        try:
+            graph = load_graph(path, key)
+        except FileNotFoundError:
+            pass
+        except CacheError as exc:
+            warn(f"ignoring the path cache: {exc}; recomputing")
+    if graph is None:
+        graph = path_graph(w.cspace)
+        if not no_cache:
+            try:
+                save_graph(path, graph, key)
+            except OSError as exc:
+                warn(f"could not write the path cache {path}: {exc}")
+    return Geometry(w.cspace, graph)
 
 
 def parse_floats(text: str, what: str, count: int | None = None) -> list[float]:
@@ -329,9 +372,9 @@ def track(
         help="Commanded absolute headings, radians, comma-separated, one per stage; "
              "- reads them from stdin (commas or one per line).")],
     sigma: Annotated[float, typer.Option(
-        min=0.0, max=10.0, metavar="RAD",
-        help="Per-stage heading error std. dev., radians (it accumulates: sigma*sqrt(k) at "
-             "stage k).")] = 0.01,
+        metavar="RAD",
+        help="Per-stage heading error std. dev., radians, 0..10 (it accumulates: "
+             "sigma*sqrt(k) at stage k).")] = 0.01,
     epsilon: EpsilonOpt = 0.05,
     robot_radius: RadiusOpt = None,
     start: Annotated[str | None, typer.Option(
@@ -341,9 +384,7 @@ def track(
         metavar="X0,Y0,X1,Y1",
         help="Start region box X0,Y0,X1,Y1 in metres: uniform along the boundary inside it "
              "(default: uniform over the whole boundary).")] = None,
-    entropy_kind: Annotated[EntropyChoice, typer.Option(
-        "--entropy", help="true: the differential entropy -sum P log(P/len); paper: the "
-                          "paper's eq. (6).")] = EntropyChoice.true,
+    entropy_kind: EntropyOpt = "true",
     as_json: Annotated[bool, typer.Option(
         "--json", help="One JSON object per stage on stdout (JSON lines).")] = False,
     cache_dir: CacheDirOpt = None,
@@ -360,6 +401,8 @@ def track(
             raise InputError("the map and --headings cannot both come from stdin")
         headings = sys.stdin.read().replace("\n", ",")
     us = parse_floats(headings, "--headings")
+    check_sigma(sigma)
+    kind = check_entropy(entropy_kind)
     w = build(map_file, epsilon, robot_radius)
     if start is not None and start_region is not None:
         raise InputError("give --start or --start-region, not both")
@@ -381,7 +424,7 @@ def track(
         belief = step(belief, profiles, u, k, sigma)
         cell, mass = peak(belief)
         row = {"stage": k, "heading": u,
-               "entropy": round(entropy(belief, w.cells, entropy_kind.value), 9),
+               "entropy": round(entropy(belief, w.cells, kind), 9),
                "peak": round(mass, 12), "cell": cell,
                "point": [round(float(v), 9) for v in w.cells.mid[cell]]}
         rows.append(row)
@@ -396,6 +439,99 @@ def track(
                           f"{r['peak']:.4f}", str(r["cell"]),
                           f"({r['point'][0]:.3f}, {r['point'][1]:.3f})")
         emit(table)
+
+
+@app.command(epilog="Example: blindloc plan maps/lab.yaml -o lab-plan.json; echo $?  "
+                    "(0 localized, 3 stopped short)")
+def plan(
+    map_file: MapArg,
+    output: Annotated[str, typer.Option(
+        "--output", "-o", metavar="FILE",
+        help="Where to write the plan (JSON, the plan format); - for stdout.")] = "-",
+    epsilon: EpsilonOpt = 0.05,
+    robot_radius: RadiusOpt = None,
+    sigma: Annotated[float, typer.Option(
+        metavar="RAD", help="Per-stage heading error std. dev., radians, 0..10.")] = 0.01,
+    alpha: Annotated[float, typer.Option(
+        metavar="P", help="Largest allowed chance, in (0, 0.5], that a drive fails to leave "
+                          "its wall (AdjustAction).")] = 0.1,
+    candidates: Annotated[int, typer.Option(
+        "--candidates", "-n", metavar="N",
+        help="Cell pairs (highest P_i P_j first) tried for each subplan.")] = 10,
+    delta: Annotated[float, typer.Option(
+        metavar="P", help="Stop once one cell holds at least 1 - delta of the mass.")] = 0.05,
+    max_steps: Annotated[int, typer.Option(
+        metavar="K", help="Most stages in the plan.")] = 200,
+    initial_heading: Annotated[float, typer.Option(
+        metavar="RAD", help="The heading the robot faces at the start, radians.")] = 0.0,
+    entropy_kind: EntropyOpt = "true",
+    alphas: Annotated[str | None, typer.Option(
+        metavar="P1,P2,...", help="Beyond the paper: also try these alphas for every "
+                                  "candidate pair.")] = None,
+    widen: Annotated[int, typer.Option(
+        metavar="W", help="Beyond the paper: when no top-N pair helps, try the top W*N "
+                          "pairs before stopping (1: the paper's rule).")] = 1,
+    directions: Annotated[int, typer.Option(
+        metavar="D", help="Beyond the paper: also try D evenly spaced headings as "
+                          "one-stage candidates (0: off).")] = 0,
+    rate: Annotated[bool, typer.Option(
+        "--rate", help="Beyond the paper: pick the candidate that lowers the entropy most "
+                       "per stage.")] = False,
+    jobs: Annotated[int, typer.Option(
+        "--jobs", "-j", metavar="J", help="Worker processes for the candidates (the plan "
+                                          "does not depend on it).")] = 1,
+    cache_dir: CacheDirOpt = None,
+    no_cache: NoCacheOpt = False,
+    quiet: QuietOpt = False,
+) -> None:
+    """Active localization: plan the headings that gather the belief into one cell.
+
+    Algorithms 2-4 of the paper. The plan goes to -o (stdout by default) as JSON; a summary
+    and progress go to stderr. Exit 0 when the plan localizes (peak >= 1 - delta), 3 when the
+    planner stopped short (the plan is still written, with "localized": false).
+    """
+    check_sigma(sigma)
+    kind = check_entropy(entropy_kind)
+    extra = tuple(parse_floats(alphas, "--alphas")) if alphas else ()
+    if jobs < 1:
+        raise InputError(f"--jobs must be >= 1, got {jobs}")
+    settings = Settings(sigma=sigma, alpha=alpha, candidates=candidates, delta=delta,
+                        max_steps=max_steps, initial_heading=initial_heading, entropy=kind,
+                        alphas=extra, widen=widen, directions=directions, rate=rate)
+    t0 = time.perf_counter()
+    w = build(map_file, epsilon, robot_radius)
+    profiles, _ = profiles_for(w, cache_dir, no_cache, quiet)
+    geometry = geometry_for(w, cache_dir, no_cache)
+    with Progress(TextColumn("{task.description}"), TimeElapsedColumn(), console=err,
+                  transient=True, disable=quiet or not err.is_terminal) as bar:
+        task = bar.add_task("planning")
+
+        def update(stages: int, h: float, mass: float) -> None:
+            bar.update(task, description=f"planning: stage {stages}, entropy {h:.3f}, "
+                                         f"peak {mass:.4f}")
+
+        result = make_plan(w.cells, profiles, geometry, settings, jobs=jobs, progress=update)
+    text = dumps(result, w.map, epsilon)
+    if output == "-":
+        emit(text.rstrip("\n"))
+    else:
+        target = Path(output)
+        write_output(target, lambda: _write_text(target, text))
+    if not quiet:
+        x, y = result.point
+        err.print(f"{w.map.name}: {len(result.steps)} stages, peak {result.probability:.4f} "
+                  f"on the cell at ({x:.3f}, {y:.3f}), "
+                  f"{'localized' if result.localized else 'NOT localized'}, "
+                  f"{time.perf_counter() - t0:.1f} s"
+                  + ("" if output == "-" else f"; wrote {output}"))
+    if not result.localized:
+        raise typer.Exit(ExitCode.NOT_REACHED)
+
+
+def _write_text(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    tmp.replace(path)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,0 +1,144 @@
+"""Motion geometry in C: ray shooting and the first leg of Euclidean shortest paths.
+
+A shortest path between two points of a polygon with holes bends only at reflex vertices. The
+visibility graph of C's reflex vertices and its all-pairs distances are computed once per map
+(:func:`path_graph`); a query then needs only what each of its two points sees.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import shapely
+from numpy.typing import NDArray
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import shortest_path
+
+from blindloc.cspace import CSpace
+
+#: C is grown by this much (metres) for segment tests: boundary points computed in floating
+#: point sit a hair outside C, and a segment along a wall must still count as inside.
+SLACK = 1e-7
+
+
+@dataclass(frozen=True)
+class PathGraph:
+    """Reflex vertices of C and the shortest-path distances between them.
+
+    Attributes
+    ----------
+    points : ndarray of shape (R, 2)
+        Reflex vertices (interior angle > pi), metres.
+    dist : ndarray of shape (R, R)
+        Length of the shortest path in C between each pair (inf if none).
+    """
+
+    points: NDArray[np.float64]
+    dist: NDArray[np.float64]
+
+
+class Geometry:
+    """C prepared for repeated segment and ray queries (not a value: holds shapely state)."""
+
+    def __init__(self, cspace: CSpace, graph: PathGraph) -> None:
+        self.cspace = cspace
+        self.graph = graph
+        self.inside = cspace.polygon().buffer(SLACK, join_style="mitre")
+        shapely.prepare(self.inside)
+        self.strict = cspace.polygon()
+        shapely.prepare(self.strict)
+        a, b, _ = cspace.edges()
+        self.a, self.e = a, b - a
+
+    def sees(self, q: NDArray[np.float64], points: NDArray[np.float64]) -> NDArray[np.bool_]:
+        """Whether each segment from ``q`` to ``points`` lies in C."""
+        if len(points) == 0:
+            return np.zeros(0, dtype=bool)
+        segs = shapely.linestrings(np.stack([np.broadcast_to(q, points.shape), points], axis=1))
+        return np.asarray(shapely.covers(self.inside, segs), dtype=bool)
+
+    def first_leg(self, q1: NDArray[np.float64], q2: NDArray[np.float64]) -> float | None:
+        """Heading (radians) of the first leg of the shortest path in C from q1 to q2.
+
+        Returns None when q1 and q2 coincide or no path exists.
+        """
+        d = q2 - q1
+        if np.hypot(*d) < 1e-12:
+            return None
+        if self.sees(q1, q2[None])[0]:
+            return float(np.arctan2(d[1], d[0]))
+        pts = self.graph.points
+        from1 = self.sees(q1, pts)
+        to2 = self.sees(q2, pts)
+        gap1 = np.hypot(*(pts - q1).T)
+        from1 &= gap1 > 1e-9
+        if not from1.any() or not to2.any():
+            return None
+        tail = np.where(to2, np.hypot(*(pts - q2).T), np.inf)
+        rest = np.min(self.graph.dist[np.ix_(from1, to2)] + tail[to2][None, :], axis=1)
+        total = gap1[from1] + rest
+        if not np.isfinite(total).any():
+            return None
+        a = pts[np.flatnonzero(from1)[int(np.argmin(total))]]
+        return float(np.arctan2(a[1] - q1[1], a[0] - q1[0]))
+
+    def shoot(self, q: NDArray[np.float64], heading: float) -> NDArray[np.float64]:
+        """First boundary point along ``heading`` from the boundary point ``q``.
+
+        The point itself when the heading points into its own wall (out of C).
+        """
+        d = np.array([np.cos(heading), np.sin(heading)])
+        if not self.strict.contains(shapely.Point(q + 1e-6 * d)):
+            return q
+        r = self.a - q
+        denom = d[0] * self.e[:, 1] - d[1] * self.e[:, 0]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            s = (r[:, 0] * self.e[:, 1] - r[:, 1] * self.e[:, 0]) / denom
+            t = (r[:, 0] * d[1] - r[:, 1] * d[0]) / denom
+        ok = (denom != 0) & (s > 1e-9) & (t >= -1e-12) & (t <= 1 + 1e-12)
+        if not ok.any():
+            return q
+        return np.asarray(q + d * float(np.min(np.where(ok, s, np.inf))), dtype=np.float64)
+
+
+def reflex_vertices(cspace: CSpace) -> NDArray[np.float64]:
+    """Vertices of C where the boundary turns right (interior on the left): reflex corners."""
+    out = []
+    for ring in cspace.rings:
+        prev, nxt = np.roll(ring, 1, axis=0), np.roll(ring, -1, axis=0)
+        a, b = ring - prev, nxt - ring
+        out.append(ring[a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0] < 0])
+    return np.concatenate(out) if out else np.empty((0, 2))
+
+
+def path_graph(cspace: CSpace) -> PathGraph:
+    """Build the reflex-vertex visibility graph of C and its all-pairs distances.
+
+    Parameters
+    ----------
+    cspace : CSpace
+        The configuration space.
+
+    Returns
+    -------
+    PathGraph
+        The reflex vertices and the shortest-path distances between them.
+    """
+    pts = reflex_vertices(cspace)
+    n = len(pts)
+    if n == 0:
+        return PathGraph(points=pts, dist=np.zeros((0, 0)))
+    inside = cspace.polygon().buffer(SLACK, join_style="mitre")
+    shapely.prepare(inside)
+    i, j = np.triu_indices(n, k=1)
+    segs = shapely.linestrings(np.stack([pts[i], pts[j]], axis=1))
+    ok = np.asarray(shapely.covers(inside, segs), dtype=bool)
+    i, j = i[ok], j[ok]
+    w = np.hypot(*(pts[i] - pts[j]).T)
+    graph = csr_matrix((np.concatenate([w, w]), (np.concatenate([i, j]),
+                                                  np.concatenate([j, i]))), shape=(n, n))
+    dist = shortest_path(graph, method="D", directed=False)
+    pts.setflags(write=False)
+    dist.setflags(write=False)
+    return PathGraph(points=pts, dist=dist)
