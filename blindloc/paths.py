@@ -58,29 +58,41 @@ class Geometry:
         segs = shapely.linestrings(np.stack([np.broadcast_to(q, points.shape), points], axis=1))
         return np.asarray(shapely.covers(self.inside, segs), dtype=bool)
 
-    def first_leg(self, q1: NDArray[np.float64], q2: NDArray[np.float64]) -> float | None:
-        """Heading (radians) of the first leg of the shortest path in C from q1 to q2.
+    def route(self, q1: NDArray[np.float64], q2: NDArray[np.float64]
+              ) -> tuple[float, NDArray[np.float64] | None]:
+        """Length of the shortest path in C from q1 to q2, and the end of its first leg.
 
-        Returns None when q1 and q2 coincide or no path exists.
+        The end is q2 itself when q2 is in sight, else a reflex vertex; ``(inf, None)`` when
+        there is no path, ``(0, None)`` when the points coincide.
         """
         d = q2 - q1
         if np.hypot(*d) < 1e-12:
-            return None
+            return 0.0, None
         if self.sees(q1, q2[None])[0]:
-            return float(np.arctan2(d[1], d[0]))
+            return float(np.hypot(*d)), q2
         pts = self.graph.points
         from1 = self.sees(q1, pts)
         to2 = self.sees(q2, pts)
         gap1 = np.hypot(*(pts - q1).T)
         from1 &= gap1 > 1e-9
         if not from1.any() or not to2.any():
-            return None
+            return float("inf"), None
         tail = np.where(to2, np.hypot(*(pts - q2).T), np.inf)
         rest = np.min(self.graph.dist[np.ix_(from1, to2)] + tail[to2][None, :], axis=1)
         total = gap1[from1] + rest
-        if not np.isfinite(total).any():
+        best = int(np.argmin(total))
+        if not np.isfinite(total[best]):
+            return float("inf"), None
+        return float(total[best]), pts[np.flatnonzero(from1)[best]]
+
+    def first_leg(self, q1: NDArray[np.float64], q2: NDArray[np.float64]) -> float | None:
+        """Heading (radians) of the first leg of the shortest path in C from q1 to q2.
+
+        Returns None when q1 and q2 coincide or no path exists.
+        """
+        _, a = self.route(q1, q2)
+        if a is None:
             return None
-        a = pts[np.flatnonzero(from1)[int(np.argmin(total))]]
         return float(np.arctan2(a[1] - q1[1], a[0] - q1[0]))
 
     def shoot(self, q: NDArray[np.float64], heading: float) -> NDArray[np.float64]:
@@ -93,7 +105,7 @@ class Geometry:
             return q
         r = self.a - q
         denom = d[0] * self.e[:, 1] - d[1] * self.e[:, 0]
-        with np.errstate(divide="ignore", invalid="ignore"):
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             s = (r[:, 0] * self.e[:, 1] - r[:, 1] * self.e[:, 0]) / denom
             t = (r[:, 0] * d[1] - r[:, 1] * d[0]) / denom
         ok = (denom != 0) & (s > 1e-9) & (t >= -1e-12) & (t <= 1 + 1e-12)

@@ -252,7 +252,7 @@ def _first_hit(origin: NDArray[np.float64], phi: float, mids: NDArray[np.float64
     r = a[edge] - origin
     ex, ey = e[edge, 0], e[edge, 1]
     denom = dx * ey - dy * ex
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         s = (r[:, 0] * ey - r[:, 1] * ex) / denom
     # Any hit ahead counts, however close: the source's own wall is not among these edges.
     s = np.where((denom != 0) & (s > 0), s, np.inf)

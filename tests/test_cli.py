@@ -145,10 +145,17 @@ def test_error_line_keeps_square_brackets(capsys: pytest.CaptureFixture[str],
 @pytest.mark.parametrize("args", [
     ["discretize", LAB, "--epsilon", "0"],
     ["discretize", LAB, "--robot-radius", "-1"],
+], ids=["epsilon-0", "negative-radius"])
+def test_bad_values_exit_1(capsys: pytest.CaptureFixture[str], args: list[object]) -> None:
+    code, out, err = run(capsys, *args)
+    assert code == 1 and out == "" and err.startswith("error:") and "Traceback" not in err
+
+
+@pytest.mark.parametrize("args", [
     ["discretize"],
     ["track", LAB],
     ["frobnicate"],
-], ids=["epsilon-0", "negative-radius", "no-map", "no-headings", "unknown-command"])
+], ids=["no-map", "no-headings", "unknown-command"])
 def test_usage_errors_exit_2(capsys: pytest.CaptureFixture[str], args: list[object]) -> None:
     code, out, err = run(capsys, *args)
     assert code == 2
@@ -592,11 +599,11 @@ def test_version(capsys: pytest.CaptureFixture[str]) -> None:
     assert out == f"blindloc {__version__}\n"
 
 
-def test_track_unknown_entropy_is_a_usage_error(capsys: pytest.CaptureFixture[str],
-                                               tmp_path: Path) -> None:
+def test_track_unknown_entropy_is_bad_input(capsys: pytest.CaptureFixture[str],
+                                            tmp_path: Path) -> None:
     code, out, err = run(capsys, "track", LAB, "-u", "1", "--entropy", "shannon",
                          "--cache-dir", tmp_path)
-    assert code == 2 and out == "" and "shannon" in err
+    assert code == 1 and out == "" and "shannon" in err
 
 
 @pytest.mark.parametrize("command", ["discretize", "visibility"])
@@ -633,11 +640,11 @@ def test_closed_pipe_exits_141_quietly(tmp_path: Path) -> None:
         assert proc.stderr.read() == b""
 
 
-def test_sigma_out_of_range_is_a_usage_error(capsys: pytest.CaptureFixture[str],
-                                             tmp_path: Path) -> None:
+def test_sigma_out_of_range_is_bad_input(capsys: pytest.CaptureFixture[str],
+                                         tmp_path: Path) -> None:
     code, out, err = run(capsys, "track", LAB, "-u", "0", "--sigma", "inf",
                          "--cache-dir", tmp_path)
-    assert code == 2 and out == "" and "--sigma" in err
+    assert code == 1 and out == "" and "--sigma" in err
 
 
 @pytest.mark.parametrize("path", sorted(MAPS.glob("*.yaml")), ids=lambda p: p.stem)
@@ -658,3 +665,57 @@ def test_readme_tour_output_is_what_track_prints(capsys: pytest.CaptureFixture[s
                        "-1.5708,0,0,-1.8326,0.2618,-1.8326,0.2618", "--json",
                        "--cache-dir", tmp_path)
     assert code == 0 and out.splitlines()[-1] == shown
+
+
+@pytest.mark.parametrize("path", sorted(MAPS.glob("*.yaml")), ids=lambda p: p.stem)
+def test_plan_every_shipped_map_writes_a_conforming_plan(capsys: pytest.CaptureFixture[str],
+                                                          tmp_path: Path, path: Path) -> None:
+    from blindloc.planio import missing_fields
+
+    target = tmp_path / "plan.json"
+    code, out, err = run(capsys, "plan", path, "-o", target, "--cache-dir", tmp_path / "c",
+                         "--max-steps", "40")
+    doc = json.loads(target.read_text())
+    assert missing_fields(doc) == []
+    assert code == (0 if doc["result"]["localized"] else 3)
+    assert out == "" and "stages" in err
+    assert len(doc["steps"]) <= 40
+
+
+def test_plan_to_stdout_is_byte_identical_across_runs(capsys: pytest.CaptureFixture[str],
+                                                      tmp_path: Path) -> None:
+    args = ("plan", MAPS / "square.yaml", "--cache-dir", tmp_path, "-q")
+    first = run(capsys, *args)
+    second = run(capsys, *args, "--no-cache")
+    assert first[0] == second[0] == 0 and first[1] == second[1]
+    assert json.loads(first[1])["format"] == "blindloc.plan/1"
+
+
+def test_plan_that_stops_short_exits_3(capsys: pytest.CaptureFixture[str],
+                                       tmp_path: Path) -> None:
+    code, out, err = run(capsys, "plan", MAPS / "square.yaml", "--max-steps", "2",
+                         "--cache-dir", tmp_path)
+    assert code == 3 and json.loads(out)["result"]["localized"] is False
+    assert "NOT localized" in err
+
+
+@pytest.mark.parametrize(("args", "says"), [
+    (["--alpha", "0.7"], "alpha must lie in"),
+    (["--alpha", "0"], "alpha must lie in"),
+    (["--epsilon", "0"], "--epsilon must be a positive"),
+    (["--sigma", "-1"], "--sigma must be"),
+    (["--entropy", "shannon"], "--entropy must be"),
+    (["--alphas", "0.1,x"], "--alphas"),
+    (["--jobs", "0"], "--jobs"),
+], ids=["alpha-high", "alpha-zero", "epsilon", "sigma", "entropy", "alphas", "jobs"])
+def test_plan_bad_values_are_one_line_exit_1(capsys: pytest.CaptureFixture[str],
+                                             tmp_path: Path, args: list[str],
+                                             says: str) -> None:
+    code, out, err = run(capsys, "plan", MAPS / "square.yaml", "--cache-dir", tmp_path, *args)
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert code == 1 and out == "" and len(lines) == 1 and says in lines[0]
+
+
+def test_plan_unreadable_map(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    code, out, err = run(capsys, "plan", tmp_path / "nope.yaml", "--cache-dir", tmp_path)
+    assert code == 1 and "nope.yaml" in err and "Traceback" not in err

@@ -1,0 +1,86 @@
+"""The planner: stage counts and peaks on shipped maps, consistency, determinism, the plan file."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from blindloc.belief import entropy, peak, step, uniform_prior
+from blindloc.cells import discretize
+from blindloc.cspace import configuration_space
+from blindloc.errors import InputError
+from blindloc.maps import parse_map
+from blindloc.paths import Geometry, path_graph
+from blindloc.planio import dumps, missing_fields
+from blindloc.planner import Settings, plan, top_pairs
+from blindloc.visibility import visibility_profiles
+
+MAPS = Path(__file__).resolve().parent.parent / "maps"
+WIDE = dict(alphas=(0.02, 0.05, 0.2, 0.3, 0.5), directions=32)
+
+
+def setup(name: str):  # type: ignore[no-untyped-def]
+    world = parse_map((MAPS / f"{name}.yaml").read_bytes(), f"{name}.yaml")
+    cspace = configuration_space(world, 0.05)
+    cells = discretize(cspace)
+    return world, cells, visibility_profiles(cspace, cells), Geometry(cspace, path_graph(cspace))
+
+
+@pytest.mark.parametrize(("name", "extra", "stages", "floor"), [
+    ("square", {}, 6, 0.99),          # the paper: a 5-stage plan
+    ("lab", WIDE, 14, 0.99),          # the paper: 10 stages (our lab needs 14; see README)
+    ("two-holes", {**WIDE, "rate": True}, 20, 0.99),   # the paper: 34 stages, ~95%
+])
+def test_plans_localize_shipped_rooms(name, extra, stages, floor):
+    world, cells, profiles, geo = setup(name)
+    result = plan(cells, profiles, geo, Settings(delta=0.01, **extra))
+    assert len(result.steps) <= stages
+    assert result.probability >= floor and result.localized
+
+
+def test_predictions_are_the_belief_of_the_planned_headings():
+    # Each step's recorded entropy and peak are what tracking its headings gives.
+    world, cells, profiles, geo = setup("lab")
+    result = plan(cells, profiles, geo, Settings())
+    p = uniform_prior(cells)
+    prev = 0.0
+    for k, st in enumerate(result.steps, start=1):
+        p = step(p, profiles, st.heading, k, 0.01)
+        assert st.entropy == pytest.approx(entropy(p, cells), abs=1e-12)
+        assert (st.cell, st.peak) == (peak(p)[0], pytest.approx(peak(p)[1], abs=1e-12))
+        assert st.turn == pytest.approx((st.heading - prev + np.pi) % (2 * np.pi) - np.pi)
+        prev = st.heading
+    # Every subplan lowered the entropy, so the plan ends below the uniform prior's.
+    assert result.entropy < entropy(uniform_prior(cells), cells) - 1
+
+
+def test_plans_do_not_depend_on_jobs():
+    world, cells, profiles, geo = setup("two-holes")
+    one = plan(cells, profiles, geo, Settings(), jobs=1)
+    two = plan(cells, profiles, geo, Settings(), jobs=2)
+    assert dumps(one, world, 0.05) == dumps(two, world, 0.05)
+
+
+def test_plan_file_has_every_field_the_format_requires():
+    world, cells, profiles, geo = setup("square")
+    doc = json.loads(dumps(plan(cells, profiles, geo, Settings()), world, 0.05))
+    assert missing_fields(doc) == []
+    assert doc["map"]["sha256"] == world.sha256
+    assert doc["result"]["localized"] is True
+    assert doc["result"]["probability"] == doc["steps"][-1]["peak"]
+    assert missing_fields({"format": "blindloc.plan/1", "steps": [{}]})[:2] == ["map", "model"]
+
+
+def test_top_pairs_are_ordered_by_product_then_index():
+    p = np.array([0.1, 0.4, 0.1, 0.4])
+    assert top_pairs(p, 4) == [(1, 3), (3, 1), (0, 1), (0, 3)]
+
+
+@pytest.mark.parametrize("bad", [dict(alpha=0.0), dict(alpha=0.6), dict(sigma=-1.0),
+                                 dict(delta=1.0), dict(candidates=0), dict(alphas=(0.9,))])
+def test_settings_reject_bad_values(bad):
+    with pytest.raises(InputError):
+        Settings(**bad)
