@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test bench lint clean
+.PHONY: demo test bench results lint clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -19,7 +19,12 @@ $(STAMP): pyproject.toml | $(BIN)/python
 demo: $(STAMP)
 	$(BIN)/blindloc discretize maps/lab.yaml
 	$(BIN)/blindloc visibility maps/lab.yaml
-	$(BIN)/blindloc track maps/lab.yaml --headings -1.5708,0,0,-1.8326,0.2618,-1.8326,0.2618
+	@mkdir -p out
+	$(BIN)/blindloc plan maps/lab.yaml -o out/lab-plan.json
+	@$(BIN)/python -c "import json; p = json.load(open('out/lab-plan.json')); r = p['result']; \
+	  print('plan: %d stages; then the robot is within %.2f m of (%.3f, %.3f) with probability %.3f' \
+	  % (len(p['steps']), p['model']['epsilon'], *r['point'], r['probability'])); \
+	  print('headings:', ', '.join('%.3f' % s['heading'] for s in p['steps']))"
 
 lint: $(STAMP)
 	$(BIN)/ruff check blindloc tests benchmarks
@@ -30,6 +35,9 @@ test: lint
 
 bench: $(STAMP)
 	$(BIN)/python -m benchmarks.run --out docs/benchmarks.md
+
+results: $(STAMP)
+	$(BIN)/python -m benchmarks.paper_table
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache .hypothesis

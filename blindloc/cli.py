@@ -474,6 +474,9 @@ def plan(
     directions: Annotated[int, typer.Option(
         metavar="D", help="Beyond the paper: also try D evenly spaced headings as "
                           "one-stage candidates (0: off).")] = 0,
+    settle: Annotated[int, typer.Option(
+        metavar="S", help="Beyond the paper: after a merge, repeat the last heading up to S "
+                          "stages (0: off).")] = 0,
     rate: Annotated[bool, typer.Option(
         "--rate", help="Beyond the paper: pick the candidate that lowers the entropy most "
                        "per stage.")] = False,
@@ -497,7 +500,8 @@ def plan(
         raise InputError(f"--jobs must be >= 1, got {jobs}")
     settings = Settings(sigma=sigma, alpha=alpha, candidates=candidates, delta=delta,
                         max_steps=max_steps, initial_heading=initial_heading, entropy=kind,
-                        alphas=extra, widen=widen, directions=directions, rate=rate)
+                        alphas=extra, widen=widen, directions=directions, rate=rate,
+                        settle=settle)
     t0 = time.perf_counter()
     w = build(map_file, epsilon, robot_radius)
     profiles, _ = profiles_for(w, cache_dir, no_cache, quiet)

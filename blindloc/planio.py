@@ -33,7 +33,7 @@ def plan_document(plan: Plan, world: Map, epsilon: float) -> dict[str, Any]:
         "planner": {"alpha": s.alpha, "candidates": s.candidates, "delta": s.delta,
                     "max_steps": s.max_steps, "subplan_steps": s.subplan_steps,
                     "alphas": list(s.alphas), "widen": s.widen, "directions": s.directions,
-                    "rate": s.rate},
+                    "rate": s.rate, "settle": s.settle},
         "initial_heading": s.initial_heading,
         "steps": [{"heading": st.heading, "turn": st.turn, "entropy": st.entropy,
                    "peak": st.peak, "cell": st.cell} for st in plan.steps],

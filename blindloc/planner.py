@@ -57,6 +57,10 @@ class Settings:
     directions : int
         Also try, as one-stage candidates, this many evenly spaced absolute headings (0: only
         the paper's pair subplans).
+    settle : int
+        Beyond the paper: once the representatives have merged, repeat the last heading up
+        to this many stages (mass still on its way piles into the same corner); the subplan
+        is still cut at its lowest entropy.
     rate : bool
         Choose the candidate that lowers the entropy most per stage, not most in all (shorter
         plans; the paper takes the lowest entropy).
@@ -74,6 +78,7 @@ class Settings:
     widen: int = 1
     rate: bool = False
     directions: int = 0
+    settle: int = 0
 
     def __post_init__(self) -> None:
         for a in (self.alpha, *self.alphas):
@@ -81,6 +86,8 @@ class Settings:
                 raise InputError(f"alpha must lie in (0, 1/2], got {a}")
         if self.widen < 1:
             raise InputError(f"widen must be >= 1, got {self.widen}")
+        if self.directions < 0 or self.settle < 0:
+            raise InputError("directions and settle must be >= 0")
         if not (math.isfinite(self.sigma) and self.sigma >= 0):
             raise InputError(f"sigma must be a finite number >= 0, got {self.sigma}")
         if not (0 < self.delta < 1):
@@ -195,20 +202,30 @@ class _Planner:
         best_h, best_p, best_len = self.entropy(p), p, 0
         plan: list[float] = []
         eps = self.cells.epsilon
+        settling = 0
         for _ in range(min(self.s.subplan_steps, budget)):
-            if np.hypot(*(q1 - q2)) <= eps / 2:
-                break
-            u = self.geometry.first_leg(q1, q2)
-            if u is None:
-                break
-            cell, _ = nearest_cell(self.cells, (float(q1[0]), float(q1[1])))
-            u = adjust_action(u, float(self.normals[cell]), k + 1, self.s.sigma, alpha)
+            merged = settling > 0 or np.hypot(*(q1 - q2)) <= eps / 2
+            if merged:
+                # Both representatives sit together: keep pushing the same way, so that mass
+                # still on its way piles into the same place (a plain heading, no chase).
+                if not plan or settling >= self.s.settle:
+                    break
+                settling += 1
+                u = plan[-1]
+            else:
+                leg = self.geometry.first_leg(q1, q2)
+                if leg is None:
+                    break
+                cell, _ = nearest_cell(self.cells, (float(q1[0]), float(q1[1])))
+                u = adjust_action(leg, float(self.normals[cell]), k + 1, self.s.sigma, alpha)
             plan.append(u)
             k += 1
             p = step(p, self.profiles, u, k, self.s.sigma)
             h = self.entropy(p)
             if h < best_h:
                 best_h, best_p, best_len = h, p, len(plan)
+            if merged:
+                continue
             q1n = self.geometry.shoot(q1, u)
             q2n = self.geometry.shoot(q2, u)
             if np.array_equal(q1n, q1) and np.array_equal(q2n, q2):

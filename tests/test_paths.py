@@ -12,7 +12,6 @@ from hypothesis import strategies as st
 from scipy.sparse.csgraph import shortest_path
 from scipy.special import ndtr
 
-from blindloc.cells import discretize
 from blindloc.cspace import configuration_space
 from blindloc.maps import parse_map
 from blindloc.paths import Geometry, path_graph
