@@ -64,7 +64,8 @@ def main() -> None:
              "that lowers the entropy most per stage wins (`--rate`). *alphas + widen + settle*: "
              "the extra alphas, the top 3N pairs when the top N stall (`--widen 3`), and up "
              "to 10 stages repeating the last heading after each merge (`--settle 10`). "
-             "Seconds on this 2-core "
+             "Seconds: from map to plan (configuration space, visibility, paths, planning; no "
+             "cache) on this 2-core "
              f"machine with --jobs {args.jobs}.")
     text = intro + "\n\n" + "\n".join(table) + "\n"
     (ROOT / "docs" / "results.md").write_text("# Planner results\n\n" + text)

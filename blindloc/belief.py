@@ -146,7 +146,7 @@ def _step_full(p: NDArray[np.float64], profiles: Profiles, heading: float,
     m = len(p)
     out = p + np.bincount(profiles.target[idx], weights=moved, minlength=m)
     out -= np.bincount(src, weights=moved, minlength=m)
-    return np.maximum(out, 0.0)
+    return np.clip(out, 0.0, 1.0)
 
 
 def _step_window(p: NDArray[np.float64], profiles: Profiles, heading: float,
@@ -155,7 +155,7 @@ def _step_window(p: NDArray[np.float64], profiles: Profiles, heading: float,
     ch = _chain(profiles)
     out = window_step(p, profiles.normal_angle, float(heading), float(s), WINDOW * s,
                       ch.offsets, ch.count, ch.bounds, ch.target, ch.table, ch.bin_width)
-    return np.maximum(np.asarray(out, dtype=np.float64), 0.0)
+    return np.clip(np.asarray(out, dtype=np.float64), 0.0, 1.0)
 
 
 class _Chain:

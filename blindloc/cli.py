@@ -10,6 +10,7 @@ import json
 import math
 import os
 import sys
+import tempfile
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager, suppress
@@ -502,6 +503,8 @@ def plan(
                         max_steps=max_steps, initial_heading=initial_heading, entropy=kind,
                         alphas=extra, widen=widen, directions=directions, rate=rate,
                         settle=settle)
+    if output != "-":
+        _check_output(Path(output))
     t0 = time.perf_counter()
     w = build(map_file, epsilon, robot_radius)
     profiles, _ = profiles_for(w, cache_dir, no_cache, quiet)
@@ -532,10 +535,25 @@ def plan(
         raise typer.Exit(ExitCode.NOT_REACHED)
 
 
+def _check_output(path: Path) -> None:
+    if path.name in ("", ".", "..") or path.is_dir():
+        raise InputError(f"{path}: is a directory, not a file to write the plan to")
+
+
 def _write_text(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    tmp.replace(path)
+    """Write ``text`` to ``path`` atomically (a temporary file beside it, then a rename)."""
+    _check_output(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as fh:
+            fh.write(text)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
 
 
 def main(argv: list[str] | None = None) -> int:

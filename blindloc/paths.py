@@ -108,7 +108,9 @@ class Geometry:
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             s = (r[:, 0] * self.e[:, 1] - r[:, 1] * self.e[:, 0]) / denom
             t = (r[:, 0] * d[1] - r[:, 1] * d[0]) / denom
-        ok = (denom != 0) & (s > 1e-9) & (t >= -1e-12) & (t <= 1 + 1e-12)
+        # An edge (numerically) parallel to the ray is skipped, not hit at rounding noise.
+        parallel = np.abs(denom) <= 1e-12 * np.hypot(self.e[:, 0], self.e[:, 1])
+        ok = ~parallel & (s > 1e-9) & (t >= -1e-12) & (t <= 1 + 1e-12)
         if not ok.any():
             return q
         return np.asarray(q + d * float(np.min(np.where(ok, s, np.inf))), dtype=np.float64)

@@ -16,7 +16,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.special import ndtri
+from scipy.optimize import brentq
+from scipy.special import ndtr, ndtri
 
 from blindloc.belief import EntropyKind, entropy, nearest_cell, peak, step, uniform_prior
 from blindloc.cells import Cells
@@ -24,6 +25,9 @@ from blindloc.errors import InputError
 from blindloc.maps import Map
 from blindloc.paths import Geometry
 from blindloc.visibility import Profiles
+
+#: A subplan must lower the entropy by more than this (nats) to count as progress.
+MIN_GAIN = 1e-9
 
 
 @dataclass(frozen=True)
@@ -84,16 +88,16 @@ class Settings:
         for a in (self.alpha, *self.alphas):
             if not (0 < a <= 0.5):
                 raise InputError(f"alpha must lie in (0, 1/2], got {a}")
-        if self.widen < 1:
-            raise InputError(f"widen must be >= 1, got {self.widen}")
-        if self.directions < 0 or self.settle < 0:
-            raise InputError("directions and settle must be >= 0")
-        if not (math.isfinite(self.sigma) and self.sigma >= 0):
-            raise InputError(f"sigma must be a finite number >= 0, got {self.sigma}")
+        if not (math.isfinite(self.sigma) and self.sigma > 0):
+            raise InputError(f"sigma must be a finite number > 0 to plan, got {self.sigma}")
         if not (0 < self.delta < 1):
             raise InputError(f"delta must lie in (0, 1), got {self.delta}")
-        if self.candidates < 1 or self.max_steps < 1 or self.subplan_steps < 1:
-            raise InputError("candidates, max_steps and subplan_steps must be >= 1")
+        for name in ("candidates", "max_steps", "subplan_steps", "widen"):
+            if getattr(self, name) < 1:
+                raise InputError(f"{name} must be >= 1, got {getattr(self, name)}")
+        for name in ("directions", "settle"):
+            if getattr(self, name) < 0:
+                raise InputError(f"{name} must be >= 0, got {getattr(self, name)}")
         if not math.isfinite(self.initial_heading):
             raise InputError(f"initial heading must be finite, got {self.initial_heading}")
 
@@ -148,7 +152,8 @@ class Plan:
 
 def wrap(angle: float) -> float:
     """Return the angle wrapped to (-pi, pi]."""
-    return float(math.pi - (math.pi - angle) % (2 * math.pi))
+    r = math.remainder(angle, 2 * math.pi)
+    return math.pi if r <= -math.pi else r
 
 
 def adjust_action(u: float, normal: float, stage: int, sigma: float, alpha: float) -> float:
@@ -174,7 +179,15 @@ def adjust_action(u: float, normal: float, stage: int, sigma: float, alpha: floa
     float
         The adjusted heading in (-pi, pi].
     """
-    cone = math.pi / 2 - sigma * math.sqrt(stage) * float(ndtri(1 - alpha))
+    s = sigma * math.sqrt(stage)
+    cone = math.pi / 2 - s * float(ndtri(1 - alpha))
+    if s > 0.2 and cone > 0:
+        # With a wide spread the near tail counts too: solve the exact failure chance.
+        def excess(c: float) -> float:
+            return float(ndtr((-math.pi / 2 - c) / s) + 1 - ndtr((math.pi / 2 - c) / s)) - alpha
+
+        cone = brentq(excess, 0.0, cone) if excess(0.0) < 0 < excess(cone) else \
+            (cone if excess(cone) <= 0 else 0.0)
     d = wrap(u - normal)
     if cone <= 0:
         return wrap(normal)
@@ -308,7 +321,7 @@ def plan(cells: Cells, profiles: Profiles, geometry: Geometry, settings: Setting
                     results.append(([u], q, planner.entropy(q)))
                 for sub, q, hq in results:
                     score = (hq - h) / len(sub) if s.rate and sub else hq
-                    if sub and hq < h and (best is None or score < best[3]):
+                    if sub and hq < h - MIN_GAIN and (best is None or score < best[3]):
                         best = (sub, q, hq, score)
                 if best is not None:
                     break
