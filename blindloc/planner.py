@@ -295,6 +295,8 @@ def plan(cells: Cells, profiles: Profiles, geometry: Geometry, settings: Setting
     s = settings
     planner = _Planner(cells, profiles, geometry, s)
     p = uniform_prior(cells) if prior is None else np.asarray(prior, dtype=np.float64)
+    if p.shape != (len(cells),) or not np.all(p >= 0) or abs(p.sum() - 1) > 1e-9:
+        raise InputError(f"the prior must be {len(cells)} probabilities summing to 1")
     headings: list[float] = []
     steps: list[Step] = []
     h = planner.entropy(p)

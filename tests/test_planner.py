@@ -136,3 +136,13 @@ def shapely_point(p):  # type: ignore[no-untyped-def]
     import shapely
 
     return shapely.Point(p)
+
+
+def test_a_known_start_needs_no_plan_and_a_bad_prior_is_refused():
+    world, cells, profiles, geo = setup("square")
+    p = np.zeros(len(cells))
+    p[7] = 1.0
+    result = plan(cells, profiles, geo, Settings(), prior=p)
+    assert result.steps == () and result.localized and result.cell == 7
+    with pytest.raises(InputError, match="prior"):
+        plan(cells, profiles, geo, Settings(), prior=np.ones(len(cells)))
