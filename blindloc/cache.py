@@ -8,6 +8,7 @@ arrays, so a stale, truncated or corrupted file is detected and never trusted.
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import os
 import tempfile
@@ -88,22 +89,32 @@ def _digest(arrays: dict[str, NDArray[Any]]) -> str:
     return h.hexdigest()
 
 
-def _write(path: Path, arrays: dict[str, NDArray[Any]], meta: dict[str, Any]) -> None:
-    meta = {**meta, "digest": _digest(arrays)}
-    path.parent.mkdir(parents=True, exist_ok=True)
-    # Write beside the target and rename, so a reader never sees half a file.
-    fd, tmp = tempfile.mkstemp(prefix=path.name, suffix=".tmp", dir=path.parent)
+def atomic_write(path: Path, data: bytes) -> None:
+    """Write ``data`` beside ``path`` and rename it there, so no reader sees half a file.
+
+    The file gets the mode ``open()`` would give it (not mkstemp's private 0600); the
+    temporary file is removed if anything fails.
+    """
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         umask = os.umask(0)
         os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # as open() would, not mkstemp's private 0600
+        os.chmod(tmp, 0o666 & ~umask)
         with os.fdopen(fd, "wb") as fh:
-            np.savez(fh, meta=np.array(json.dumps(meta, sort_keys=True)),
-                     **arrays)  # type: ignore[arg-type]
+            fh.write(data)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def _write(path: Path, arrays: dict[str, NDArray[Any]], meta: dict[str, Any]) -> None:
+    meta = {**meta, "digest": _digest(arrays)}
+    path.parent.mkdir(parents=True, exist_ok=True)
+    buf = io.BytesIO()
+    np.savez(buf, meta=np.array(json.dumps(meta, sort_keys=True)),
+             **arrays)  # type: ignore[arg-type]
+    atomic_write(path, buf.getvalue())
 
 
 def _read(path: Path, names: tuple[str, ...]) -> tuple[dict[str, NDArray[Any]], dict[str, Any]]:
