@@ -133,7 +133,6 @@ def visibility_profiles(
     """
     a, b, _ = cspace.edges()
     e = b - a
-    vertices = a
     counts = np.diff(cells.edge_first)
     # Interior cell endpoints: the cut points that are not vertices of C.
     cut = cells.edge_first[cells.edge] != np.arange(len(cells))
@@ -145,7 +144,7 @@ def visibility_profiles(
     his: list[NDArray[np.float64]] = []
     targets: list[NDArray[np.int64]] = []
     for i in range(m):
-        lo, hi, tgt = _profile(cells.mid[i], float(phis[i]), int(cells.edge[i]), a, e, vertices,
+        lo, hi, tgt = _profile(cells.mid[i], float(phis[i]), int(cells.edge[i]), a, e,
                                cut_pts, cut_edge, cells.edge_first, counts)
         los.append(lo)
         his.append(hi)
@@ -175,7 +174,7 @@ def _rel_angles(points: NDArray[np.float64], origin: NDArray[np.float64],
 
 def _profile(
     mid: NDArray[np.float64], phi: float, own: int,
-    a: NDArray[np.float64], e: NDArray[np.float64], vertices: NDArray[np.float64],
+    a: NDArray[np.float64], e: NDArray[np.float64],
     cut_pts: NDArray[np.float64], cut_edge: NDArray[np.int64],
     edge_first: NDArray[np.int64], counts: NDArray[np.int64],
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64]]:
