@@ -31,7 +31,8 @@ ROWS = [
     ("office", "12 x 8 m three-room office", {}, "-", ">= 0.95 in <= 200"),
 ]
 SEARCHES = [("paper", {}), ("wider", WIDE), ("wider + rate", {**WIDE, "rate": True}),
-            ("alphas + widen + settle", {"alphas": WIDE["alphas"], "widen": 3, "settle": 10})]
+            ("alphas + widen + settle", {"alphas": WIDE["alphas"], "widen": 3, "settle": 10}),
+            ("beam", {"search": "beam"})]
 
 
 def run(jobs: int) -> list[str]:
@@ -64,6 +65,9 @@ def main() -> None:
              "that lowers the entropy most per stage wins (`--rate`). *alphas + widen + settle*: "
              "the extra alphas, the top 3N pairs when the top N stall (`--widen 3`), and up "
              "to 10 stages repeating the last heading after each merge (`--settle 10`). "
+             "*beam*: a beam search over 32 absolute headings that keeps, each stage, the 10 "
+             "beliefs whose mass is closest to one meeting place along shortest paths "
+             "(`--search beam`). "
              "Seconds: from map to plan (configuration space, visibility, paths, planning; no "
              "cache) on this 2-core "
              f"machine with --jobs {args.jobs}.")

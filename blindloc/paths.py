@@ -85,6 +85,40 @@ class Geometry:
             return float("inf"), None
         return float(total[best]), pts[np.flatnonzero(from1)[best]]
 
+    def distances(self, points: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Shortest-path lengths in C between every pair of ``points``.
+
+        Parameters
+        ----------
+        points : ndarray of shape (n, 2)
+            Points of C (cell midpoints, say), metres.
+
+        Returns
+        -------
+        ndarray of shape (n, n)
+            Symmetric, zero on the diagonal, inf between points with no path.
+        """
+        n = len(points)
+        pts = self.graph.points
+        out = np.full((n, n), np.inf)
+        to_graph = np.full((n, len(pts)), np.inf)
+        for a in range(n):
+            seen = self.sees(points[a], pts)
+            to_graph[a, seen] = np.hypot(*(pts[seen] - points[a]).T)
+            rest = points[a + 1:]
+            seen = self.sees(points[a], rest)
+            out[a, a + 1:][seen] = np.hypot(*(rest[seen] - points[a]).T)
+        out = np.minimum(out, out.T)
+        np.fill_diagonal(out, 0.0)
+        if len(pts):
+            for a0 in range(0, n, 32):
+                # Paths that bend: first leg to a reflex vertex, graph, last leg from one.
+                via = np.min(to_graph[a0:a0 + 32, :, None] + self.graph.dist[None], axis=1)
+                bent = np.min(via[:, None, :] + to_graph[None, :, :], axis=2)
+                np.minimum(out[a0:a0 + 32], bent, out=out[a0:a0 + 32])
+            out = np.minimum(out, out.T)   # the two summation orders round differently
+        return np.asarray(out, dtype=np.float64)
+
     def first_leg(self, q1: NDArray[np.float64], q2: NDArray[np.float64]) -> float | None:
         """Heading (radians) of the first leg of the shortest path in C from q1 to q2.
 

@@ -6,8 +6,10 @@ Fields may be added, never renamed or dropped: other tools read these files.
 from __future__ import annotations
 
 import json
+import math
 from typing import Any
 
+from blindloc.errors import InputError
 from blindloc.maps import Map
 from blindloc.planner import Plan
 
@@ -33,7 +35,8 @@ def plan_document(plan: Plan, world: Map, epsilon: float) -> dict[str, Any]:
         "planner": {"alpha": s.alpha, "candidates": s.candidates, "delta": s.delta,
                     "max_steps": s.max_steps, "subplan_steps": s.subplan_steps,
                     "alphas": list(s.alphas), "widen": s.widen, "directions": s.directions,
-                    "rate": s.rate, "settle": s.settle},
+                    "rate": s.rate, "settle": s.settle, "search": s.search,
+                    "beam_width": s.beam_width},
         "initial_heading": s.initial_heading,
         "steps": [{"heading": st.heading, "turn": st.turn, "entropy": st.entropy,
                    "peak": st.peak, "cell": st.cell} for st in plan.steps],
@@ -61,3 +64,38 @@ def missing_fields(doc: Any) -> list[str]:
     for i, st in enumerate(doc.get("steps") or []):
         out += [f"steps[{i}].{k}" for k in REQUIRED["step"] if k not in st]
     return out
+
+
+def parse_plan(text: str, source: str) -> dict[str, Any]:
+    """Parse a plan file's text; a malformed or incomplete plan is one InputError line.
+
+    Parameters
+    ----------
+    text : str
+        The file's contents.
+    source : str
+        Its name, for messages.
+
+    Returns
+    -------
+    dict
+        The plan document, with every required field present and finite headings.
+    """
+    try:
+        doc = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise InputError(f"{source}:{e.lineno}:{e.colno}: not JSON: {e.msg}") from None
+    missing = missing_fields(doc)
+    if missing:
+        raise InputError(f"{source}: not a blindloc plan; missing or wrong: "
+                         + ", ".join(missing[:6]) + (" ..." if len(missing) > 6 else ""))
+    for i, st in enumerate(doc["steps"]):
+        h = st["heading"]
+        if isinstance(h, bool) or not isinstance(h, (int, float)) or not math.isfinite(h):
+            raise InputError(f"{source}: steps[{i}].heading must be a finite number of radians,"
+                             f" got {h!r}")
+    point = doc["result"]["point"]
+    if not (isinstance(point, list) and len(point) == 2
+            and all(isinstance(v, (int, float)) and math.isfinite(v) for v in point)):
+        raise InputError(f"{source}: result.point must be [x, y] in metres, got {point!r}")
+    return dict(doc)

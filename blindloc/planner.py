@@ -13,6 +13,7 @@ import math
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -28,6 +29,18 @@ from blindloc.visibility import Profiles
 
 #: A subplan must lower the entropy by more than this (nats) to count as progress.
 MIN_GAIN = 1e-9
+
+#: Headings the beam search tries per stage when ``Settings.directions`` is 0.
+BEAM_DIRECTIONS = 32
+
+#: Metres of gathering cost one nat of entropy is worth in the beam search's score: enough
+#: to prefer, of two beliefs gathered equally far, the one piled into fewer cells.
+ENTROPY_WEIGHT = 0.05
+
+#: The beam search stops after this many stages without lowering its best score.
+BEAM_PATIENCE = 40
+
+Search = Literal["greedy", "beam"]
 
 
 @dataclass(frozen=True)
@@ -68,6 +81,13 @@ class Settings:
     rate : bool
         Choose the candidate that lowers the entropy most per stage, not most in all (shorter
         plans; the paper takes the lowest entropy).
+    search : {"greedy", "beam"}
+        ``greedy``: Algorithm 4. ``beam`` (beyond the paper): a beam search over absolute
+        headings that keeps the ``beam_width`` beliefs of lowest gathering cost each stage
+        (see :func:`gathering_cost`); it uses ``directions`` headings (32 when 0) and ignores
+        the pair-subplan options.
+    beam_width : int
+        Beliefs kept per stage by the beam search.
     """
 
     sigma: float = 0.01
@@ -83,6 +103,8 @@ class Settings:
     rate: bool = False
     directions: int = 0
     settle: int = 0
+    search: Search = "greedy"
+    beam_width: int = 10
 
     def __post_init__(self) -> None:
         for a in (self.alpha, *self.alphas):
@@ -92,7 +114,9 @@ class Settings:
             raise InputError(f"sigma must be a finite number > 0 to plan, got {self.sigma}")
         if not (0 < self.delta < 1):
             raise InputError(f"delta must lie in (0, 1), got {self.delta}")
-        for name in ("candidates", "max_steps", "subplan_steps", "widen"):
+        if self.search not in ("greedy", "beam"):
+            raise InputError(f"search must be greedy or beam, got {self.search!r}")
+        for name in ("candidates", "max_steps", "subplan_steps", "widen", "beam_width"):
             if getattr(self, name) < 1:
                 raise InputError(f"{name} must be >= 1, got {getattr(self, name)}")
         for name in ("directions", "settle"):
@@ -204,6 +228,16 @@ class _Planner:
         self.geometry = geometry
         self.s = settings
         self.normals = cells.normal_angle
+        count = settings.directions or BEAM_DIRECTIONS
+        self.headings = [wrap(2 * math.pi * d / count) for d in range(count)]
+        self.distances = np.zeros((0, 0))
+
+    def prepare_beam(self) -> None:
+        """Compute what the beam search needs: shortest paths between all cell midpoints."""
+        d = self.geometry.distances(self.cells.mid)
+        finite = d[np.isfinite(d)]
+        # No path (a numerical miss between two points of one connected C): far, not inf.
+        self.distances = np.where(np.isfinite(d), d, 2 * float(finite.max(initial=1.0)))
 
     def entropy(self, p: NDArray[np.float64]) -> float:
         return entropy(p, self.cells, self.s.entropy)
@@ -269,10 +303,133 @@ def top_pairs(p: NDArray[np.float64], count: int) -> list[tuple[int, int]]:
     return [(i, j) for _, i, j in pairs[:count]]
 
 
+def gathering_cost(p: NDArray[np.float64], distances: NDArray[np.float64],
+                   entropy_nats: float) -> float:
+    """Score a belief for the beam search: how far its mass is from one meeting place.
+
+    ``min_c sum_i p_i d(i, c)`` over cells c, with d the shortest-path length in C between
+    cell midpoints (metres), plus ``ENTROPY_WEIGHT`` times the entropy. Unlike the entropy
+    alone it sees progress while the mass is still spread: two lumps in far corners score
+    worse than two lumps side by side.
+
+    Parameters
+    ----------
+    p : ndarray of shape (m,)
+        The belief.
+    distances : ndarray of shape (m, m)
+        Shortest-path lengths between cell midpoints (:meth:`Geometry.distances`).
+    entropy_nats : float
+        The belief's entropy.
+
+    Returns
+    -------
+    float
+        The score, metres; lower is better.
+    """
+    return float(np.min(p @ distances)) + ENTROPY_WEIGHT * entropy_nats
+
+
+def _expand(planner: _Planner, p: NDArray[np.float64], k: int
+            ) -> list[tuple[float, NDArray[np.float64]]]:
+    out = []
+    for u in planner.headings:
+        q = step(p, planner.profiles, u, k, planner.s.sigma)
+        out.append((gathering_cost(q, planner.distances, planner.entropy(q)), q))
+    return out
+
+
+def _run_expand(args: tuple[NDArray[np.float64], int]
+                ) -> list[tuple[float, NDArray[np.float64]]]:
+    assert _WORKER is not None
+    return _expand(_WORKER, *args)
+
+
+#: Two beliefs closer than this in L1 are one for the beam (keeps the beam diverse).
+DISTINCT = 1e-2
+
+
+def _beam(planner: _Planner, p0: NDArray[np.float64], pool: ProcessPoolExecutor | None,
+          progress: Callable[[int, float, float], None] | None) -> list[float]:
+    """Beam search over absolute headings; the headings of the highest peak it reached."""
+    s = planner.s
+    beams: list[tuple[float, tuple[float, ...], NDArray[np.float64]]] = [
+        (gathering_cost(p0, planner.distances, planner.entropy(p0)), (), p0)]
+    best_peak, best_plan = peak(p0)[1], beams[0][1]
+    best_score, since = beams[0][0], 0
+    for k in range(1, s.max_steps + 1):
+        if best_peak >= 1 - s.delta:
+            break
+        args = [(b[2], k) for b in beams]
+        expanded = list(pool.map(_run_expand, args)) if pool is not None else \
+            [_expand(planner, *a) for a in args]
+        ranked = sorted((sc, bi, di) for bi, res in enumerate(expanded)
+                        for di, (sc, _) in enumerate(res))
+        kept: list[tuple[float, tuple[float, ...], NDArray[np.float64]]] = []
+        for sc, bi, di in ranked:
+            q = expanded[bi][di][1]
+            if all(np.abs(q - other[2]).sum() > DISTINCT for other in kept):
+                kept.append((sc, beams[bi][1] + (planner.headings[di],), q))
+                if len(kept) == s.beam_width:
+                    break
+        beams = kept
+        masses = [peak(b[2])[1] for b in beams]
+        top = int(np.argmax(masses))
+        if masses[top] > best_peak:
+            best_peak, best_plan = masses[top], beams[top][1]
+        if progress is not None:
+            progress(k, planner.entropy(beams[top][2]), masses[top])
+        if beams[0][0] < best_score - MIN_GAIN:
+            best_score, since = beams[0][0], 0
+        else:
+            since += 1
+            if since >= BEAM_PATIENCE:
+                break
+    return list(best_plan)
+
+
+def _greedy(planner: _Planner, p: NDArray[np.float64], pool: ProcessPoolExecutor | None,
+            progress: Callable[[int, float, float], None] | None) -> list[float]:
+    """Algorithm 4: chain the candidate subplans that lower the entropy most."""
+    s = planner.s
+    headings: list[float] = []
+    h = planner.entropy(p)
+    alphas = tuple(dict.fromkeys((s.alpha, *s.alphas)))
+    while len(headings) < s.max_steps and peak(p)[1] < 1 - s.delta:
+        k = len(headings)
+        budget = s.max_steps - k
+        best = None
+        tried: set[tuple[int, int]] = set()
+        for count in dict.fromkeys((s.candidates, s.candidates * s.widen)):
+            pairs = [ij for ij in top_pairs(p, count) if ij not in tried]
+            tried.update(pairs)
+            args = [(i, j, p, k, budget, a) for i, j in pairs for a in alphas]
+            if pool is not None:
+                results = list(pool.map(_run_candidate, args, chunksize=4))
+            else:
+                results = [planner.candidate(*a) for a in args]
+            for d in range(s.directions if count == s.candidates else 0):
+                u = wrap(2 * math.pi * d / s.directions)
+                q = step(p, planner.profiles, u, k + 1, s.sigma)
+                results.append(([u], q, planner.entropy(q)))
+            for sub, q, hq in results:
+                score = (hq - h) / len(sub) if s.rate and sub else hq
+                if sub and hq < h - MIN_GAIN and (best is None or score < best[3]):
+                    best = (sub, q, hq, score)
+            if best is not None:
+                break
+        if best is None:
+            break
+        headings += best[0]
+        p, h = best[1], best[2]
+        if progress is not None:
+            progress(len(headings), h, peak(p)[1])
+    return headings
+
+
 def plan(cells: Cells, profiles: Profiles, geometry: Geometry, settings: Settings,
          prior: NDArray[np.float64] | None = None, jobs: int = 1,
          progress: Callable[[int, float, float], None] | None = None) -> Plan:
-    """Algorithm 4: greedily chain the candidate subplans that lower the entropy most.
+    """Plan the headings that gather the belief into one cell (Algorithm 4, or a beam search).
 
     Parameters
     ----------
@@ -285,7 +442,8 @@ def plan(cells: Cells, profiles: Profiles, geometry: Geometry, settings: Setting
     jobs : int
         Worker processes for evaluating candidates; the plan does not depend on it.
     progress : callable, optional
-        Called as ``progress(stages, entropy, peak)`` after each appended subplan.
+        Called as ``progress(stages, entropy, peak)`` after each appended subplan (greedy) or
+        each stage (beam; the values of the beam's best belief).
 
     Returns
     -------
@@ -293,63 +451,36 @@ def plan(cells: Cells, profiles: Profiles, geometry: Geometry, settings: Setting
         The headings with predicted entropy and peak after each stage.
     """
     s = settings
-    planner = _Planner(cells, profiles, geometry, s)
-    p = uniform_prior(cells) if prior is None else np.asarray(prior, dtype=np.float64)
-    if p.shape != (len(cells),) or not np.all(p >= 0) or abs(p.sum() - 1) > 1e-9:
+    p0 = uniform_prior(cells) if prior is None else np.asarray(prior, dtype=np.float64)
+    if p0.shape != (len(cells),) or not np.all(p0 >= 0) or abs(p0.sum() - 1) > 1e-9:
         raise InputError(f"the prior must be {len(cells)} probabilities summing to 1")
-    headings: list[float] = []
-    steps: list[Step] = []
-    h = planner.entropy(p)
+    planner = _Planner(cells, profiles, geometry, s)
+    if s.search == "beam":
+        planner.prepare_beam()
     pool = ProcessPoolExecutor(jobs, initializer=_init_worker, initargs=(planner,)) \
         if jobs > 1 else None
     try:
-        alphas = tuple(dict.fromkeys((s.alpha, *s.alphas)))
-        while len(headings) < s.max_steps and peak(p)[1] < 1 - s.delta:
-            k = len(headings)
-            budget = s.max_steps - k
-            best = None
-            tried: set[tuple[int, int]] = set()
-            for count in dict.fromkeys((s.candidates, s.candidates * s.widen)):
-                pairs = [ij for ij in top_pairs(p, count) if ij not in tried]
-                tried.update(pairs)
-                args = [(i, j, p, k, budget, a) for i, j in pairs for a in alphas]
-                if pool is not None:
-                    results = list(pool.map(_run_candidate, args, chunksize=4))
-                else:
-                    results = [planner.candidate(*a) for a in args]
-                for d in range(s.directions if count == s.candidates else 0):
-                    u = wrap(2 * math.pi * d / s.directions)
-                    q = step(p, profiles, u, k + 1, s.sigma)
-                    results.append(([u], q, planner.entropy(q)))
-                for sub, q, hq in results:
-                    score = (hq - h) / len(sub) if s.rate and sub else hq
-                    if sub and hq < h - MIN_GAIN and (best is None or score < best[3]):
-                        best = (sub, q, hq, score)
-                if best is not None:
-                    break
-            if best is None:
-                break
-            sub = best[0]
-            # Re-run the chosen headings to record the belief after every stage.
-            for u in sub:
-                p = step(p, profiles, u, len(headings) + 1, s.sigma)
-                prev = headings[-1] if headings else s.initial_heading
-                headings.append(u)
-                c, mass = peak(p)
-                steps.append(Step(heading=u, turn=wrap(u - prev), entropy=planner.entropy(p),
-                                  peak=mass, cell=c))
-            h = planner.entropy(p)
-            if progress is not None:
-                progress(len(headings), h, peak(p)[1])
+        search = _beam if s.search == "beam" else _greedy
+        headings = search(planner, p0, pool, progress)
     finally:
         if pool is not None:
             pool.shutdown()
+    # Replay the headings to record the belief after every stage.
+    p = p0
+    steps: list[Step] = []
+    prev = s.initial_heading
+    for k, u in enumerate(headings, start=1):
+        p = step(p, profiles, u, k, s.sigma)
+        c, mass = peak(p)
+        steps.append(Step(heading=u, turn=wrap(u - prev), entropy=planner.entropy(p),
+                          peak=mass, cell=c))
+        prev = u
     c, mass = peak(p)
     point = (float(cells.mid[c, 0]), float(cells.mid[c, 1]))
     segment = ((float(cells.start[c, 0]), float(cells.start[c, 1])),
                (float(cells.end[c, 0]), float(cells.end[c, 1])))
     return Plan(settings=s, steps=tuple(steps), belief=p, cell=c, point=point, segment=segment,
-                probability=mass, entropy=h, localized=mass >= 1 - s.delta)
+                probability=mass, entropy=planner.entropy(p), localized=mass >= 1 - s.delta)
 
 
 def plan_map(world: Map, epsilon: float = 0.05, settings: Settings | None = None,

@@ -53,6 +53,20 @@ def test_shortest_paths_match_brute_force(world, data):  # type: ignore[no-untyp
             assert float(np.hypot(*(leg_end - q1))) + rest == pytest.approx(length, abs=1e-6)
 
 
+@settings(max_examples=15, deadline=None)
+@given(world=worlds(max_cells=30), data=st.data())
+def test_all_pair_distances_match_brute_force(world, data):  # type: ignore[no-untyped-def]
+    cspace, cells = world
+    geo = Geometry(cspace, path_graph(cspace))
+    d = geo.distances(cells.mid)
+    assert np.array_equal(d, d.T) and np.all(np.diag(d) == 0)
+    for _ in range(5):
+        i = data.draw(st.integers(0, len(cells) - 1))
+        j = data.draw(st.integers(0, len(cells) - 1))
+        expected = 0.0 if i == j else brute_distance(cspace, cells.mid[i], cells.mid[j])
+        assert d[i, j] == pytest.approx(expected, abs=1e-6)
+
+
 def test_path_around_a_pillar_bends_at_its_corner():
     world = parse_map("outer: [[0, 0], [6, 0], [6, 4], [0, 4]]\n"
                       "holes: [[[2, 1], [4, 1], [4, 3], [2, 3]]]")

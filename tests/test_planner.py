@@ -15,11 +15,12 @@ from blindloc.errors import InputError
 from blindloc.maps import parse_map
 from blindloc.paths import Geometry, path_graph
 from blindloc.planio import dumps, missing_fields
-from blindloc.planner import Settings, plan, top_pairs
+from blindloc.planner import Settings, gathering_cost, plan, top_pairs
 from blindloc.visibility import visibility_profiles
 
 MAPS = Path(__file__).resolve().parent.parent / "maps"
 WIDE = dict(alphas=(0.02, 0.05, 0.2, 0.3, 0.5), directions=32)
+BEAM = dict(search="beam")
 
 
 def setup(name: str):  # type: ignore[no-untyped-def]
@@ -33,6 +34,9 @@ def setup(name: str):  # type: ignore[no-untyped-def]
     ("square", {}, 6, 0.99),          # the paper: a 5-stage plan
     ("lab", WIDE, 14, 0.99),          # the paper: 10 stages (our lab needs 14; see README)
     ("two-holes", WIDE, 200, 0.95),   # the paper: 34 stages, ~95%
+    ("square", BEAM, 5, 0.99),
+    ("lab", BEAM, 10, 0.99),
+    ("two-holes", BEAM, 34, 0.99),
 ])
 def test_plans_localize_shipped_rooms(name, extra, stages, floor):
     world, cells, profiles, geo = setup(name)
@@ -41,10 +45,11 @@ def test_plans_localize_shipped_rooms(name, extra, stages, floor):
     assert result.probability >= floor and result.localized
 
 
-def test_predictions_are_the_belief_of_the_planned_headings():
+@pytest.mark.parametrize("search", ["greedy", "beam"])
+def test_predictions_are_the_belief_of_the_planned_headings(search):
     # Each step's recorded entropy and peak are what tracking its headings gives.
     world, cells, profiles, geo = setup("lab")
-    result = plan(cells, profiles, geo, Settings())
+    result = plan(cells, profiles, geo, Settings(search=search))
     p = uniform_prior(cells)
     prev = 0.0
     for k, st in enumerate(result.steps, start=1):
@@ -57,10 +62,11 @@ def test_predictions_are_the_belief_of_the_planned_headings():
     assert result.entropy < entropy(uniform_prior(cells), cells) - 1
 
 
-def test_plans_do_not_depend_on_jobs():
+@pytest.mark.parametrize("search", ["greedy", "beam"])
+def test_plans_do_not_depend_on_jobs(search):
     world, cells, profiles, geo = setup("two-holes")
-    one = plan(cells, profiles, geo, Settings(), jobs=1)
-    two = plan(cells, profiles, geo, Settings(), jobs=2)
+    one = plan(cells, profiles, geo, Settings(search=search), jobs=1)
+    two = plan(cells, profiles, geo, Settings(search=search), jobs=2)
     assert dumps(one, world, 0.05) == dumps(two, world, 0.05)
 
 
@@ -74,13 +80,26 @@ def test_plan_file_has_every_field_the_format_requires():
     assert missing_fields({"format": "blindloc.plan/1", "steps": [{}]})[:2] == ["map", "model"]
 
 
+def test_gathering_cost_prefers_mass_side_by_side_over_far_apart():
+    world, cells, profiles, geo = setup("lab")
+    d = geo.distances(cells.mid)
+    far = int(np.argmax(d[0]))
+    near = int(np.argsort(d[0])[1])
+    apart, together = np.zeros(len(cells)), np.zeros(len(cells))
+    apart[[0, far]] = together[[0, near]] = 0.5
+    # Same entropy (two equal lumps); the lumps side by side are closer to meeting.
+    assert gathering_cost(together, d, 0.7) < gathering_cost(apart, d, 0.7)
+    assert gathering_cost(apart, d, 0.7) == pytest.approx(0.5 * d[0, far] + 0.05 * 0.7)
+
+
 def test_top_pairs_are_ordered_by_product_then_index():
     p = np.array([0.1, 0.4, 0.1, 0.4])
     assert top_pairs(p, 4) == [(1, 3), (3, 1), (0, 1), (0, 3)]
 
 
 @pytest.mark.parametrize("bad", [dict(alpha=0.0), dict(alpha=0.6), dict(sigma=-1.0),
-                                 dict(delta=1.0), dict(candidates=0), dict(alphas=(0.9,))])
+                                 dict(delta=1.0), dict(candidates=0), dict(alphas=(0.9,)),
+                                 dict(search="wide"), dict(beam_width=0)])
 def test_settings_reject_bad_values(bad):
     with pytest.raises(InputError):
         Settings(**bad)
