@@ -83,3 +83,52 @@ def window_step(p: NDArray[np.float64], phi: NDArray[np.float64], heading: float
             out[target[o + j]] += mass * (buf[j + 1] - buf[j])
         out[i] -= mass * (buf[n] - buf[0])
     return out
+
+
+@njit(cache=True)
+def drive(q: NDArray[np.float64], edge: NDArray[np.int64], heading: NDArray[np.float64],
+          a: NDArray[np.float64], e: NDArray[np.float64], prev: NDArray[np.int64],
+          nxt: NDArray[np.int64], tol: float) -> NDArray[np.bool_]:
+    """Drive every robot ``q[i]`` along ``heading[i]`` to the first edge it meets, in place.
+
+    ``edge[i]`` is the edge the robot stands on (-1: not on the boundary). A robot whose
+    heading points into its wall (into either wall at a corner it stands in) stays. Returns
+    which robots moved.
+    """
+    n, m = len(q), len(a)
+    moved = np.zeros(n, dtype=np.bool_)
+    for i in range(n):
+        dx, dy = math.cos(heading[i]), math.sin(heading[i])
+        qx, qy = q[i, 0], q[i, 1]
+        c = edge[i]
+        if c >= 0:
+            # The inward normal of an edge is its direction turned left; a heading within
+            # 1e-12 of the wall counts as into it (as shapely's boundary test sees it).
+            free = (dx * -e[c, 1] + dy * e[c, 0]) > 1e-12 * math.hypot(e[c, 0], e[c, 1])
+            for o, first in ((nxt[c], True), (prev[c], False)):
+                vx = a[c, 0] + e[c, 0] if first else a[c, 0]
+                vy = a[c, 1] + e[c, 1] if first else a[c, 1]
+                if abs(qx - vx) > tol or abs(qy - vy) > tol:
+                    continue
+                other = (dx * -e[o, 1] + dy * e[o, 0]) > 1e-12 * math.hypot(e[o, 0], e[o, 1])
+                u, w = (c, o) if first else (o, c)
+                convex = e[u, 0] * e[w, 1] - e[u, 1] * e[w, 0] > 0
+                free = (free and other) if convex else (free or other)
+            if not free:
+                continue
+        best, hit = math.inf, -1
+        for j in range(m):
+            ex, ey = e[j, 0], e[j, 1]
+            denom = dx * ey - dy * ex
+            if abs(denom) <= 1e-12 * math.hypot(ex, ey):
+                continue   # parallel: skipped, not hit at rounding noise
+            rx, ry = a[j, 0] - qx, a[j, 1] - qy
+            s = (rx * ey - ry * ex) / denom
+            t = (rx * dy - ry * dx) / denom
+            if 1e-9 < s < best and -1e-12 <= t <= 1 + 1e-12:
+                best, hit = s, j
+        if hit >= 0:
+            q[i, 0], q[i, 1] = qx + best * dx, qy + best * dy
+            edge[i] = hit
+            moved[i] = True
+    return moved

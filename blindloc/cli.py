@@ -16,10 +16,11 @@ from contextlib import contextmanager, suppress
 from dataclasses import dataclass
 from enum import IntEnum
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 import numpy as np
 import typer
+from numpy.typing import NDArray
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
@@ -54,9 +55,10 @@ from blindloc.cspace import CSpace, configuration_space
 from blindloc.errors import BlindlocError, CacheError, InputError, MapError
 from blindloc.maps import Map, parse_map
 from blindloc.paths import Geometry, path_graph
-from blindloc.planio import dumps
-from blindloc.planner import Settings
+from blindloc.planio import dumps, parse_plan
+from blindloc.planner import Search, Settings
 from blindloc.planner import plan as make_plan
+from blindloc.simulate import simulate as run_simulation
 from blindloc.visibility import Profiles, visibility_profiles
 
 
@@ -237,6 +239,13 @@ def check_entropy(kind: str) -> EntropyKind:
     if kind not in ("true", "paper"):
         raise InputError(f"--entropy must be 'true' or 'paper', got {kind!r}")
     return "true" if kind == "true" else "paper"
+
+
+def check_search(kind: str) -> Search:
+    """Return a valid --search value."""
+    if kind not in ("greedy", "beam"):
+        raise InputError(f"--search must be 'greedy' or 'beam', got {kind!r}")
+    return "greedy" if kind == "greedy" else "beam"
 
 
 def write_output(path: Path, write: Callable[[], None]) -> None:
@@ -481,6 +490,14 @@ def plan(
     rate: Annotated[bool, typer.Option(
         "--rate", help="Beyond the paper: pick the candidate that lowers the entropy most "
                        "per stage.")] = False,
+    search: Annotated[str, typer.Option(
+        metavar="greedy|beam",
+        help="greedy: the paper's Algorithm 4. beam (beyond the paper): keep the "
+             "--beam-width beliefs whose mass is closest to one meeting place (shortest "
+             "paths, metres) over --directions headings (32 when 0) each stage; ignores "
+             "the pair options.")] = "greedy",
+    beam_width: Annotated[int, typer.Option(
+        metavar="B", help="Beliefs the beam search keeps per stage.")] = 10,
     jobs: Annotated[int, typer.Option(
         "--jobs", "-j", metavar="J", help="Worker processes for the candidates (the plan "
                                           "does not depend on it).")] = 1,
@@ -502,7 +519,8 @@ def plan(
     settings = Settings(sigma=sigma, alpha=alpha, candidates=candidates, delta=delta,
                         max_steps=max_steps, initial_heading=initial_heading, entropy=kind,
                         alphas=extra, widen=widen, directions=directions, rate=rate,
-                        settle=settle)
+                        settle=settle, search=check_search(search),
+                        beam_width=beam_width)
     if output != "-":
         _check_output(Path(output))
     t0 = time.perf_counter()
@@ -533,6 +551,277 @@ def plan(
                   + ("" if output == "-" else f"; wrote {output}"))
     if not result.localized:
         raise typer.Exit(ExitCode.NOT_REACHED)
+
+
+def read_text(path: str, what: str) -> tuple[str, str]:
+    """Return the text of a file (``-``: stdin) and the name to use in messages."""
+    if path == "-":
+        return sys.stdin.read(), "<stdin>"
+    try:
+        return Path(path).read_text(encoding="utf-8"), path
+    except (OSError, UnicodeDecodeError) as exc:
+        reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
+        raise InputError(f"{path}: cannot read the {what}: {reason}") from None
+
+
+@dataclass(frozen=True)
+class PlanRun:
+    """A plan file with the map it was made for, rebuilt at the plan's epsilon and radius."""
+
+    doc: dict[str, Any]
+    world: World
+    headings: list[float]
+
+    @property
+    def epsilon(self) -> float:
+        """The plan's cell half-length, metres (also the success radius)."""
+        return float(self.doc["model"]["epsilon"])
+
+
+def load_plan(plan_file: str, map_file: str) -> PlanRun:
+    """Read a plan and its map; refuse a map other than the one the plan was made for."""
+    if plan_file == "-" and map_file == "-":
+        raise InputError("the plan and the map cannot both come from stdin")
+    text, source = read_text(plan_file, "plan")
+    doc = parse_plan(text, source)
+    model = doc["model"]
+    eps, radius = model["epsilon"], model["robot_radius"]
+    w = build(map_file, float(eps), float(radius))
+    want = doc["map"]["sha256"]
+    if w.map.sha256 != want:
+        raise InputError(f"{source} was made for the map {doc['map']['name']!r} "
+                         f"(sha256 {str(want)[:12]}...), not for {map_file} "
+                         f"(sha256 {w.map.sha256[:12]}...)")
+    return PlanRun(doc, w, [float(st["heading"]) for st in doc["steps"]])
+
+
+def replay(run: PlanRun, profiles: Profiles, sigma: float) -> list[NDArray[np.float64]]:
+    """Return the predicted belief before the first stage and after every stage of a plan."""
+    beliefs = [uniform_prior(run.world.cells)]
+    for k, u in enumerate(run.headings, start=1):
+        beliefs.append(step(beliefs[-1], profiles, u, k, sigma))
+    return beliefs
+
+
+def write_bytes(output: str, data: bytes) -> None:
+    """Write binary output to a file (atomically) or, for ``-``, to stdout."""
+    if output == "-":
+        try:
+            sys.stdout.buffer.write(data)
+            sys.stdout.buffer.flush()
+        except BrokenPipeError:
+            raise _PipeClosed() from None
+        return
+    target = Path(output)
+    _check_output(target)
+    write_output(target, lambda: atomic_write(target, data))
+
+
+@app.command(epilog="Example: blindloc simulate lab-plan.json --map maps/lab.yaml --json | "
+                    "jq .success")
+def simulate(
+    plan_file: Annotated[str, typer.Argument(
+        metavar="PLAN", help="Plan file (JSON, the plan format), or - for stdin.",
+        show_default=False)],
+    map_file: Annotated[str, typer.Option(
+        "--map", "-m", metavar="MAP", show_default=False,
+        help="The map the plan was made for (its SHA-256 must match the plan's).")],
+    trials: Annotated[int, typer.Option(metavar="N", help="Simulated robots.")] = 10_000,
+    seed: Annotated[int, typer.Option(
+        metavar="S", help="Random seed: the same seed gives the same numbers.")] = 1,
+    sigma: Annotated[float | None, typer.Option(
+        metavar="RAD", show_default="the plan's",
+        help="Per-stage heading error std. dev., radians.")] = None,
+    noise_scale: Annotated[float, typer.Option(
+        metavar="X", help="Multiply the heading error's std. dev. by X (robustness).")] = 1.0,
+    start: Annotated[str | None, typer.Option(
+        metavar="X,Y", help="Start every robot here, metres (default: uniformly along the "
+                            "boundary of the configuration space).")] = None,
+    independent: Annotated[bool, typer.Option(
+        "--independent-errors",
+        help="Draw each stage's error afresh from N(0, k sigma^2), as the seed's model "
+             "assumes, instead of accumulating one error.")] = False,
+    as_json: Annotated[bool, typer.Option(
+        "--json", help="Print one JSON object on stdout instead of a table.")] = False,
+    plot: Annotated[str | None, typer.Option(
+        metavar="FILE", help="Also draw predicted vs observed final distances (PNG or SVG).")
+    ] = None,
+    cache_dir: CacheDirOpt = None,
+    no_cache: NoCacheOpt = False,
+    quiet: QuietOpt = False,
+) -> None:
+    """Check a plan by Monte Carlo simulation of the robot's physics.
+
+    Each stage adds r_k ~ N(0, sigma^2) to the robot's accumulated heading error, turns to
+    the planned heading plus that error and drives to the first wall (a heading into its own
+    wall leaves it where it is). A trial succeeds when it ends within epsilon of the plan's
+    result point. Exit 0 when the observed success is >= 1 - delta (the plan's delta), 3
+    when it is not.
+    """
+    if not (math.isfinite(noise_scale) and noise_scale >= 0):
+        raise InputError(f"--noise-scale must be a number >= 0, got {noise_scale:g}")
+    if plot is not None:
+        suffix = Path(plot).suffix.lower()
+        if suffix not in (".png", ".svg"):
+            raise InputError(f"--plot {plot}: the file name must end in .png or .svg")
+    run = load_plan(plan_file, map_file)
+    base = float(run.doc["model"]["sigma"]) if sigma is None else sigma
+    check_sigma(base)
+    noise = base * noise_scale
+    point = None if start is None else tuple(parse_floats(start, "--start", 2))
+    target = (float(run.doc["result"]["point"][0]), float(run.doc["result"]["point"][1]))
+    with progress_bar("simulating", quiet) as update:
+        out = run_simulation(run.world.cspace, run.headings, noise, target, run.epsilon,
+                             trials=trials, seed=seed,
+                             start=None if point is None else (point[0], point[1]),
+                             independent=independent, progress=update)
+    predicted = float(run.doc["result"]["probability"])
+    delta = float(run.doc["planner"]["delta"])
+    passed = out.success >= 1 - delta
+    q = np.quantile(out.distance, [0.5, 0.9, 0.99])
+    report = {
+        "trials": out.trials, "seed": seed, "stages": len(run.headings),
+        "success": out.success, "ci95": out.half_width, "ci95_interval": list(out.ci95),
+        "predicted": predicted, "difference": out.success - predicted,
+        "stuck": [round(float(v), 6) for v in out.stuck],
+        "sigma": noise, "noise_scale": noise_scale, "independent_errors": independent,
+        "start": None if point is None else list(point), "radius": run.epsilon,
+        "delta": delta, "passed": passed,
+        "distance": {"p50": float(q[0]), "p90": float(q[1]), "p99": float(q[2]),
+                     "max": float(out.distance.max()), "mean": float(out.distance.mean())},
+    }
+    if as_json:
+        emit(json.dumps(report))
+    else:
+        table = Table(title=f"{run.world.map.name}: {trials} simulated runs of "
+                            f"{len(run.headings)} stages (sigma {noise:g} rad, "
+                            f"{'independent' if independent else 'accumulated'} errors)")
+        table.add_column("quantity")
+        table.add_column("value", justify="right")
+        lo, hi = out.ci95
+        table.add_row("success (within epsilon of the target)",
+                      f"{out.success:.4f}  (95%: {lo:.4f} .. {hi:.4f})")
+        table.add_row("predicted by the plan", f"{predicted:.4f}")
+        table.add_row("difference", f"{out.success - predicted:+.4f}")
+        table.add_row("final distance p50 / p90 / p99 / max (m)",
+                      " / ".join(f"{v:.3f}" for v in (*q, out.distance.max())))
+        worst = int(np.argmax(out.stuck)) if len(out.stuck) else 0
+        if len(out.stuck):
+            table.add_row("drives that failed to leave the wall",
+                          f"mean {out.stuck.mean():.3f}, most {out.stuck[worst]:.3f} "
+                          f"(stage {worst + 1})")
+        table.add_row("result", "PASS" if passed else f"FAIL (below 1 - delta = {1 - delta:g})")
+        emit(table)
+    if plot is not None:
+        from blindloc.render import distance_plot
+
+        profiles, _ = profiles_for(run.world, cache_dir, no_cache, quiet=True)
+        belief = replay(run, profiles, base)[-1]
+        cells_d = np.hypot(*(run.world.cells.mid - np.asarray(target)).T)
+        fmt: Literal["png", "svg"] = "svg" if plot.lower().endswith(".svg") else "png"
+        write_bytes(plot, distance_plot(cells_d, belief, out.distance, run.epsilon, fmt=fmt,
+                                        title=f"{run.world.map.name}: final distance"))
+        if not quiet:
+            err.print(f"wrote {plot}")
+    if not passed:
+        raise typer.Exit(ExitCode.NOT_REACHED)
+
+
+def _stage_list(text: str, stages: int) -> list[int]:
+    if text == "all":
+        return list(range(stages + 1))
+    if text == "auto":
+        if stages <= 7:
+            return list(range(stages + 1))
+        return sorted({round(i * stages / 5) for i in range(6)})
+    out = []
+    for part in text.split(","):
+        try:
+            k = int(part)
+        except ValueError:
+            raise InputError(f"--stages: {part.strip()!r} is not a stage number "
+                             "(use all, auto or a list like 0,5,10)") from None
+        if not 0 <= k <= stages:
+            raise InputError(f"--stages: stage {k} is outside 0..{stages}")
+        out.append(k)
+    return out
+
+
+@app.command(epilog="Example: blindloc render maps/lab.yaml --plan lab-plan.json -o lab.png")
+def render(
+    map_file: MapArg,
+    output: Annotated[str, typer.Option(
+        "--output", "-o", metavar="FILE", show_default=False,
+        help="Image to write: .png, .svg, or .gif (animated, one frame per stage); - for "
+             "PNG on stdout.")],
+    plan_file: Annotated[str | None, typer.Option(
+        "--plan", "-p", metavar="PLAN",
+        help="A plan for this map: draw the predicted belief at its stages.")] = None,
+    stages: Annotated[str, typer.Option(
+        metavar="all|auto|K1,K2,...",
+        help="Which stages to draw as small multiples (0: the prior). auto: all of a short "
+             "plan, else six spread over it.")] = "auto",
+    animate: Annotated[bool, typer.Option(
+        "--animate", help="Write an animated GIF of every stage (implied by a .gif name).")
+    ] = False,
+    trajectories: Annotated[int, typer.Option(
+        metavar="N", help="Also draw N simulated robot paths (accumulated errors).")] = 0,
+    seed: Annotated[int, typer.Option(metavar="S", help="Seed for the paths.")] = 1,
+    epsilon: EpsilonOpt = 0.05,
+    robot_radius: RadiusOpt = None,
+    cache_dir: CacheDirOpt = None,
+    no_cache: NoCacheOpt = False,
+    quiet: QuietOpt = False,
+) -> None:
+    """Draw a map, its configuration space and a plan's belief along the boundary.
+
+    The mass of each boundary cell is a coloured band (as in the paper's figures), with the
+    commanded heading of each stage as an arrow. Rendering needs no display.
+    """
+    from blindloc.render import Frame
+    from blindloc.render import animate as make_gif
+    from blindloc.render import render as make_figure
+
+    suffix = ".png" if output == "-" else Path(output).suffix.lower()
+    if suffix not in (".png", ".svg", ".gif"):
+        raise InputError(f"-o {output}: the file name must end in .png, .svg or .gif")
+    gif = animate or suffix == ".gif"
+    if gif and suffix != ".gif":
+        raise InputError(f"--animate writes a GIF: name the output *.gif, not {output}")
+    if trajectories < 0:
+        raise InputError(f"--trajectories must be >= 0, got {trajectories}")
+    if plan_file is not None:
+        run = load_plan(plan_file, map_file)
+        w, headings = run.world, run.headings
+        sigma = float(run.doc["model"]["sigma"])
+        title = f"{w.map.name}: plan of {len(headings)} stages"
+    else:
+        if trajectories:
+            raise InputError("--trajectories needs --plan")
+        w, headings, sigma = build(map_file, epsilon, robot_radius), [], 0.0
+        title = w.map.name
+    with progress_bar("rendering", quiet):
+        profiles, _ = profiles_for(w, cache_dir, no_cache, quiet=True)
+        beliefs = replay(run, profiles, sigma) if plan_file is not None else \
+            [uniform_prior(w.cells)]
+        chosen = list(range(len(headings) + 1)) if gif else _stage_list(stages, len(headings))
+        frames = [Frame(stage=k, belief=beliefs[k], heading=headings[k - 1] if k else None)
+                  for k in chosen]
+        paths = None
+        if trajectories and plan_file is not None:
+            target = (float(run.doc["result"]["point"][0]),
+                      float(run.doc["result"]["point"][1]))
+            paths = run_simulation(w.cspace, headings, sigma, target, run.epsilon,
+                                   trials=trajectories, seed=seed, keep=trajectories).paths
+        if gif:
+            data = make_gif(w.map, w.cspace, w.cells, frames, trajectories=paths, title=title)
+        else:
+            fmt: Literal["png", "svg"] = "svg" if suffix == ".svg" else "png"
+            data = make_figure(w.map, w.cspace, w.cells, frames, trajectories=paths, fmt=fmt,
+                               title=title)
+    write_bytes(output, data)
+    if not quiet and output != "-":
+        err.print(f"wrote {output} ({len(frames)} {'frames' if gif else 'panels'})")
 
 
 def _check_output(path: Path) -> None:

@@ -78,7 +78,12 @@ def worlds(draw: st.DrawFn, max_cells: int = 70) -> tuple[CSpace, Cells]:
     grid = draw(st.booleans())
     poly = draw(grid_rooms() if grid else star_rooms())
     radius = 0.0 if grid or not draw(st.booleans()) else draw(st.sampled_from([0.05, 0.12]))
-    world = parse_map(map_text(poly, radius), "random.yaml")
+    try:
+        # Rounding the coordinates to text can make a hole touch the outer ring.
+        world = parse_map(map_text(poly, radius), "random.yaml")
+    except MapError:
+        assume(False)
+        raise
     if grid:
         # Cells of 0.5 or 0.25: their ends line up with vertices across the room.
         epsilon = draw(st.sampled_from([0.25, 0.125]))

@@ -1,0 +1,200 @@
+"""Monte Carlo check of a plan against the physics the model stands for.
+
+Each trial is a robot somewhere on the boundary of C. At stage k it adds r_k ~ N(0, sigma^2)
+to the heading error it carries, E_k = r_1 + ... + r_k, turns to ``u_k + E_k`` and drives
+until it meets a wall, or stays if that heading points into its own wall. With
+``independent=True`` the error is drawn afresh from N(0, k sigma^2) every stage instead: the
+assumption the seed's belief update makes.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import shapely
+from numpy.typing import NDArray
+
+from blindloc._kernels import drive
+from blindloc.cspace import CSpace
+from blindloc.errors import InputError
+
+#: A robot this close (metres) to a vertex stands in that corner, on both of its walls.
+CORNER = 1e-7
+
+#: Slack (metres) on the success radius: a robot in the corner at a target cell's end is in
+#: the cell, though rounding may put it a hair further than epsilon from the midpoint.
+SLACK = 1e-9
+
+#: Trials driven per kernel call (bounds memory; the result does not depend on it).
+CHUNK = 4096
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """What a simulated run of a plan gave.
+
+    Attributes
+    ----------
+    trials, seed : int
+        Number of simulated robots and the random seed.
+    final : ndarray of shape (trials, 2)
+        Where each robot ended, metres.
+    distance : ndarray of shape (trials,)
+        Distance from each final point to the target point, metres.
+    success : float
+        Fraction of trials that ended within ``radius`` of the target.
+    ci95 : tuple of float
+        Wilson 95% interval of the success rate.
+    stuck : ndarray of shape (stages,)
+        Per stage, the fraction of trials whose drive did not leave its wall.
+    paths : ndarray of shape (kept, stages + 1, 2)
+        The positions of the first ``kept`` trials after every stage (for figures).
+    """
+
+    trials: int
+    seed: int
+    final: NDArray[np.float64] = field(repr=False)
+    distance: NDArray[np.float64] = field(repr=False)
+    success: float
+    ci95: tuple[float, float]
+    stuck: NDArray[np.float64] = field(repr=False)
+    paths: NDArray[np.float64] = field(repr=False)
+
+    @property
+    def half_width(self) -> float:
+        """Half the width of the 95% interval."""
+        return (self.ci95[1] - self.ci95[0]) / 2
+
+
+def wilson(successes: int, trials: int, z: float = 1.959963984540054) -> tuple[float, float]:
+    """Return the Wilson score interval of a binomial proportion (95% by default)."""
+    if trials <= 0:
+        raise InputError("the number of trials must be >= 1")
+    p = successes / trials
+    shrink = 1 + z * z / trials
+    centre = (p + z * z / (2 * trials)) / shrink
+    half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / shrink
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+class Simulator:
+    """The boundary of C prepared for many drives (edge arrays and their neighbours)."""
+
+    def __init__(self, cspace: CSpace) -> None:
+        a, b, ring = cspace.edges()
+        self.a = np.ascontiguousarray(a)
+        self.e = np.ascontiguousarray(b - a)
+        idx = np.arange(len(a))
+        first = np.r_[0, np.cumsum([len(r) for r in cspace.rings])]
+        start = first[ring]
+        size = first[ring + 1] - start
+        self.next = start + (idx - start + 1) % size
+        self.prev = start + (idx - start - 1) % size
+        self.length = np.hypot(self.e[:, 0], self.e[:, 1])
+        self.polygon = cspace.polygon()
+
+    def uniform_starts(self, n: int, rng: np.random.Generator
+                       ) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+        """Return ``n`` points drawn uniformly along the boundary, and their edges."""
+        cum = np.cumsum(self.length)
+        where = rng.random(n) * cum[-1]
+        edge = np.minimum(np.searchsorted(cum, where, side="right"), len(cum) - 1)
+        t = (where - (cum[edge] - self.length[edge])) / self.length[edge]
+        return self.a[edge] + np.clip(t, 0, 1)[:, None] * self.e[edge], edge.astype(np.int64)
+
+    def locate(self, point: tuple[float, float]) -> int:
+        """Return the edge a start point lies on (-1 inside C); refuse a point outside C."""
+        q = np.asarray(point, dtype=np.float64)
+        rel = q - self.a
+        t = np.clip(np.einsum("ij,ij->i", rel, self.e) / self.length**2, 0, 1)
+        gap = np.hypot(*(self.a + t[:, None] * self.e - q).T)
+        if gap.min() <= 1e-6:
+            return int(np.argmin(gap))
+        if not self.polygon.contains(shapely.Point(q)):
+            raise InputError(f"the start point ({q[0]:g}, {q[1]:g}) lies outside the free "
+                             f"space of the robot's centre (the configuration space)")
+        return -1
+
+    def drive(self, q: NDArray[np.float64], edge: NDArray[np.int64],
+              heading: NDArray[np.float64]) -> NDArray[np.bool_]:
+        """Drive robots at ``q`` (on edges ``edge``) along ``heading``, in place; who moved."""
+        return np.asarray(drive(q, edge, heading, self.a, self.e, self.prev, self.next,
+                                CORNER), dtype=bool)
+
+
+def simulate(cspace: CSpace, headings: Sequence[float], sigma: float, target: tuple[float, float],
+             radius: float, trials: int = 10_000, seed: int = 1,
+             start: tuple[float, float] | None = None, independent: bool = False,
+             keep: int = 0, progress: Callable[[int, int], None] | None = None) -> Outcome:
+    """Run a plan ``trials`` times with random starts and heading errors.
+
+    Parameters
+    ----------
+    cspace : CSpace
+        The configuration space the robot's centre moves in.
+    headings : sequence of float
+        The plan's commanded absolute headings, radians.
+    sigma : float
+        Per-stage heading error standard deviation, radians.
+    target : tuple of float
+        The point the plan means to bring the robot to, metres.
+    radius : float
+        A trial succeeds when it ends within this distance of ``target`` (metres).
+    trials, seed : int
+        How many robots; the seed of the random numbers (the outcome depends on nothing else).
+    start : tuple of float, optional
+        Start every robot here instead of uniformly along the boundary.
+    independent : bool
+        Draw each stage's error afresh from N(0, k sigma^2) instead of accumulating it.
+    keep : int
+        Record the positions after every stage of this many trials.
+    progress : callable, optional
+        Called as ``progress(stages_done, stages)`` after each stage.
+
+    Returns
+    -------
+    Outcome
+        Final points, success rate with its interval, per-stage stuck fractions.
+    """
+    if trials < 1:
+        raise InputError(f"--trials must be >= 1, got {trials}")
+    if not (math.isfinite(sigma) and sigma >= 0):
+        raise InputError(f"sigma must be a finite number >= 0 (radians), got {sigma}")
+    if not (math.isfinite(radius) and radius > 0):
+        raise InputError(f"the success radius must be > 0 metres, got {radius}")
+    sim = Simulator(cspace)
+    rng = np.random.default_rng(seed)
+    k = len(headings)
+    u = np.asarray(headings, dtype=np.float64)
+    if start is None:
+        q, edge = sim.uniform_starts(trials, rng)
+    else:
+        q = np.tile(np.asarray(start, dtype=np.float64), (trials, 1))
+        edge = np.full(trials, sim.locate(start), dtype=np.int64)
+    r = rng.standard_normal((trials, k)) * sigma
+    if independent:
+        error = r * np.sqrt(np.arange(1, k + 1))
+    else:
+        error = np.cumsum(r, axis=1)
+    keep = min(keep, trials)
+    paths = np.empty((keep, k + 1, 2))
+    paths[:, 0] = q[:keep]
+    stuck = np.empty(k)
+    for stage in range(k):
+        moved = 0
+        for lo in range(0, trials, CHUNK):
+            hi = min(lo + CHUNK, trials)
+            qc, ec = q[lo:hi].copy(), edge[lo:hi].copy()
+            moved += int(sim.drive(qc, ec, u[stage] + error[lo:hi, stage]).sum())
+            q[lo:hi], edge[lo:hi] = qc, ec
+        stuck[stage] = 1 - moved / trials
+        paths[:, stage + 1] = q[:keep]
+        if progress is not None:
+            progress(stage + 1, k)
+    distance = np.hypot(*(q - np.asarray(target)).T)
+    wins = int(np.count_nonzero(distance <= radius + SLACK))
+    return Outcome(trials=trials, seed=seed, final=q, distance=distance, success=wins / trials,
+                   ci95=wilson(wins, trials), stuck=stuck, paths=paths)

@@ -1,0 +1,176 @@
+"""The Monte Carlo simulator: its drives against ray shooting, its statistics, its command."""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import blindloc.simulate as simmod
+from blindloc.cli import main
+from blindloc.cspace import configuration_space
+from blindloc.errors import InputError
+from blindloc.maps import parse_map
+from blindloc.paths import Geometry, path_graph
+from blindloc.planio import dumps
+from blindloc.planner import Settings, plan_map
+from blindloc.simulate import Simulator, simulate, wilson
+from tests.strategies import worlds
+
+MAPS = Path(__file__).resolve().parent.parent / "maps"
+ANSI = re.compile(r"\x1b\[[0-9;?]*[A-Za-z]")
+SQUARE = "outer: [[0, 0], [4, 0], [4, 4], [0, 4]]\n"
+
+
+@settings(max_examples=30, deadline=None)
+@given(world=worlds(max_cells=40), data=st.data())
+def test_drives_match_ray_shooting(world, data):  # type: ignore[no-untyped-def]
+    # Brute force: Geometry.shoot decides "into the wall" with shapely, the kernel with the
+    # normals of the wall (both walls, at a corner) it stands on.
+    cspace, cells = world
+    geo = Geometry(cspace, path_graph(cspace))
+    sim = Simulator(cspace)
+    starts, edges = [], []
+    for _ in range(6):
+        if data.draw(st.booleans()):
+            i = data.draw(st.integers(0, len(cells) - 1))
+            starts.append(cells.mid[i])
+            edges.append(int(cells.edge[i]))
+        else:
+            # A vertex: the robot stands in a corner, on two walls.
+            e = data.draw(st.integers(0, len(sim.a) - 1))
+            starts.append(sim.a[e])
+            edges.append(e)
+    q = np.array(starts, dtype=np.float64)
+    edge = np.array(edges, dtype=np.int64)
+    heading = np.array([data.draw(st.floats(-np.pi, np.pi)) for _ in starts])
+    # A heading exactly along a wall is a tie the two tests may break either way: turn it a
+    # little off every wall.
+    wall = np.arctan2(sim.e[:, 1], sim.e[:, 0])
+    for _ in range(10):
+        along = np.any(np.abs(np.sin(heading[:, None] - wall[None, :])) <= 1e-9, axis=1)
+        heading[along] += 1e-3
+    expected = np.array([geo.shoot(p, float(h)) for p, h in zip(q, heading, strict=True)])
+    moved = sim.drive(q, edge, heading)
+    assert np.allclose(q, expected, atol=1e-6)
+    assert np.array_equal(moved, np.hypot(*(expected - np.array(starts)).T) > 1e-9)
+
+
+def test_without_noise_every_robot_drives_straight_to_the_wall() -> None:
+    cspace = configuration_space(parse_map(SQUARE, "square.yaml"), 0.05)
+    out = simulate(cspace, [0.0], sigma=0.0, target=(4.0, 2.0), radius=0.05, trials=2000,
+                   seed=3, keep=2000)
+    start, end = out.paths[:, 0], out.paths[:, 1]
+    west = start[:, 0] < 1e-9
+    on_wall = np.isclose(start[:, 1], 0) | np.isclose(start[:, 1], 4) | np.isclose(start[:, 0], 4)
+    # From the west wall straight east; on the other three walls the heading points into
+    # (or along) the wall, so the robot stays.
+    assert np.allclose(end[west & ~on_wall], np.c_[np.full((west & ~on_wall).sum(), 4.0),
+                                                     start[west & ~on_wall, 1]])
+    assert np.array_equal(end[on_wall], start[on_wall])
+    assert out.stuck[0] == pytest.approx(on_wall.mean())
+    assert out.stuck[0] == pytest.approx(0.75, abs=0.04)   # three walls of four
+
+
+def test_results_do_not_depend_on_chunking(monkeypatch: pytest.MonkeyPatch) -> None:
+    cspace = configuration_space(parse_map((MAPS / "lab.yaml").read_bytes(), "lab.yaml"), 0.05)
+    headings = [1.0, -2.0, 0.3, 2.8]
+    one = simulate(cspace, headings, 0.01, (1.0, 1.0), 0.05, trials=500, seed=7)
+    monkeypatch.setattr(simmod, "CHUNK", 7)
+    two = simulate(cspace, headings, 0.01, (1.0, 1.0), 0.05, trials=500, seed=7)
+    assert np.array_equal(one.final, two.final) and np.array_equal(one.stuck, two.stuck)
+    other = simulate(cspace, headings, 0.01, (1.0, 1.0), 0.05, trials=500, seed=8)
+    assert not np.array_equal(one.final, other.final)
+
+
+def test_independent_errors_match_the_seed_model_on_the_square() -> None:
+    # The seed's belief update assumes independent errors of variance k sigma^2: simulated
+    # with that assumption, the plan's prediction must fall inside the Monte Carlo interval.
+    world = parse_map(SQUARE, "square.yaml")
+    result = plan_map(world, 0.05, Settings(delta=0.01))
+    cspace = configuration_space(world, 0.05)
+    headings = [s.heading for s in result.steps]
+    out = simulate(cspace, headings, 0.01, result.point, 0.05, trials=20_000, seed=1,
+                   independent=True)
+    lo, hi = out.ci95
+    assert lo <= result.probability <= hi
+    # Accumulated errors (the real physics) do worse than the model predicts here.
+    real = simulate(cspace, headings, 0.01, result.point, 0.05, trials=20_000, seed=1)
+    assert real.ci95[1] < result.probability
+
+
+def test_a_start_point_inside_moves_at_once_and_outside_is_refused() -> None:
+    cspace = configuration_space(parse_map(SQUARE, "square.yaml"), 0.05)
+    out = simulate(cspace, [0.5], 0.01, (4.0, 3.0), 0.05, trials=100, start=(2.0, 2.0))
+    assert out.stuck[0] == 0 and np.allclose(out.final[:, 0], 4.0)
+    with pytest.raises(InputError, match="outside the free space"):
+        simulate(cspace, [0.5], 0.01, (4.0, 3.0), 0.05, trials=10, start=(5.0, 2.0))
+
+
+def test_wilson_interval() -> None:
+    lo, hi = wilson(50, 100)
+    assert (lo, hi) == (pytest.approx(0.4038, abs=1e-4), pytest.approx(0.5962, abs=1e-4))
+    assert wilson(0, 10)[0] == 0 and wilson(10, 10)[1] == pytest.approx(1)
+    assert wilson(10, 10)[0] == pytest.approx(0.7225, abs=1e-4)
+
+
+def run(capsys: pytest.CaptureFixture[str], *args: object) -> tuple[int, str, str]:
+    code = main([str(a) for a in args])
+    out, err = capsys.readouterr()
+    return code, ANSI.sub("", out), ANSI.sub("", err)
+
+
+@pytest.fixture(scope="module")
+def lab_plan(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    world = parse_map((MAPS / "lab.yaml").read_bytes(), str(MAPS / "lab.yaml"))
+    path = tmp_path_factory.mktemp("plan") / "lab-plan.json"
+    path.write_text(dumps(plan_map(world, 0.05, Settings(search="beam")), world, 0.05))
+    return path
+
+
+def test_simulate_json_reports_the_fields_and_exits_on_delta(
+        capsys: pytest.CaptureFixture[str], lab_plan: Path) -> None:
+    code, out, _ = run(capsys, "simulate", lab_plan, "--map", MAPS / "lab.yaml", "--trials",
+                       2000, "--json", "--independent-errors")
+    doc = json.loads(out)
+    for key in ("trials", "success", "ci95", "predicted", "stuck", "seed"):
+        assert key in doc
+    assert doc["trials"] == 2000 and len(doc["stuck"]) == doc["stages"]
+    assert code == (0 if doc["success"] >= 1 - doc["delta"] else 3)
+    # A noisier robot fails more often, and the exit code says so.
+    code, out, _ = run(capsys, "simulate", lab_plan, "--map", MAPS / "lab.yaml", "--trials",
+                       2000, "--json", "--noise-scale", 8)
+    assert json.loads(out)["success"] < doc["success"] and code == 3
+
+
+def test_simulate_is_reproducible_and_prints_a_table(capsys: pytest.CaptureFixture[str],
+                                                    lab_plan: Path) -> None:
+    args = ("simulate", lab_plan, "--map", MAPS / "lab.yaml", "--trials", 500, "--seed", 4)
+    first, second = run(capsys, *args, "--json")[1], run(capsys, *args, "--json")[1]
+    assert first == second
+    code, out, _ = run(capsys, *args)
+    assert "predicted by the plan" in out and "success" in out
+
+
+@pytest.mark.parametrize(("make", "says"), [
+    (lambda p: p.write_text("{not json"), "not JSON"),
+    (lambda p: p.write_text('{"format": "blindloc.plan/1"}'), "missing or wrong: map"),
+    (lambda p: None, "cannot read the plan"),
+])
+def test_simulate_bad_plan_is_one_line(capsys: pytest.CaptureFixture[str], tmp_path: Path,
+                                       make, says) -> None:  # type: ignore[no-untyped-def]
+    path = tmp_path / "plan.json"
+    make(path)
+    code, out, err = run(capsys, "simulate", path, "--map", MAPS / "lab.yaml")
+    assert code == 1 and out == "" and says in err and len(err.strip().splitlines()) == 1
+
+
+def test_simulate_refuses_another_map(capsys: pytest.CaptureFixture[str],
+                                      lab_plan: Path) -> None:
+    code, _, err = run(capsys, "simulate", lab_plan, "--map", MAPS / "square.yaml")
+    assert code == 1 and "was made for the map 'lab'" in err
