@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test bench results lint clean
+.PHONY: demo test bench results figures lint clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -17,14 +17,15 @@ $(STAMP): pyproject.toml | $(BIN)/python
 	@touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/blindloc discretize maps/lab.yaml
-	$(BIN)/blindloc visibility maps/lab.yaml
 	@mkdir -p out
-	$(BIN)/blindloc plan maps/lab.yaml -o out/lab-plan.json
+	$(BIN)/blindloc plan maps/lab.yaml --search beam -o out/lab-plan.json
 	@$(BIN)/python -c "import json; p = json.load(open('out/lab-plan.json')); r = p['result']; \
 	  print('plan: %d stages; then the robot is within %.2f m of (%.3f, %.3f) with probability %.3f' \
 	  % (len(p['steps']), p['model']['epsilon'], *r['point'], r['probability'])); \
 	  print('headings:', ', '.join('%.3f' % s['heading'] for s in p['steps']))"
+	$(BIN)/blindloc simulate out/lab-plan.json --map maps/lab.yaml --trials 10000
+	$(BIN)/blindloc render maps/lab.yaml --plan out/lab-plan.json --trajectories 4 -o out/lab-plan.png
+	@echo "figure: out/lab-plan.png (the belief along the walls, stage by stage)"
 
 lint: $(STAMP)
 	$(BIN)/ruff check blindloc tests benchmarks
@@ -38,6 +39,10 @@ bench: $(STAMP)
 
 results: $(STAMP)
 	$(BIN)/python -m benchmarks.paper_table
+	$(BIN)/python -m benchmarks.sim_table
+
+figures: $(STAMP)
+	$(BIN)/python -m benchmarks.sim_table --figures
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache .hypothesis

@@ -24,6 +24,8 @@ from blindloc.belief import step, uniform_prior
 from blindloc.cells import Cells, discretize
 from blindloc.cspace import CSpace, configuration_space
 from blindloc.maps import parse_map
+from blindloc.paths import Geometry, path_graph
+from blindloc.simulate import Simulator, simulate
 from blindloc.visibility import visibility_profiles
 from tests.reference import visible_pieces
 
@@ -119,6 +121,31 @@ def bench_step(lines: list[str]) -> None:
         "|---|---:|---:|---:|---:|", *rows, ""]
 
 
+def bench_simulate(lines: list[str]) -> None:
+    cspace, cells = build(0.05)
+    headings = list(np.random.default_rng(0).uniform(-np.pi, np.pi, 40))
+    target = (float(cells.mid[0, 0]), float(cells.mid[0, 1]))
+    whole = median_time(lambda: simulate(cspace, headings, 0.01, target, 0.05,
+                                         trials=10_000, seed=1), repeat=3)
+    # The reference: one Geometry.shoot (shapely containment + numpy ray cast) per drive.
+    geo = Geometry(cspace, path_graph(cspace))
+    sim = Simulator(cspace)
+    rng = np.random.default_rng(2)
+    q, edge = sim.uniform_starts(500, rng)
+    u = rng.uniform(-np.pi, np.pi, 500)
+    ref = median_time(lambda: [geo.shoot(p, float(h)) for p, h in zip(q, u, strict=True)],
+                      repeat=3) / 500
+    fast = median_time(lambda: sim.drive(q.copy(), edge.copy(), u), repeat=15) / 500
+    lines += [
+        "## Simulation: 10,000 robots through a 40-stage plan, office map", "",
+        f"{len(cspace.edges()[0])} edges of C; random headings (seed 0), accumulated errors, "
+        "sigma = 0.01 rad. The reference drive is `Geometry.shoot` (what the tests compare "
+        "the kernel with), timed on 500 drives.", "",
+        "| whole simulation | per drive | reference per drive | reference / fast |",
+        "|---:|---:|---:|---:|",
+        f"| {whole:.2f} s | {fast * 1e6:.1f} us | {ref * 1e6:.0f} us | {ref / fast:.0f}x |", ""]
+
+
 def bench_scaling(lines: list[str]) -> None:
     rows = []
     for epsilon in (0.2, 0.1, 0.05, 0.025, 0.0125, 0.007):
@@ -156,6 +183,7 @@ def main() -> None:
              "Each ratio compares two measurements made in the same run.", ""]
     bench_visibility(lines, args.sample)
     bench_step(lines)
+    bench_simulate(lines)
     bench_scaling(lines)
     lines.append(f"Total benchmark time: {time.perf_counter() - started:.0f} s.")
     text = "\n".join(lines) + "\n"

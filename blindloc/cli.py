@@ -710,6 +710,7 @@ def simulate(
             table.add_row("drives that failed to leave the wall",
                           f"mean {out.stuck.mean():.3f}, most {out.stuck[worst]:.3f} "
                           f"(stage {worst + 1})")
+            table.add_row("  per stage", " ".join(f"{v:.2f}" for v in out.stuck))
         table.add_row("result", "PASS" if passed else f"FAIL (below 1 - delta = {1 - delta:g})")
         emit(table)
     if plot is not None:

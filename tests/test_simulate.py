@@ -174,3 +174,51 @@ def test_simulate_refuses_another_map(capsys: pytest.CaptureFixture[str],
                                       lab_plan: Path) -> None:
     code, _, err = run(capsys, "simulate", lab_plan, "--map", MAPS / "square.yaml")
     assert code == 1 and "was made for the map 'lab'" in err
+
+
+def test_render_writes_the_panels_asked_for(capsys: pytest.CaptureFixture[str], tmp_path: Path,
+                                            lab_plan: Path) -> None:
+    from PIL import Image
+
+    from blindloc.render import figure_pixels
+
+    out = tmp_path / "lab.png"
+    code, _, err = run(capsys, "render", MAPS / "lab.yaml", "--plan", lab_plan, "-o", out,
+                       "--stages", "0,2,4", "--trajectories", 3)
+    assert code == 0 and "3 panels" in err
+    with Image.open(out) as image:
+        assert image.format == "PNG" and image.size == figure_pixels(3, 100, True)
+        assert len(image.convert("RGB").getcolors(1 << 20) or []) > 10
+    gif = tmp_path / "lab.gif"
+    assert run(capsys, "render", MAPS / "lab.yaml", "--plan", lab_plan, "-o", gif)[0] == 0
+    stages = len(json.loads(lab_plan.read_text())["steps"])
+    with Image.open(gif) as image:
+        assert image.format == "GIF" and 1 < image.n_frames <= stages + 1
+    svg = tmp_path / "map.svg"
+    assert run(capsys, "render", MAPS / "office.yaml", "-o", svg)[0] == 0
+    assert svg.read_text().lstrip().startswith(("<?xml", "<svg"))
+
+
+@pytest.mark.parametrize(("args", "says"), [
+    (["--stages", "0,99"], "outside 0.."),
+    (["--stages", "two"], "not a stage number"),
+    (["-o", "x.jpg"], "must end in .png, .svg or .gif"),
+    (["--animate", "-o", "x.png"], "name the output *.gif"),
+])
+def test_render_bad_values_are_one_line(capsys: pytest.CaptureFixture[str], tmp_path: Path,
+                                        lab_plan: Path, args: list[str], says: str) -> None:
+    if "-o" not in args:
+        args = [*args, "-o", str(tmp_path / "x.png")]
+    code, out, err = run(capsys, "render", MAPS / "lab.yaml", "--plan", lab_plan, *args)
+    assert code == 1 and out == "" and says in err and len(err.strip().splitlines()) == 1
+
+
+def test_render_png_to_stdout(lab_plan: Path) -> None:
+    import subprocess
+    import sys
+
+    done = subprocess.run([sys.executable, "-m", "blindloc.cli", "render", str(MAPS / "lab.yaml"),
+                           "--plan", str(lab_plan), "-o", "-", "-q"], capture_output=True,
+                          env={"PATH": "/usr/bin:/bin", "HOME": str(lab_plan.parent)},
+                          check=False)
+    assert done.returncode == 0 and done.stdout.startswith(b"\x89PNG\r\n\x1a\n")

@@ -1,0 +1,131 @@
+"""Predicted vs simulated success, and the figures: ``make results`` and ``make figures``.
+
+For every shipped map it plans with the paper's search and with the beam search (paper
+settings: sigma = 0.01 rad, alpha = 0.1, N = 10, epsilon = 0.05 m, delta = 0.05) and runs each
+plan 20,000 times: with one accumulated heading error (the real physics), with independent
+errors (the seed model's assumption) and with the error doubled. ``--figures`` instead draws
+the better of the two plans of each map into docs/figures/.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+from blindloc.belief import step, uniform_prior
+from blindloc.cells import Cells, discretize
+from blindloc.cspace import CSpace, configuration_space
+from blindloc.maps import Map, parse_map
+from blindloc.paths import Geometry, path_graph
+from blindloc.planner import Plan, Settings, plan
+from blindloc.render import Frame, render
+from blindloc.simulate import simulate
+from blindloc.visibility import Profiles, visibility_profiles
+
+ROOT = Path(__file__).resolve().parent.parent
+MAPS = ["square", "lab", "two-holes", "jagged", "arms", "office"]
+EPSILON = 0.05
+TRIALS = 20_000
+
+
+@dataclass
+class Planned:
+    """A map's configuration space, cells and profiles, and its plan by each search."""
+
+    cspace: CSpace
+    cells: Cells
+    profiles: Profiles
+    plans: dict[str, Plan]
+
+
+def plans(world: Map, jobs: int) -> Planned:
+    """Plan a map with both searches."""
+    cspace = configuration_space(world, EPSILON)
+    cells = discretize(cspace)
+    profiles = visibility_profiles(cspace, cells)
+    geometry = Geometry(cspace, path_graph(cspace))
+    return Planned(cspace, cells, profiles, {
+        search: plan(cells, profiles, geometry, Settings(search=search), jobs=jobs)
+        for search in ("greedy", "beam")})
+
+
+def table(jobs: int) -> str:
+    lines = ["| map | search | stages | predicted | simulated | independent errors "
+             "| noise x 2 |", "|---|---|---:|---:|---:|---:|---:|"]
+    for name in MAPS:
+        path = ROOT / "maps" / f"{name}.yaml"
+        world = parse_map(path.read_bytes(), str(path))
+        planned = plans(world, jobs)
+        for search, result in planned.plans.items():
+            headings = [s.heading for s in result.steps]
+            cells = []
+            for independent, scale in ((False, 1.0), (True, 1.0), (False, 2.0)):
+                out = simulate(planned.cspace, headings, 0.01 * scale, result.point, EPSILON,
+                               trials=TRIALS, seed=1, independent=independent)
+                cells.append(f"{out.success:.4f} ± {out.half_width:.4f}")
+            lines.append(f"| {name} | {search} | {len(result.steps)} "
+                         f"| {result.probability:.4f} | " + " | ".join(cells) + " |")
+            print(lines[-1], flush=True)
+    intro = (f"Each plan run {TRIALS:,} times from uniform starts along the boundary (seed 1; "
+             "`python -m benchmarks.sim_table`). *simulated*: one accumulated heading error, "
+             "E_k = r_1 + ... + r_k, as a real robot carries it; *independent errors*: a fresh "
+             "N(0, k sigma^2) error each stage, the seed model's assumption; *noise x 2*: "
+             "accumulated, with sigma doubled. Success: the robot ends within epsilon of the "
+             "plan's target point; ± is half the Wilson 95% interval.")
+    return intro + "\n\n" + "\n".join(lines) + "\n"
+
+
+def figures(jobs: int) -> list[str]:
+    out_dir = ROOT / "docs" / "figures"
+    out_dir.mkdir(parents=True, exist_ok=True)
+    names = []
+    for name in MAPS:
+        path = ROOT / "maps" / f"{name}.yaml"
+        world = parse_map(path.read_bytes(), str(path))
+        planned = plans(world, jobs)
+        both = planned.plans
+        search = max(both, key=lambda s: (both[s].probability, -len(both[s].steps)))
+        result = both[search]
+        cspace, cells, profiles = planned.cspace, planned.cells, planned.profiles
+        headings = [s.heading for s in result.steps]
+        k = len(headings)
+        chosen = sorted({round(i * k / 3) for i in range(4)})
+        beliefs = [uniform_prior(cells)]
+        for stage, u in enumerate(headings, start=1):
+            beliefs.append(step(beliefs[-1], profiles, u, stage, 0.01))
+        frames = [Frame(stage=s, belief=beliefs[s], heading=headings[s - 1] if s else None)
+                  for s in chosen]
+        paths = simulate(cspace, headings, 0.01, result.point, EPSILON, trials=4, seed=1,
+                         keep=4).paths
+        data = render(world, cspace, cells, frames, trajectories=paths, dpi=60,
+                      title=f"{name}: {search} plan, {k} stages, predicted "
+                            f"{result.probability:.3f}")
+        (out_dir / f"{name}.png").write_bytes(data)
+        names.append(name)
+        print(f"docs/figures/{name}.png", flush=True)
+    return names
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--jobs", type=int, default=2, help="worker processes per plan")
+    parser.add_argument("--figures", action="store_true", help="draw docs/figures/ instead")
+    args = parser.parse_args()
+    readme = ROOT / "README.md"
+    body = readme.read_text()
+    if args.figures:
+        names = figures(args.jobs)
+        text = "\n".join(f"![{n}](docs/figures/{n}.png)" for n in names) + "\n"
+        marker = "figures"
+    else:
+        text = table(args.jobs)
+        (ROOT / "docs" / "simulation.md").write_text("# Predicted vs simulated\n\n" + text)
+        marker = "simulation"
+    readme.write_text(re.sub(rf"(<!-- {marker} -->\n).*?(<!-- /{marker} -->)",
+                             lambda m: m[1] + text + m[2], body, flags=re.S))
+
+
+if __name__ == "__main__":
+    main()
