@@ -132,3 +132,76 @@ def drive(q: NDArray[np.float64], edge: NDArray[np.int64], heading: NDArray[np.f
             edge[i] = hit
             moved[i] = True
     return moved
+
+
+@njit(cache=True)
+def diffuse(mass: NDArray[np.float64], kernel: NDArray[np.float64],
+            circular: bool) -> NDArray[np.float64]:
+    """Convolve every cell's error bins with ``kernel`` (centred; see blindloc.joint).
+
+    On a span that does not wrap, mass pushed past the last bin stays in it (the span is
+    sized so that this mass is negligible, and it is conserved, not lost).
+    """
+    m, nb = mass.shape
+    reach = (len(kernel) - 1) // 2
+    out = np.zeros_like(mass)
+    for i in range(m):
+        for b in range(nb):
+            x = mass[i, b]
+            if x <= 0.0:
+                continue
+            for d in range(-reach, reach + 1):
+                t = b + d
+                if circular:
+                    t %= nb
+                else:
+                    t = min(max(t, 0), nb - 1)
+                out[i, t] += x * kernel[d + reach]
+    return out
+
+
+@njit(cache=True)
+def joint_drive(mass: NDArray[np.float64], phi: NDArray[np.float64], heading: float,
+                errors: NDArray[np.float64], width: float, offsets: NDArray[np.intp],
+                count: NDArray[np.intp], bounds: NDArray[np.float64],
+                target: NDArray[np.intp], table: NDArray[np.intp],
+                bin_width: float) -> NDArray[np.float64]:
+    """Drive each (cell, error bin) at ``heading + error`` through the cell's profile.
+
+    The bin's mass is uniform over its heading range of ``width`` radians; each profile
+    interval gets the part it covers, the rest (pointing into the wall) stays.
+    """
+    m, nb = mass.shape
+    bins = table.shape[1] - 1
+    out = np.zeros_like(mass)
+    for i in range(m):
+        o = offsets[i]
+        n = count[i]
+        for b in range(nb):
+            x = mass[i, b]
+            if x <= 0.0:
+                continue
+            if n == 0:
+                out[i, b] += x
+                continue
+            r = (heading + errors[b] - phi[i] + math.pi) % (2.0 * math.pi) - math.pi
+            a, c = r - width / 2.0, r + width / 2.0
+            if c <= bounds[o] or a >= bounds[o + n]:
+                out[i, b] += x
+                continue
+            q = min(max(int(math.floor((a + math.pi / 2.0) / bin_width)), 0), bins)
+            j = min(table[i, q], n)
+            while j > 0 and bounds[o + j] > a:
+                j -= 1
+            while j < n and bounds[o + j + 1] <= a:
+                j += 1
+            moved = 0.0
+            while j < n and bounds[o + j] < c:
+                overlap = min(c, bounds[o + j + 1]) - max(a, bounds[o + j])
+                if overlap > 0.0:
+                    f = x * (overlap / width)
+                    out[target[o + j], b] += f
+                    moved += f
+                j += 1
+            out[i, b] += x - moved
+    return out

@@ -11,12 +11,13 @@ import math
 import os
 import sys
 import time
+import typing
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager, suppress
 from dataclasses import dataclass
 from enum import IntEnum
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, cast
 
 import numpy as np
 import typer
@@ -53,10 +54,11 @@ from blindloc.cache import (
 from blindloc.cells import Cells, discretize
 from blindloc.cspace import CSpace, configuration_space
 from blindloc.errors import BlindlocError, CacheError, InputError, MapError
+from blindloc.joint import joint_prior, joint_step
 from blindloc.maps import Map, parse_map
 from blindloc.paths import Geometry, path_graph
 from blindloc.planio import dumps, parse_plan
-from blindloc.planner import Search, Settings
+from blindloc.planner import Model, Search, Settings
 from blindloc.planner import plan as make_plan
 from blindloc.simulate import simulate as run_simulation
 from blindloc.visibility import Profiles, visibility_profiles
@@ -243,9 +245,23 @@ def check_entropy(kind: str) -> EntropyKind:
 
 def check_search(kind: str) -> Search:
     """Return a valid --search value."""
-    if kind not in ("greedy", "beam"):
-        raise InputError(f"--search must be 'greedy' or 'beam', got {kind!r}")
-    return "greedy" if kind == "greedy" else "beam"
+    for ok in typing.get_args(Search):
+        if kind == ok:
+            return cast(Search, ok)
+    raise InputError(f"--search must be 'greedy', 'beam' or 'auto', got {kind!r}")
+
+
+def check_model(kind: str) -> Model:
+    """Return a valid --model value."""
+    if kind not in ("joint", "paper"):
+        raise InputError(f"--model must be 'joint' or 'paper', got {kind!r}")
+    return "joint" if kind == "joint" else "paper"
+
+
+ModelOpt = Annotated[str, typer.Option(
+    "--model", metavar="joint|paper",
+    help="joint: a belief over (cell, accumulated heading error), as the robot's physics "
+         "is; paper: the seed's update (a fresh N(0, k sigma^2) error each stage).")]
 
 
 def write_output(path: Path, write: Callable[[], None]) -> None:
@@ -395,6 +411,7 @@ def track(
         help="Start region box X0,Y0,X1,Y1 in metres: uniform along the boundary inside it "
              "(default: uniform over the whole boundary).")] = None,
     entropy_kind: EntropyOpt = "true",
+    model: ModelOpt = "joint",
     as_json: Annotated[bool, typer.Option(
         "--json", help="One JSON object per stage on stdout (JSON lines).")] = False,
     cache_dir: CacheDirOpt = None,
@@ -428,10 +445,18 @@ def track(
         belief = region_prior(w.cells, box(min(x0, x1), min(y0, y1), max(x0, x1), max(y0, y1)))
     else:
         belief = uniform_prior(w.cells)
+    belief_model = check_model(model)
     profiles, _ = profiles_for(w, cache_dir, no_cache, quiet)
     rows: list[dict[str, Any]] = []
+    # With sigma 0 the two models are the same and the joint one has nothing to track.
+    joint = joint_prior(belief, sigma, len(us)) if belief_model == "joint" and sigma > 0 \
+        else None
     for k, u in enumerate(us, start=1):
-        belief = step(belief, profiles, u, k, sigma)
+        if joint is not None:
+            joint = joint_step(joint, profiles, u, k, sigma)
+            belief = joint.marginal()
+        else:
+            belief = step(belief, profiles, u, k, sigma)
         cell, mass = peak(belief)
         row = {"stage": k, "heading": u,
                "entropy": round(entropy(belief, w.cells, kind), 9),
@@ -491,11 +516,13 @@ def plan(
         "--rate", help="Beyond the paper: pick the candidate that lowers the entropy most "
                        "per stage.")] = False,
     search: Annotated[str, typer.Option(
-        metavar="greedy|beam",
+        metavar="auto|greedy|beam",
         help="greedy: the paper's Algorithm 4. beam (beyond the paper): keep the "
              "--beam-width beliefs whose mass is closest to one meeting place (shortest "
              "paths, metres) over --directions headings (32 when 0) each stage; ignores "
-             "the pair options.")] = "greedy",
+             "the pair options. auto: greedy, and the beam too if greedy does not "
+             "localize; the better plan wins.")] = "auto",
+    model: ModelOpt = "joint",
     beam_width: Annotated[int, typer.Option(
         metavar="B", help="Beliefs the beam search keeps per stage.")] = 10,
     jobs: Annotated[int, typer.Option(
@@ -520,7 +547,7 @@ def plan(
                         max_steps=max_steps, initial_heading=initial_heading, entropy=kind,
                         alphas=extra, widen=widen, directions=directions, rate=rate,
                         settle=settle, search=check_search(search),
-                        beam_width=beam_width)
+                        beam_width=beam_width, model=check_model(model))
     if output != "-":
         _check_output(Path(output))
     t0 = time.perf_counter()

@@ -31,7 +31,7 @@ def plan_document(plan: Plan, world: Map, epsilon: float) -> dict[str, Any]:
         "format": FORMAT,
         "map": {"name": world.name, "sha256": world.sha256},
         "model": {"epsilon": epsilon, "sigma": s.sigma, "robot_radius": world.robot_radius,
-                  "entropy": s.entropy},
+                  "entropy": s.entropy, "belief": s.model, "bins_per_sigma": s.bins_per_sigma},
         "planner": {"alpha": s.alpha, "candidates": s.candidates, "delta": s.delta,
                     "max_steps": s.max_steps, "subplan_steps": s.subplan_steps,
                     "alphas": list(s.alphas), "widen": s.widen, "directions": s.directions,

@@ -23,6 +23,7 @@ from scipy.special import ndtr, ndtri
 from blindloc.belief import EntropyKind, entropy, nearest_cell, peak, step, uniform_prior
 from blindloc.cells import Cells
 from blindloc.errors import InputError
+from blindloc.joint import BINS_PER_SIGMA, JointBelief, joint_prior, joint_step
 from blindloc.maps import Map
 from blindloc.paths import Geometry
 from blindloc.visibility import Profiles
@@ -38,9 +39,10 @@ BEAM_DIRECTIONS = 32
 ENTROPY_WEIGHT = 0.05
 
 #: The beam search stops after this many stages without lowering its best score.
-BEAM_PATIENCE = 40
+BEAM_PATIENCE = 20
 
-Search = Literal["greedy", "beam"]
+Search = Literal["greedy", "beam", "auto"]
+Model = Literal["paper", "joint"]
 
 
 @dataclass(frozen=True)
@@ -81,13 +83,20 @@ class Settings:
     rate : bool
         Choose the candidate that lowers the entropy most per stage, not most in all (shorter
         plans; the paper takes the lowest entropy).
-    search : {"greedy", "beam"}
+    search : {"greedy", "beam", "auto"}
         ``greedy``: Algorithm 4. ``beam`` (beyond the paper): a beam search over absolute
         headings that keeps the ``beam_width`` beliefs of lowest gathering cost each stage
         (see :func:`gathering_cost`); it uses ``directions`` headings (32 when 0) and ignores
-        the pair-subplan options.
+        the pair-subplan options. ``auto``: greedy, then, if that plan does not localize,
+        the beam search too; the plan with the higher peak wins (ties: fewer stages).
     beam_width : int
         Beliefs kept per stage by the beam search.
+    model : {"paper", "joint"}
+        The belief the planner predicts with: ``paper``, the seed's update (a fresh error of
+        variance k sigma^2 each stage); ``joint``, a belief over (cell, accumulated heading
+        error) that follows the real physics (:mod:`blindloc.joint`).
+    bins_per_sigma : float
+        Heading-error bins per sigma in the joint model.
     """
 
     sigma: float = 0.01
@@ -103,8 +112,10 @@ class Settings:
     rate: bool = False
     directions: int = 0
     settle: int = 0
-    search: Search = "greedy"
+    search: Search = "auto"
     beam_width: int = 10
+    model: Model = "joint"
+    bins_per_sigma: float = BINS_PER_SIGMA
 
     def __post_init__(self) -> None:
         for a in (self.alpha, *self.alphas):
@@ -114,8 +125,12 @@ class Settings:
             raise InputError(f"sigma must be a finite number > 0 to plan, got {self.sigma}")
         if not (0 < self.delta < 1):
             raise InputError(f"delta must lie in (0, 1), got {self.delta}")
-        if self.search not in ("greedy", "beam"):
-            raise InputError(f"search must be greedy or beam, got {self.search!r}")
+        if self.model not in ("paper", "joint"):
+            raise InputError(f"model must be paper or joint, got {self.model!r}")
+        if not (math.isfinite(self.bins_per_sigma) and self.bins_per_sigma >= 0.5):
+            raise InputError(f"bins per sigma must be >= 0.5, got {self.bins_per_sigma}")
+        if self.search not in ("greedy", "beam", "auto"):
+            raise InputError(f"search must be greedy, beam or auto, got {self.search!r}")
         for name in ("candidates", "max_steps", "subplan_steps", "widen", "beam_width"):
             if getattr(self, name) < 1:
                 raise InputError(f"{name} must be >= 1, got {getattr(self, name)}")
@@ -218,6 +233,55 @@ def adjust_action(u: float, normal: float, stage: int, sigma: float, alpha: floa
     return wrap(normal + min(max(d, -cone), cone))
 
 
+@dataclass(frozen=True)
+class _Belief:
+    """A belief in either model: the position marginal, and the joint belief if it is one."""
+
+    p: NDArray[np.float64]
+    joint: JointBelief | None
+
+
+def adjust_action_joint(u: float, normal: float, errors: NDArray[np.float64],
+                        weights: NDArray[np.float64], sigma: float, alpha: float) -> float:
+    """AdjustAction when the robot's accumulated error has a known distribution.
+
+    The drive fails when ``u + e + r`` points into the wall, with e drawn from ``weights``
+    over ``errors`` (the robot's error so far) and r ~ N(0, sigma^2) (this stage's turn).
+    The failure chance F(d), d = u - normal, is smallest near ``d = -mean(e)``; the heading
+    nearest u with F <= alpha is found by bisection on each side of that minimum.
+
+    Parameters
+    ----------
+    u, normal : float
+        Desired heading and the cell's inward normal angle, radians.
+    errors, weights : ndarray of shape (nb,)
+        Error bin centres (radians) and the mass of each (any scale).
+    sigma, alpha : float
+        Per-stage error std. dev.; allowed failure probability.
+
+    Returns
+    -------
+    float
+        The adjusted heading in (-pi, pi].
+    """
+    keep = weights > 0
+    e, g = errors[keep], weights[keep] / weights[keep].sum()
+
+    def fail(d: float) -> float:
+        x = d + e
+        return float(g @ (ndtr((-math.pi / 2 - x) / sigma) + 1 - ndtr((math.pi / 2 - x) / sigma)))
+
+    d = wrap(u - normal)
+    if fail(d) <= alpha:
+        return wrap(u)
+    best = -float(g @ e)
+    if fail(best) > alpha:
+        return wrap(normal + best)   # no heading is that safe: take the safest
+    # F - alpha changes sign once between the minimum and d (F(d) > alpha >= F(best)).
+    edge = brentq(lambda x: fail(x) - alpha, min(best, d), max(best, d))
+    return wrap(normal + edge)
+
+
 class _Planner:
     """The state one planning run shares across candidates (and worker processes)."""
 
@@ -242,11 +306,39 @@ class _Planner:
     def entropy(self, p: NDArray[np.float64]) -> float:
         return entropy(p, self.cells, self.s.entropy)
 
-    def candidate(self, i: int, j: int, p: NDArray[np.float64], k: int, budget: int,
-                  alpha: float) -> tuple[list[float], NDArray[np.float64], float]:
+    def adjust(self, u: float, cell: int, b: _Belief, stage: int, alpha: float) -> float:
+        """AdjustAction for a drive from ``cell``, in the belief's own model.
+
+        The joint belief knows the error of the robots on the cell (a robot whose heading was
+        off stays off); the marginal formula assumes N(0, stage sigma^2) for it.
+        """
+        normal = float(self.normals[cell])
+        if b.joint is not None:
+            weights = b.joint.mass[cell]
+            if weights.sum() > 1e-12:
+                return adjust_action_joint(u, normal, b.joint.errors(), weights, self.s.sigma,
+                                           alpha)
+        return adjust_action(u, normal, stage, self.s.sigma, alpha)
+
+    def start(self, p0: NDArray[np.float64]) -> _Belief:
+        """Return the belief before the first stage, in the settings' model."""
+        if self.s.model == "joint":
+            return _Belief(p0, joint_prior(p0, self.s.sigma, self.s.max_steps,
+                                           self.s.bins_per_sigma))
+        return _Belief(p0, None)
+
+    def advance(self, b: _Belief, u: float, k: int) -> _Belief:
+        """Return the belief after stage k at heading u."""
+        if b.joint is not None:
+            j = joint_step(b.joint, self.profiles, u, k, self.s.sigma)
+            return _Belief(j.marginal(), j)
+        return _Belief(step(b.p, self.profiles, u, k, self.s.sigma), None)
+
+    def candidate(self, i: int, j: int, p: _Belief, k: int, budget: int,
+                  alpha: float) -> tuple[list[float], _Belief, float]:
         """Algorithm 3 from stage k: merge cells i and j; truncated at the lowest entropy."""
         q1, q2 = self.cells.mid[i].copy(), self.cells.mid[j].copy()
-        best_h, best_p, best_len = self.entropy(p), p, 0
+        best_h, best_p, best_len = self.entropy(p.p), p, 0
         plan: list[float] = []
         eps = self.cells.epsilon
         settling = 0
@@ -264,11 +356,11 @@ class _Planner:
                 if leg is None:
                     break
                 cell, _ = nearest_cell(self.cells, (float(q1[0]), float(q1[1])))
-                u = adjust_action(leg, float(self.normals[cell]), k + 1, self.s.sigma, alpha)
+                u = self.adjust(leg, cell, p, k + 1, alpha)
             plan.append(u)
             k += 1
-            p = step(p, self.profiles, u, k, self.s.sigma)
-            h = self.entropy(p)
+            p = self.advance(p, u, k)
+            h = self.entropy(p.p)
             if h < best_h:
                 best_h, best_p, best_len = h, p, len(plan)
             if merged:
@@ -289,8 +381,8 @@ def _init_worker(planner: _Planner) -> None:
     _WORKER = planner
 
 
-def _run_candidate(args: tuple[int, int, NDArray[np.float64], int, int, float]
-                   ) -> tuple[list[float], NDArray[np.float64], float]:
+def _run_candidate(args: tuple[int, int, _Belief, int, int, float]
+                   ) -> tuple[list[float], _Belief, float]:
     assert _WORKER is not None
     return _WORKER.candidate(*args)
 
@@ -329,55 +421,81 @@ def gathering_cost(p: NDArray[np.float64], distances: NDArray[np.float64],
     return float(np.min(p @ distances)) + ENTROPY_WEIGHT * entropy_nats
 
 
-def _expand(planner: _Planner, p: NDArray[np.float64], k: int
-            ) -> list[tuple[float, NDArray[np.float64]]]:
-    out = []
-    for u in planner.headings:
-        q = step(p, planner.profiles, u, k, planner.s.sigma)
-        out.append((gathering_cost(q, planner.distances, planner.entropy(q)), q))
+def _expand(planner: _Planner, p: _Belief, k: int, which: tuple[int, ...] | None = None
+            ) -> list[tuple[float, int, _Belief | None]]:
+    """Score the headings ``which`` (all: None) from belief p at stage k.
+
+    With ``which`` None in the joint model only the paper model's prediction from the
+    position marginal is scored (a screen; no belief is returned): the joint step costs
+    tens of paper steps, and only the few best screened headings need it.
+    """
+    screen = which is None and p.joint is not None
+    out: list[tuple[float, int, _Belief | None]] = []
+    for d in range(len(planner.headings)) if which is None else which:
+        u = planner.headings[d]
+        q = _Belief(step(p.p, planner.profiles, u, k, planner.s.sigma), None) if screen \
+            else planner.advance(p, u, k)
+        out.append((gathering_cost(q.p, planner.distances, planner.entropy(q.p)), d,
+                    None if screen else q))
     return out
 
 
-def _run_expand(args: tuple[NDArray[np.float64], int]
-                ) -> list[tuple[float, NDArray[np.float64]]]:
+def _run_expand(args: tuple[_Belief, int, tuple[int, ...] | None]
+                ) -> list[tuple[float, int, _Belief | None]]:
     assert _WORKER is not None
     return _expand(_WORKER, *args)
+
+
+#: In the joint model the beam steps, per stage, the SCREEN * beam_width headings that the
+#: paper model scores best, not every heading of every beam.
+SCREEN = 3
 
 
 #: Two beliefs closer than this in L1 are one for the beam (keeps the beam diverse).
 DISTINCT = 1e-2
 
 
-def _beam(planner: _Planner, p0: NDArray[np.float64], pool: ProcessPoolExecutor | None,
+def _beam(planner: _Planner, p0: _Belief, pool: ProcessPoolExecutor | None,
           progress: Callable[[int, float, float], None] | None) -> list[float]:
     """Beam search over absolute headings; the headings of the highest peak it reached."""
     s = planner.s
-    beams: list[tuple[float, tuple[float, ...], NDArray[np.float64]]] = [
-        (gathering_cost(p0, planner.distances, planner.entropy(p0)), (), p0)]
-    best_peak, best_plan = peak(p0)[1], beams[0][1]
+    beams: list[tuple[float, tuple[float, ...], _Belief]] = [
+        (gathering_cost(p0.p, planner.distances, planner.entropy(p0.p)), (), p0)]
+    best_peak, best_plan = peak(p0.p)[1], beams[0][1]
     best_score, since = beams[0][0], 0
     for k in range(1, s.max_steps + 1):
         if best_peak >= 1 - s.delta:
             break
-        args = [(b[2], k) for b in beams]
-        expanded = list(pool.map(_run_expand, args)) if pool is not None else \
-            [_expand(planner, *a) for a in args]
-        ranked = sorted((sc, bi, di) for bi, res in enumerate(expanded)
-                        for di, (sc, _) in enumerate(res))
-        kept: list[tuple[float, tuple[float, ...], NDArray[np.float64]]] = []
-        for sc, bi, di in ranked:
-            q = expanded[bi][di][1]
-            if all(np.abs(q - other[2]).sum() > DISTINCT for other in kept):
+        def run(args: list[tuple[_Belief, int, tuple[int, ...] | None]]
+                ) -> list[list[tuple[float, int, _Belief | None]]]:
+            if pool is not None:
+                return list(pool.map(_run_expand, args))
+            return [_expand(planner, *a) for a in args]
+
+        expanded = run([(b[2], k, None) for b in beams])
+        if s.model == "joint":
+            screened = sorted((sc, bi, di) for bi, res in enumerate(expanded)
+                              for sc, di, _ in res)[: SCREEN * s.beam_width]
+            chosen = [tuple(sorted(di for _, bj, di in screened if bj == bi))
+                      for bi in range(len(beams))]
+            expanded = run([(b[2], k, c) for b, c in zip(beams, chosen, strict=True)])
+        ranked = sorted((sc, bi, j) for bi, res in enumerate(expanded)
+                        for j, (sc, _, _) in enumerate(res))
+        kept: list[tuple[float, tuple[float, ...], _Belief]] = []
+        for sc, bi, j in ranked:
+            _, di, q = expanded[bi][j]
+            assert q is not None
+            if all(np.abs(q.p - other[2].p).sum() > DISTINCT for other in kept):
                 kept.append((sc, beams[bi][1] + (planner.headings[di],), q))
                 if len(kept) == s.beam_width:
                     break
         beams = kept
-        masses = [peak(b[2])[1] for b in beams]
+        masses = [peak(b[2].p)[1] for b in beams]
         top = int(np.argmax(masses))
         if masses[top] > best_peak:
             best_peak, best_plan = masses[top], beams[top][1]
         if progress is not None:
-            progress(k, planner.entropy(beams[top][2]), masses[top])
+            progress(k, planner.entropy(beams[top][2].p), masses[top])
         if beams[0][0] < best_score - MIN_GAIN:
             best_score, since = beams[0][0], 0
         else:
@@ -387,20 +505,20 @@ def _beam(planner: _Planner, p0: NDArray[np.float64], pool: ProcessPoolExecutor 
     return list(best_plan)
 
 
-def _greedy(planner: _Planner, p: NDArray[np.float64], pool: ProcessPoolExecutor | None,
+def _greedy(planner: _Planner, p: _Belief, pool: ProcessPoolExecutor | None,
             progress: Callable[[int, float, float], None] | None) -> list[float]:
     """Algorithm 4: chain the candidate subplans that lower the entropy most."""
     s = planner.s
     headings: list[float] = []
-    h = planner.entropy(p)
+    h = planner.entropy(p.p)
     alphas = tuple(dict.fromkeys((s.alpha, *s.alphas)))
-    while len(headings) < s.max_steps and peak(p)[1] < 1 - s.delta:
+    while len(headings) < s.max_steps and peak(p.p)[1] < 1 - s.delta:
         k = len(headings)
         budget = s.max_steps - k
         best = None
         tried: set[tuple[int, int]] = set()
         for count in dict.fromkeys((s.candidates, s.candidates * s.widen)):
-            pairs = [ij for ij in top_pairs(p, count) if ij not in tried]
+            pairs = [ij for ij in top_pairs(p.p, count) if ij not in tried]
             tried.update(pairs)
             args = [(i, j, p, k, budget, a) for i, j in pairs for a in alphas]
             if pool is not None:
@@ -409,8 +527,8 @@ def _greedy(planner: _Planner, p: NDArray[np.float64], pool: ProcessPoolExecutor
                 results = [planner.candidate(*a) for a in args]
             for d in range(s.directions if count == s.candidates else 0):
                 u = wrap(2 * math.pi * d / s.directions)
-                q = step(p, planner.profiles, u, k + 1, s.sigma)
-                results.append(([u], q, planner.entropy(q)))
+                q = planner.advance(p, u, k + 1)
+                results.append(([u], q, planner.entropy(q.p)))
             for sub, q, hq in results:
                 score = (hq - h) / len(sub) if s.rate and sub else hq
                 if sub and hq < h - MIN_GAIN and (best is None or score < best[3]):
@@ -422,7 +540,7 @@ def _greedy(planner: _Planner, p: NDArray[np.float64], pool: ProcessPoolExecutor
         headings += best[0]
         p, h = best[1], best[2]
         if progress is not None:
-            progress(len(headings), h, peak(p)[1])
+            progress(len(headings), h, peak(p.p)[1])
     return headings
 
 
@@ -455,26 +573,48 @@ def plan(cells: Cells, profiles: Profiles, geometry: Geometry, settings: Setting
     if p0.shape != (len(cells),) or not np.all(p0 >= 0) or abs(p0.sum() - 1) > 1e-9:
         raise InputError(f"the prior must be {len(cells)} probabilities summing to 1")
     planner = _Planner(cells, profiles, geometry, s)
-    if s.search == "beam":
-        planner.prepare_beam()
-    pool = ProcessPoolExecutor(jobs, initializer=_init_worker, initargs=(planner,)) \
-        if jobs > 1 else None
+    pool: ProcessPoolExecutor | None = None
     try:
-        search = _beam if s.search == "beam" else _greedy
-        headings = search(planner, p0, pool, progress)
+        def run(search: Callable[..., list[float]]) -> list[float]:
+            nonlocal pool
+            if search is _beam and not len(planner.distances):
+                planner.prepare_beam()
+                if pool is not None:   # the workers' copies lack the distances
+                    pool.shutdown()
+                    pool = None
+            if pool is None and jobs > 1:
+                pool = ProcessPoolExecutor(jobs, initializer=_init_worker,
+                                           initargs=(planner,))
+            return search(planner, planner.start(p0), pool, progress)
+
+        if s.search == "auto":
+            headings = run(_greedy)
+            if _outcome(planner, p0, headings).probability < 1 - s.delta:
+                other = run(_beam)
+                a, b = _outcome(planner, p0, headings), _outcome(planner, p0, other)
+                if (b.probability, -len(other)) > (a.probability, -len(headings)):
+                    headings = other
+        else:
+            headings = run(_beam if s.search == "beam" else _greedy)
     finally:
         if pool is not None:
             pool.shutdown()
-    # Replay the headings to record the belief after every stage.
-    p = p0
+    return _outcome(planner, p0, headings)
+
+
+def _outcome(planner: _Planner, p0: NDArray[np.float64], headings: list[float]) -> Plan:
+    """Replay the headings to record the belief after every stage."""
+    s, cells = planner.s, planner.cells
+    b = planner.start(p0)
     steps: list[Step] = []
     prev = s.initial_heading
     for k, u in enumerate(headings, start=1):
-        p = step(p, profiles, u, k, s.sigma)
-        c, mass = peak(p)
-        steps.append(Step(heading=u, turn=wrap(u - prev), entropy=planner.entropy(p),
+        b = planner.advance(b, u, k)
+        c, mass = peak(b.p)
+        steps.append(Step(heading=u, turn=wrap(u - prev), entropy=planner.entropy(b.p),
                           peak=mass, cell=c))
         prev = u
+    p = b.p
     c, mass = peak(p)
     point = (float(cells.mid[c, 0]), float(cells.mid[c, 1]))
     segment = ((float(cells.start[c, 0]), float(cells.start[c, 1])),

@@ -6,6 +6,8 @@ shapely containment tests, probabilities from the wrapped normal integrated per 
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import shapely
 from numpy.typing import NDArray
@@ -13,6 +15,7 @@ from scipy.special import ndtr
 
 from blindloc.cells import Cells
 from blindloc.cspace import CSpace
+from blindloc.visibility import Profiles
 
 
 def visible_pieces(cspace: CSpace, cells: Cells, i: int, prepared: shapely.Geometry | None = None
@@ -142,3 +145,26 @@ def brute_force_hits(cspace: CSpace, cells: Cells, i: int,
         q = pts[far][np.argmin(d[far])]
         out[n] = int(tree.query_nearest(shapely.Point(q))[0])
     return out
+
+
+def particle_joint(profiles: Profiles, prior: NDArray[np.float64], headings: list[float],
+                   sigma: float, n: int, seed: int) -> NDArray[np.float64]:
+    """The cell model with one accumulated error, by particles: the joint belief's reference.
+
+    Each particle stands on a cell midpoint (the model's approximation), carries its own
+    error E_k = r_1 + ... + r_k and moves to the target of the profile interval its heading
+    falls in, or stays. Returns the fraction of particles on each cell at the end.
+    """
+    rng = np.random.default_rng(seed)
+    cell = rng.choice(len(prior), size=n, p=prior)
+    error = np.zeros(n)
+    for u in headings:
+        error += rng.normal(0.0, sigma, n)
+        for t in range(n):
+            lo, hi, tgt = profiles.intervals(int(cell[t]))
+            phi = profiles.normal_angle[cell[t]]
+            rel = math.remainder(u + error[t] - phi, 2 * math.pi)
+            hit = np.flatnonzero((lo - phi <= rel) & (rel < hi - phi))
+            if len(hit):
+                cell[t] = tgt[hit[0]]
+    return np.bincount(cell, minlength=len(prior)) / n

@@ -12,6 +12,7 @@ from blindloc.belief import entropy, peak, step, uniform_prior
 from blindloc.cells import discretize
 from blindloc.cspace import configuration_space
 from blindloc.errors import InputError
+from blindloc.joint import joint_prior, joint_step
 from blindloc.maps import parse_map
 from blindloc.paths import Geometry, path_graph
 from blindloc.planio import dumps, missing_fields
@@ -20,7 +21,8 @@ from blindloc.visibility import visibility_profiles
 
 MAPS = Path(__file__).resolve().parent.parent / "maps"
 WIDE = dict(alphas=(0.02, 0.05, 0.2, 0.3, 0.5), directions=32)
-BEAM = dict(search="beam")
+PAPER = dict(model="paper", search="greedy")
+BEAM = dict(model="paper", search="beam")
 
 
 def setup(name: str):  # type: ignore[no-untyped-def]
@@ -31,12 +33,16 @@ def setup(name: str):  # type: ignore[no-untyped-def]
 
 
 @pytest.mark.parametrize(("name", "extra", "stages", "floor"), [
-    ("square", {}, 6, 0.99),          # the paper: a 5-stage plan
-    ("lab", WIDE, 14, 0.99),          # the paper: 10 stages (our lab needs 14; see README)
-    ("two-holes", WIDE, 200, 0.95),   # the paper: 34 stages, ~95%
+    ("square", PAPER, 6, 0.99),                 # the paper: a 5-stage plan
+    ("lab", {**PAPER, **WIDE}, 14, 0.99),       # the paper: 10 stages (see README)
+    ("two-holes", {**PAPER, **WIDE}, 200, 0.95),  # the paper: 34 stages, ~95%
     ("square", BEAM, 5, 0.99),
     ("lab", BEAM, 10, 0.99),
     ("two-holes", BEAM, 34, 0.99),
+    # The defaults: the joint model, greedy then beam.
+    ("square", {}, 6, 0.95),
+    ("lab", {}, 10, 0.95),
+    ("two-holes", {}, 40, 0.95),
 ])
 def test_plans_localize_shipped_rooms(name, extra, stages, floor):
     world, cells, profiles, geo = setup(name)
@@ -46,14 +52,21 @@ def test_plans_localize_shipped_rooms(name, extra, stages, floor):
 
 
 @pytest.mark.parametrize("search", ["greedy", "beam"])
-def test_predictions_are_the_belief_of_the_planned_headings(search):
+@pytest.mark.parametrize("model", ["paper", "joint"])
+def test_predictions_are_the_belief_of_the_planned_headings(search, model):
     # Each step's recorded entropy and peak are what tracking its headings gives.
     world, cells, profiles, geo = setup("lab")
-    result = plan(cells, profiles, geo, Settings(search=search))
+    settings = Settings(search=search, model=model)
+    result = plan(cells, profiles, geo, settings)
     p = uniform_prior(cells)
+    joint = joint_prior(p, 0.01, settings.max_steps)
     prev = 0.0
     for k, st in enumerate(result.steps, start=1):
-        p = step(p, profiles, st.heading, k, 0.01)
+        if model == "joint":
+            joint = joint_step(joint, profiles, st.heading, k, 0.01)
+            p = joint.marginal()
+        else:
+            p = step(p, profiles, st.heading, k, 0.01)
         assert st.entropy == pytest.approx(entropy(p, cells), abs=1e-12)
         assert (st.cell, st.peak) == (peak(p)[0], pytest.approx(peak(p)[1], abs=1e-12))
         assert st.turn == pytest.approx((st.heading - prev + np.pi) % (2 * np.pi) - np.pi)

@@ -92,7 +92,7 @@ def test_independent_errors_match_the_seed_model_on_the_square() -> None:
     # The seed's belief update assumes independent errors of variance k sigma^2: simulated
     # with that assumption, the plan's prediction must fall inside the Monte Carlo interval.
     world = parse_map(SQUARE, "square.yaml")
-    result = plan_map(world, 0.05, Settings(delta=0.01))
+    result = plan_map(world, 0.05, Settings(delta=0.01, model="paper", search="greedy"))
     cspace = configuration_space(world, 0.05)
     headings = [s.heading for s in result.steps]
     out = simulate(cspace, headings, 0.01, result.point, 0.05, trials=20_000, seed=1,

@@ -1,0 +1,176 @@
+"""A belief over (cell, accumulated heading error): the model the physics actually follows.
+
+The seed's update draws stage k's heading error from N(0, k sigma^2) afresh, as if the
+stages' errors were independent. A robot carries one error, E_k = E_{k-1} + r_k: one whose
+heading is off stays off. Here the error is a state variable, discretized into bins of width
+``w`` (a fraction of sigma). A stage first diffuses every bin by N(0, sigma^2) (mass within a
+bin taken as uniform), then drives the mass of each (cell, bin) through the cell's visibility
+profile at heading ``u + e_b``, split over the profile intervals by the part of the bin each
+covers. The error travels with the mass.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from functools import lru_cache
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.special import ndtr
+
+from blindloc._kernels import diffuse, joint_drive
+from blindloc.belief import WINDOW, _chain
+from blindloc.errors import InputError
+from blindloc.visibility import Profiles
+
+#: Default bins per sigma; tests compare the predictions with simulation at this width.
+BINS_PER_SIGMA = 2.0
+
+#: Masses below this are dropped after each diffusion (and the rest renormalized): repeated
+#: convolution widens the support linearly in k while the mass in it grows only as sqrt(k).
+PRUNE = 1e-17
+
+#: Points per bin of the midpoint rule behind the diffusion kernel (uniform mass in a bin).
+_QUAD = 64
+
+
+@dataclass(frozen=True)
+class JointBelief:
+    """Probabilities over (cell, heading-error bin).
+
+    Attributes
+    ----------
+    mass : ndarray of shape (m, nb)
+        ``mass[i, b]``: the chance that the robot is on cell i with accumulated heading error
+        in bin b. Sums to 1.
+    width : float
+        Bin width, radians; bin b is centred on ``(b - centre) * width``.
+    centre : int
+        The bin centred on error 0.
+    circular : bool
+        Whether the bins cover the whole circle (they wrap) or a span wide enough to hold
+        the error for the planned number of stages.
+    exact_zero : bool
+        True before the first stage: the error is exactly 0, not spread over its bin.
+    """
+
+    mass: NDArray[np.float64] = field(repr=False)
+    width: float
+    centre: int
+    circular: bool
+    exact_zero: bool = False
+
+    def marginal(self) -> NDArray[np.float64]:
+        """Return the position marginal P(cell i), shape (m,)."""
+        return np.asarray(self.mass.sum(axis=1), dtype=np.float64)
+
+    def errors(self) -> NDArray[np.float64]:
+        """Return the bin centres, radians, shape (nb,)."""
+        return np.asarray((np.arange(self.mass.shape[1]) - self.centre) * self.width,
+                          dtype=np.float64)
+
+
+def joint_prior(p: NDArray[np.float64], sigma: float, stages: int,
+                bins_per_sigma: float = BINS_PER_SIGMA) -> JointBelief:
+    """Start a joint belief: position ``p``, heading error exactly 0.
+
+    Parameters
+    ----------
+    p : ndarray of shape (m,)
+        The position prior.
+    sigma : float
+        Per-stage heading error std. dev., radians (> 0).
+    stages : int
+        The most stages the belief will be stepped through: the bins span the error's
+        ``WINDOW`` sigma range after that many (or the whole circle).
+    bins_per_sigma : float
+        Resolution of the error.
+
+    Returns
+    -------
+    JointBelief
+        The prior.
+    """
+    if not (math.isfinite(sigma) and sigma > 0):
+        raise InputError(f"the joint model needs sigma > 0 radians, got {sigma}")
+    if not (math.isfinite(bins_per_sigma) and bins_per_sigma >= 0.5):
+        raise InputError(f"bins per sigma must be >= 0.5, got {bins_per_sigma}")
+    width = sigma / bins_per_sigma
+    span = WINDOW * sigma * math.sqrt(max(stages, 1)) + 2 * width
+    if span >= math.pi:
+        nb = max(int(math.ceil(2 * math.pi / width)), 3)
+        width = 2 * math.pi / nb
+        centre, circular = nb // 2, True
+    else:
+        half = int(math.ceil(span / width))
+        nb, centre, circular = 2 * half + 1, half, False
+    mass = np.zeros((len(p), nb))
+    mass[:, centre] = p
+    return JointBelief(mass=mass, width=width, centre=centre, circular=circular,
+                       exact_zero=True)
+
+
+@lru_cache(maxsize=64)
+def _kernel(sigma: float, width: float, exact_zero: bool) -> NDArray[np.float64]:
+    """Chance of moving d bins in one stage, d = -R..R (normalized)."""
+    reach = int(math.ceil(WINDOW * sigma / width)) + 1
+    d = np.arange(-reach, reach + 1) * width
+    if exact_zero:
+        k = ndtr((d + width / 2) / sigma) - ndtr((d - width / 2) / sigma)
+    else:
+        x = (np.arange(_QUAD) + 0.5) / _QUAD * width - width / 2
+        k = (ndtr((d[:, None] + width / 2 - x[None, :]) / sigma)
+             - ndtr((d[:, None] - width / 2 - x[None, :]) / sigma)).mean(axis=1)
+    out = np.asarray(k / k.sum(), dtype=np.float64)
+    out.setflags(write=False)
+    return out
+
+
+def joint_step(belief: JointBelief, profiles: Profiles, heading: float, stage: int,
+               sigma: float) -> JointBelief:
+    """One stage: add N(0, sigma^2) to every robot's error, then drive at ``heading``.
+
+    Parameters
+    ----------
+    belief : JointBelief
+        The belief before the stage.
+    profiles : Profiles
+        The map's visibility profiles.
+    heading : float
+        Commanded absolute heading, radians.
+    stage : int
+        Stage index k >= 1 (only checked: the error's spread is in the belief itself).
+    sigma : float
+        Per-stage heading error std. dev., radians.
+
+    Returns
+    -------
+    JointBelief
+        The belief after the stage.
+    """
+    if stage < 1:
+        raise InputError(f"stage index must be >= 1, got {stage}")
+    if not (math.isfinite(sigma) and sigma > 0):
+        raise InputError(f"the joint model needs sigma > 0 radians, got {sigma}")
+    kernel = _kernel(sigma, belief.width, belief.exact_zero)
+    reach = (len(kernel) - 1) // 2
+    nb = belief.mass.shape[1]
+    used = np.flatnonzero(belief.mass.any(axis=0))
+    a, b = 0, nb - 1
+    if len(used) and not belief.circular:
+        # Only the bins the error can reach this stage: the rest hold no mass.
+        a, b = max(int(used[0]) - reach, 0), min(int(used[-1]) + reach, nb - 1)
+    spread = diffuse(np.ascontiguousarray(belief.mass[:, a:b + 1]), kernel, belief.circular)
+    total = spread.sum()
+    spread[spread < PRUNE] = 0.0
+    spread *= total / spread.sum()
+    ch = _chain(profiles)
+    moved = joint_drive(spread, profiles.normal_angle, float(heading),
+                        np.ascontiguousarray(belief.errors()[a:b + 1]), belief.width,
+                        ch.offsets, ch.count, ch.bounds, ch.target, ch.table, ch.bin_width)
+    out = np.zeros_like(belief.mass)
+    # What stays is the bin's mass less the parts that left: rounding may leave -1e-18.
+    out[:, a:b + 1] = np.maximum(moved, 0.0)
+    return JointBelief(mass=out, width=belief.width, centre=belief.centre,
+                       circular=belief.circular)
