@@ -73,7 +73,9 @@ def table(jobs: int) -> str:
              "E_k = r_1 + ... + r_k, as a real robot carries it; *independent errors*: a fresh "
              "N(0, k sigma^2) error each stage, the seed model's assumption; *noise x 2*: "
              "accumulated, with sigma doubled. Success: the robot ends within epsilon of the "
-             "plan's target point; ± is half the Wilson 95% interval.")
+             "plan's target point; ± is half the Wilson 95% interval. These plans use delta = "
+             "0.05, the planner's default, so they stop earlier than those in the planner "
+             "results table (delta = 0.01).")
     return intro + "\n\n" + "\n".join(lines) + "\n"
 
 

@@ -101,6 +101,7 @@ def drive(q: NDArray[np.float64], edge: NDArray[np.int64], heading: NDArray[np.f
         dx, dy = math.cos(heading[i]), math.sin(heading[i])
         qx, qy = q[i, 0], q[i, 1]
         c = edge[i]
+        corner = -1
         if c >= 0:
             # The inward normal of an edge is its direction turned left; a heading within
             # 1e-12 of the wall counts as into it (as shapely's boundary test sees it).
@@ -111,6 +112,7 @@ def drive(q: NDArray[np.float64], edge: NDArray[np.int64], heading: NDArray[np.f
                 if abs(qx - vx) > tol or abs(qy - vy) > tol:
                     continue
                 other = (dx * -e[o, 1] + dy * e[o, 0]) > 1e-12 * math.hypot(e[o, 0], e[o, 1])
+                corner = o
                 u, w = (c, o) if first else (o, c)
                 convex = e[u, 0] * e[w, 1] - e[u, 1] * e[w, 0] > 0
                 free = (free and other) if convex else (free or other)
@@ -118,6 +120,8 @@ def drive(q: NDArray[np.float64], edge: NDArray[np.int64], heading: NDArray[np.f
                 continue
         best, hit = math.inf, -1
         for j in range(m):
+            if j == c or j == corner:
+                continue   # the walls the robot stands on: it leaves them (checked above)
             ex, ey = e[j, 0], e[j, 1]
             denom = dx * ey - dy * ex
             if abs(denom) <= 1e-12 * math.hypot(ex, ey):
@@ -125,7 +129,7 @@ def drive(q: NDArray[np.float64], edge: NDArray[np.int64], heading: NDArray[np.f
             rx, ry = a[j, 0] - qx, a[j, 1] - qy
             s = (rx * ey - ry * ex) / denom
             t = (rx * dy - ry * dx) / denom
-            if 1e-9 < s < best and -1e-12 <= t <= 1 + 1e-12:
+            if 0.0 < s < best and -1e-12 <= t <= 1 + 1e-12:
                 best, hit = s, j
         if hit >= 0:
             q[i, 0], q[i, 1] = qx + best * dx, qy + best * dy

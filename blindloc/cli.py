@@ -60,6 +60,7 @@ from blindloc.paths import Geometry, path_graph
 from blindloc.planio import dumps, parse_plan
 from blindloc.planner import Model, Search, Settings
 from blindloc.planner import plan as make_plan
+from blindloc.simulate import SLACK as SUCCESS_SLACK
 from blindloc.simulate import simulate as run_simulation
 from blindloc.visibility import Profiles, visibility_profiles
 
@@ -622,12 +623,24 @@ def load_plan(plan_file: str, map_file: str) -> PlanRun:
     return PlanRun(doc, w, [float(st["heading"]) for st in doc["steps"]])
 
 
-def replay(run: PlanRun, profiles: Profiles, sigma: float) -> list[NDArray[np.float64]]:
+def replay(run: PlanRun, profiles: Profiles, sigma: float, model: Model
+           ) -> list[NDArray[np.float64]]:
     """Return the predicted belief before the first stage and after every stage of a plan."""
     beliefs = [uniform_prior(run.world.cells)]
+    joint = joint_prior(beliefs[0], sigma, len(run.headings)) \
+        if model == "joint" and sigma > 0 else None
     for k, u in enumerate(run.headings, start=1):
-        beliefs.append(step(beliefs[-1], profiles, u, k, sigma))
+        if joint is not None:
+            joint = joint_step(joint, profiles, u, k, sigma)
+            beliefs.append(joint.marginal())
+        else:
+            beliefs.append(step(beliefs[-1], profiles, u, k, sigma))
     return beliefs
+
+
+def plan_model(run: PlanRun) -> Model:
+    """Return the belief model a plan was made with (older plans: the paper's)."""
+    return "joint" if run.doc["model"].get("belief") == "joint" else "paper"
 
 
 def write_bytes(output: str, data: bytes) -> None:
@@ -673,6 +686,10 @@ def simulate(
     plot: Annotated[str | None, typer.Option(
         metavar="FILE", help="Also draw predicted vs observed final distances (PNG or SVG).")
     ] = None,
+    model: Annotated[str | None, typer.Option(
+        "--model", metavar="joint|paper", show_default="the plan's",
+        help="Recompute the prediction with this belief model at the simulated sigma "
+             "(also done when --sigma or --noise-scale is given).")] = None,
     cache_dir: CacheDirOpt = None,
     no_cache: NoCacheOpt = False,
     quiet: QuietOpt = False,
@@ -691,10 +708,16 @@ def simulate(
         suffix = Path(plot).suffix.lower()
         if suffix not in (".png", ".svg"):
             raise InputError(f"--plot {plot}: the file name must end in .png or .svg")
+        _check_output(Path(plot))
+        if not Path(plot).resolve().parent.is_dir():
+            raise InputError(f"--plot {plot}: no such directory")
+    chosen = None if model is None else check_model(model)
     run = load_plan(plan_file, map_file)
     base = float(run.doc["model"]["sigma"]) if sigma is None else sigma
     check_sigma(base)
     noise = base * noise_scale
+    if not noise <= 10:
+        raise InputError(f"sigma x --noise-scale must be at most 10 radians, got {noise:g}")
     point = None if start is None else tuple(parse_floats(start, "--start", 2))
     target = (float(run.doc["result"]["point"][0]), float(run.doc["result"]["point"][1]))
     with progress_bar("simulating", quiet) as update:
@@ -702,21 +725,42 @@ def simulate(
                              trials=trials, seed=seed,
                              start=None if point is None else (point[0], point[1]),
                              independent=independent, progress=update)
+    # The plan's own claim, unless asked to predict for other conditions.
+    recompute = chosen is not None or sigma is not None or noise_scale != 1.0
+    predictor = chosen or plan_model(run)
     predicted = float(run.doc["result"]["probability"])
+    belief = None
+    if recompute or plot is not None:
+        profiles, _ = profiles_for(run.world, cache_dir, no_cache, quiet=True)
+        at = noise if recompute else float(run.doc["model"]["sigma"])
+        belief = replay(run, profiles, at, predictor)[-1]
+        if recompute:
+            predicted = float(belief[nearest_cell(run.world.cells, target)[0]])
     delta = float(run.doc["planner"]["delta"])
     passed = out.success >= 1 - delta
     q = np.quantile(out.distance, [0.5, 0.9, 0.99])
     report = {
         "trials": out.trials, "seed": seed, "stages": len(run.headings),
-        "success": out.success, "ci95": out.half_width, "ci95_interval": list(out.ci95),
+        "success": out.success, "ci95": out.half_width,
+        "ci95_interval": [round(v, 12) for v in out.ci95],
         "predicted": predicted, "difference": out.success - predicted,
         "stuck": [round(float(v), 6) for v in out.stuck],
         "sigma": noise, "noise_scale": noise_scale, "independent_errors": independent,
         "start": None if point is None else list(point), "radius": run.epsilon,
         "delta": delta, "passed": passed,
+        "prediction": {"model": predictor, "recomputed": recompute},
         "distance": {"p50": float(q[0]), "p90": float(q[1]), "p99": float(q[2]),
                      "max": float(out.distance.max()), "mean": float(out.distance.mean())},
     }
+    if plot is not None and belief is not None:
+        from blindloc.render import distance_plot
+
+        cells_d = np.hypot(*(run.world.cells.mid - np.asarray(target)).T)
+        fmt: Literal["png", "svg"] = "svg" if plot.lower().endswith(".svg") else "png"
+        # The legend counts successes as the report does, the corner at epsilon included.
+        image = distance_plot(cells_d, belief, out.distance, run.epsilon + SUCCESS_SLACK,
+                              fmt=fmt, title=f"{run.world.map.name}: final distance")
+        write_bytes(plot, image)
     if as_json:
         emit(json.dumps(report))
     else:
@@ -728,7 +772,8 @@ def simulate(
         lo, hi = out.ci95
         table.add_row("success (within epsilon of the target)",
                       f"{out.success:.4f}  (95%: {lo:.4f} .. {hi:.4f})")
-        table.add_row("predicted by the plan", f"{predicted:.4f}")
+        table.add_row("predicted by the plan" if not recompute else
+                      f"predicted ({predictor} model, sigma {noise:g})", f"{predicted:.4f}")
         table.add_row("difference", f"{out.success - predicted:+.4f}")
         table.add_row("final distance p50 / p90 / p99 / max (m)",
                       " / ".join(f"{v:.3f}" for v in (*q, out.distance.max())))
@@ -740,22 +785,25 @@ def simulate(
             table.add_row("  per stage", " ".join(f"{v:.2f}" for v in out.stuck))
         table.add_row("result", "PASS" if passed else f"FAIL (below 1 - delta = {1 - delta:g})")
         emit(table)
-    if plot is not None:
-        from blindloc.render import distance_plot
-
-        profiles, _ = profiles_for(run.world, cache_dir, no_cache, quiet=True)
-        belief = replay(run, profiles, base)[-1]
-        cells_d = np.hypot(*(run.world.cells.mid - np.asarray(target)).T)
-        fmt: Literal["png", "svg"] = "svg" if plot.lower().endswith(".svg") else "png"
-        write_bytes(plot, distance_plot(cells_d, belief, out.distance, run.epsilon, fmt=fmt,
-                                        title=f"{run.world.map.name}: final distance"))
-        if not quiet:
-            err.print(f"wrote {plot}")
+    if plot is not None and not quiet:
+        err.print(f"wrote {plot}")
     if not passed:
         raise typer.Exit(ExitCode.NOT_REACHED)
 
 
+#: Most panels in one figure (an animation shows every stage).
+MAX_PANELS = 48
+
+
 def _stage_list(text: str, stages: int) -> list[int]:
+    out = _stages(text, stages)
+    if len(out) > MAX_PANELS:
+        raise InputError(f"--stages: {len(out)} panels are too many for one figure (at most "
+                         f"{MAX_PANELS}); pick stages, or write a .gif to see every stage")
+    return out
+
+
+def _stages(text: str, stages: int) -> list[int]:
     if text == "all":
         return list(range(stages + 1))
     if text == "auto":
@@ -772,7 +820,11 @@ def _stage_list(text: str, stages: int) -> list[int]:
         if not 0 <= k <= stages:
             raise InputError(f"--stages: stage {k} is outside 0..{stages}")
         out.append(k)
-    return out
+    return sorted(set(out))
+
+
+#: Most simulated paths one figure draws.
+MAX_PATHS = 1000
 
 
 @app.command(epilog="Example: blindloc render maps/lab.yaml --plan lab-plan.json -o lab.png")
@@ -795,7 +847,9 @@ def render(
     trajectories: Annotated[int, typer.Option(
         metavar="N", help="Also draw N simulated robot paths (accumulated errors).")] = 0,
     seed: Annotated[int, typer.Option(metavar="S", help="Seed for the paths.")] = 1,
-    epsilon: EpsilonOpt = 0.05,
+    epsilon: Annotated[float | None, typer.Option(
+        "--epsilon", "-e", metavar="M", show_default="0.05, or the plan's",
+        help="Cell half-length in metres (a plan brings its own).")] = None,
     robot_radius: RadiusOpt = None,
     cache_dir: CacheDirOpt = None,
     no_cache: NoCacheOpt = False,
@@ -816,8 +870,11 @@ def render(
     gif = animate or suffix == ".gif"
     if gif and suffix != ".gif":
         raise InputError(f"--animate writes a GIF: name the output *.gif, not {output}")
-    if trajectories < 0:
-        raise InputError(f"--trajectories must be >= 0, got {trajectories}")
+    if not 0 <= trajectories <= MAX_PATHS:
+        raise InputError(f"--trajectories must lie in 0..{MAX_PATHS}, got {trajectories}")
+    if plan_file is not None and (epsilon is not None or robot_radius is not None):
+        raise InputError("--epsilon and --robot-radius come from the plan when --plan is "
+                         "given")
     if plan_file is not None:
         run = load_plan(plan_file, map_file)
         w, headings = run.world, run.headings
@@ -826,11 +883,12 @@ def render(
     else:
         if trajectories:
             raise InputError("--trajectories needs --plan")
-        w, headings, sigma = build(map_file, epsilon, robot_radius), [], 0.0
+        w, headings, sigma = build(map_file, 0.05 if epsilon is None else epsilon,
+                                   robot_radius), [], 0.0
         title = w.map.name
     with progress_bar("rendering", quiet):
         profiles, _ = profiles_for(w, cache_dir, no_cache, quiet=True)
-        beliefs = replay(run, profiles, sigma) if plan_file is not None else \
+        beliefs = replay(run, profiles, sigma, plan_model(run)) if plan_file is not None else \
             [uniform_prior(w.cells)]
         chosen = list(range(len(headings) + 1)) if gif else _stage_list(stages, len(headings))
         frames = [Frame(stage=k, belief=beliefs[k], heading=headings[k - 1] if k else None)
@@ -854,7 +912,7 @@ def render(
 
 def _check_output(path: Path) -> None:
     if path.name in ("", ".", "..") or path.is_dir():
-        raise InputError(f"{path}: is a directory, not a file to write the plan to")
+        raise InputError(f"{path}: is a directory, not a file to write to")
 
 
 def _write_text(path: Path, text: str) -> None:

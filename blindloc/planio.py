@@ -66,6 +66,23 @@ def missing_fields(doc: Any) -> list[str]:
     return out
 
 
+def _number(value: Any, where: str, source: str, lo: float = -math.inf, hi: float = math.inf,
+            open_lo: bool = False) -> float:
+    """Return the finite number at ``where`` in a plan, checked against its range."""
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+    x = math.nan
+    if ok:
+        try:
+            x = float(value)
+        except OverflowError:
+            ok = False
+    if not ok or not math.isfinite(x) or x < lo or x > hi or (open_lo and x == lo):
+        bounds = "" if (lo, hi) == (-math.inf, math.inf) else \
+            f" in {'(' if open_lo else '['}{lo:g}, {hi:g}]"
+        raise InputError(f"{source}: {where} must be a finite number{bounds}, got {value!r}")
+    return x
+
+
 def parse_plan(text: str, source: str) -> dict[str, Any]:
     """Parse a plan file's text; a malformed or incomplete plan is one InputError line.
 
@@ -79,23 +96,39 @@ def parse_plan(text: str, source: str) -> dict[str, Any]:
     Returns
     -------
     dict
-        The plan document, with every required field present and finite headings.
+        The plan document: every required field present, of the right type and range.
     """
     try:
         doc = json.loads(text)
     except json.JSONDecodeError as e:
         raise InputError(f"{source}:{e.lineno}:{e.colno}: not JSON: {e.msg}") from None
+    except RecursionError:
+        raise InputError(f"{source}: not a blindloc plan: nested too deeply") from None
+    if not isinstance(doc, dict):
+        raise InputError(f"{source}: not a blindloc plan: the top level is not an object")
+    for part in ("map", "model", "planner", "result"):
+        if part in doc and not isinstance(doc[part], dict):
+            raise InputError(f"{source}: {part} must be an object, got {doc[part]!r}")
+    if "steps" in doc and not (isinstance(doc["steps"], list)
+                               and all(isinstance(st, dict) for st in doc["steps"])):
+        raise InputError(f"{source}: steps must be a list of objects")
     missing = missing_fields(doc)
     if missing:
         raise InputError(f"{source}: not a blindloc plan; missing or wrong: "
                          + ", ".join(missing[:6]) + (" ..." if len(missing) > 6 else ""))
+    model, result = doc["model"], doc["result"]
+    _number(model["epsilon"], "model.epsilon", source, 0, 1e3, open_lo=True)
+    _number(model["sigma"], "model.sigma", source, 0, 10)
+    _number(model["robot_radius"], "model.robot_radius", source, 0, 1e3)
+    _number(doc["planner"]["delta"], "planner.delta", source, 0, 1, open_lo=True)
+    _number(result["probability"], "result.probability", source, 0, 1)
     for i, st in enumerate(doc["steps"]):
-        h = st["heading"]
-        if isinstance(h, bool) or not isinstance(h, (int, float)) or not math.isfinite(h):
-            raise InputError(f"{source}: steps[{i}].heading must be a finite number of radians,"
-                             f" got {h!r}")
-    point = doc["result"]["point"]
-    if not (isinstance(point, list) and len(point) == 2
-            and all(isinstance(v, (int, float)) and math.isfinite(v) for v in point)):
+        _number(st["heading"], f"steps[{i}].heading", source, -1e6, 1e6)
+    point = result["point"]
+    if not (isinstance(point, list) and len(point) == 2):
         raise InputError(f"{source}: result.point must be [x, y] in metres, got {point!r}")
+    for i, v in enumerate(point):
+        _number(v, f"result.point[{i}]", source, -1e7, 1e7)
+    if not isinstance(doc["map"]["sha256"], str):
+        raise InputError(f"{source}: map.sha256 must be a string")
     return dict(doc)

@@ -263,7 +263,8 @@ def _check(cells: Cells, frames: Sequence[Frame],
         last = max(f.stage for f in frames)
         if t.ndim != 3 or t.shape[2] != 2 or t.shape[1] <= last:
             raise InputError(f"trajectories need shape (n, >= {last + 1}, 2), got {t.shape}")
-    top = top if top > 0 else 1.0
+    # A belief with (next to) no mass anywhere gets a unit scale: nothing on it is coloured.
+    top = top if top > 1e-200 else 1.0
     return LogNorm(vmin=top * FLOOR, vmax=top)
 
 

@@ -28,6 +28,10 @@ CORNER = 1e-7
 #: the cell, though rounding may put it a hair further than epsilon from the midpoint.
 SLACK = 1e-9
 
+#: Most trials, and most trials x stages (each draws one normal: 8 bytes kept per draw).
+MAX_TRIALS = 10_000_000
+MAX_DRAWS = 200_000_000
+
 #: Trials driven per kernel call (bounds memory; the result does not depend on it).
 CHUNK = 4096
 
@@ -105,18 +109,24 @@ class Simulator:
         t = (where - (cum[edge] - self.length[edge])) / self.length[edge]
         return self.a[edge] + np.clip(t, 0, 1)[:, None] * self.e[edge], edge.astype(np.int64)
 
-    def locate(self, point: tuple[float, float]) -> int:
-        """Return the edge a start point lies on (-1 inside C); refuse a point outside C."""
+    def locate(self, point: tuple[float, float]) -> tuple[NDArray[np.float64], int]:
+        """Place a start point: on its wall (snapped, with the edge) or inside C (edge -1).
+
+        A point within 1 um of the boundary is on it: a typed coordinate rounded a hair
+        outside C must not cost the robot its first drive. A point outside C is refused.
+        """
         q = np.asarray(point, dtype=np.float64)
         rel = q - self.a
         t = np.clip(np.einsum("ij,ij->i", rel, self.e) / self.length**2, 0, 1)
-        gap = np.hypot(*(self.a + t[:, None] * self.e - q).T)
+        foot = self.a + t[:, None] * self.e
+        gap = np.hypot(*(foot - q).T)
         if gap.min() <= 1e-6:
-            return int(np.argmin(gap))
+            edge = int(np.argmin(gap))
+            return np.asarray(foot[edge], dtype=np.float64), edge
         if not self.polygon.contains(shapely.Point(q)):
             raise InputError(f"the start point ({q[0]:g}, {q[1]:g}) lies outside the free "
                              f"space of the robot's centre (the configuration space)")
-        return -1
+        return q, -1
 
     def drive(self, q: NDArray[np.float64], edge: NDArray[np.int64],
               heading: NDArray[np.float64]) -> NDArray[np.bool_]:
@@ -159,8 +169,15 @@ def simulate(cspace: CSpace, headings: Sequence[float], sigma: float, target: tu
     Outcome
         Final points, success rate with its interval, per-stage stuck fractions.
     """
-    if trials < 1:
-        raise InputError(f"--trials must be >= 1, got {trials}")
+    if not 1 <= trials <= MAX_TRIALS:
+        raise InputError(f"--trials must lie in 1..{MAX_TRIALS:,}, got {trials}")
+    if trials * max(len(headings), 1) > MAX_DRAWS:
+        raise InputError(f"{trials:,} trials of {len(headings)} stages need more than "
+                         f"{MAX_DRAWS:,} random draws; use fewer trials")
+    if seed < 0:
+        raise InputError(f"--seed must be >= 0, got {seed}")
+    if keep < 0:
+        raise InputError(f"the number of recorded paths must be >= 0, got {keep}")
     if not (math.isfinite(sigma) and sigma >= 0):
         raise InputError(f"sigma must be a finite number >= 0 (radians), got {sigma}")
     if not (math.isfinite(radius) and radius > 0):
@@ -172,8 +189,9 @@ def simulate(cspace: CSpace, headings: Sequence[float], sigma: float, target: tu
     if start is None:
         q, edge = sim.uniform_starts(trials, rng)
     else:
-        q = np.tile(np.asarray(start, dtype=np.float64), (trials, 1))
-        edge = np.full(trials, sim.locate(start), dtype=np.int64)
+        where, on = sim.locate(start)
+        q = np.tile(where, (trials, 1))
+        edge = np.full(trials, on, dtype=np.int64)
     r = rng.standard_normal((trials, k)) * sigma
     if independent:
         error = r * np.sqrt(np.arange(1, k + 1))

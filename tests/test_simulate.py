@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import shapely
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -222,3 +223,85 @@ def test_render_png_to_stdout(lab_plan: Path) -> None:
                           env={"PATH": "/usr/bin:/bin", "HOME": str(lab_plan.parent)},
                           check=False)
     assert done.returncode == 0 and done.stdout.startswith(b"\x89PNG\r\n\x1a\n")
+
+
+def test_a_start_typed_a_hair_outside_the_wall_still_drives(lab_plan: Path) -> None:
+    # 0.5 um below the south wall of the lab's C: the robot is snapped onto the wall, so
+    # the first planned drive is not spent on the last half micron.
+    world = parse_map((MAPS / "lab.yaml").read_bytes(), "lab.yaml")
+    cspace = configuration_space(world, 0.05)
+    doc = json.loads(lab_plan.read_text())
+    headings = [s["heading"] for s in doc["steps"]]
+    target = tuple(doc["result"]["point"])
+    exact = simulate(cspace, headings, 0.01, target, 0.05, trials=200, start=(1.0, 0.17))
+    off = simulate(cspace, headings, 0.01, target, 0.05, trials=200, start=(1.0, 0.1699995))
+    assert exact.success == off.success and np.allclose(exact.final, off.final, atol=1e-5)
+
+
+def test_a_sharp_spike_does_not_let_a_robot_through_its_wall() -> None:
+    # A 0.05 degree spike: a robot 0.6 um from its tip (outside the corner tolerance) must
+    # still hit the near wall, 0.5 nm above it, when it drives across the spike.
+    spike = "outer: [[-2, 0], [10, 0], [0, 0.00873], [0, 1], [12, 1], [12, 3], [-2, 3]]\n"
+    cspace = configuration_space(parse_map(spike, "spike.yaml"), 0.05)
+    sim = Simulator(cspace)
+    q = np.array([[10 - 6e-7, 0.0]])
+    edge = np.array([0], dtype=np.int64)
+    edge[0] = int(np.argmin(np.hypot(*(sim.a - [-2.0, 0.0]).T)))
+    sim.drive(q, edge, np.array([np.pi / 2]))
+    assert q[0, 1] < 1e-8
+    assert cspace.polygon().buffer(1e-6).covers(
+        shapely.LineString([(10 - 6e-7, 0.0), tuple(q[0])]))
+
+
+@pytest.mark.parametrize(("field", "value", "says"), [
+    (("model", "epsilon"), "0.05", "model.epsilon must be a finite number"),
+    (("model", "sigma"), None, "model.sigma must be a finite number"),
+    (("planner", "delta"), 2, "planner.delta must be a finite number in (0, 1]"),
+    (("result", "probability"), "high", "result.probability"),
+    (("result", "point"), [True, False], "result.point[0]"),
+    (("model",), "paper", "model must be an object"),
+    (("steps",), 5, "steps must be a list of objects"),
+    (("steps",), [1, 2], "steps must be a list of objects"),
+])
+def test_simulate_badly_typed_plan_fields_are_one_line(
+        capsys: pytest.CaptureFixture[str], tmp_path: Path, lab_plan: Path,
+        field: tuple[str, ...], value: object, says: str) -> None:
+    doc = json.loads(lab_plan.read_text())
+    where = doc
+    for key in field[:-1]:
+        where = where[key]
+    where[field[-1]] = value
+    path = tmp_path / "bad.json"
+    path.write_text(json.dumps(doc))
+    code, out, err = run(capsys, "simulate", path, "--map", MAPS / "lab.yaml")
+    assert code == 1 and out == "" and says in err and len(err.strip().splitlines()) == 1
+
+
+def test_simulate_huge_heading_and_values_out_of_range(capsys: pytest.CaptureFixture[str],
+                                                       tmp_path: Path, lab_plan: Path) -> None:
+    text = lab_plan.read_text()
+    doc = json.loads(text)
+    path = tmp_path / "huge.json"
+    path.write_text(text.replace(json.dumps(doc["steps"][0]["heading"]), "1" + "0" * 400, 1))
+    code, _, err = run(capsys, "simulate", path, "--map", MAPS / "lab.yaml")
+    assert code == 1 and "steps[0].heading" in err
+    for args, says in ((["--seed", -1], "--seed must be >= 0"),
+                       (["--trials", 10**10], "--trials must lie in"),
+                       (["--sigma", 5, "--noise-scale", 100], "at most 10 radians"),
+                       (["--plot", tmp_path / "no" / "p.png"], "no such directory")):
+        code, out, err = run(capsys, "simulate", lab_plan, "--map", MAPS / "lab.yaml", *args)
+        assert code == 1 and out == "" and says in err, args
+
+
+def test_simulate_plot_agrees_with_the_report(capsys: pytest.CaptureFixture[str],
+                                              tmp_path: Path, lab_plan: Path) -> None:
+    plot = tmp_path / "d.png"
+    code, out, _ = run(capsys, "simulate", lab_plan, "--map", MAPS / "lab.yaml", "--trials",
+                       1000, "--json", "--plot", plot, "--model", "paper")
+    doc = json.loads(out)
+    assert plot.stat().st_size > 1000 and doc["prediction"] == {"model": "paper",
+                                                                 "recomputed": True}
+    code, out, _ = run(capsys, "simulate", lab_plan, "--map", MAPS / "lab.yaml", "--trials",
+                       1000, "--json")
+    stored = json.loads(lab_plan.read_text())["result"]["probability"]
+    assert json.loads(out)["predicted"] == stored
