@@ -30,9 +30,14 @@ ROWS = [
     ("arms", "arms (star) room", {}, "not solved", "-"),
     ("office", "12 x 8 m three-room office", {}, "-", ">= 0.95 in <= 200"),
 ]
-SEARCHES = [("paper", {}), ("wider", WIDE), ("wider + rate", {**WIDE, "rate": True}),
-            ("alphas + widen + settle", {"alphas": WIDE["alphas"], "widen": 3, "settle": 10}),
-            ("beam", {"search": "beam"})]
+# All but the last predict with the seed's belief model, as the paper does.
+PAPER = {"model": "paper", "search": "greedy"}
+SEARCHES = [("paper", PAPER), ("wider", {**PAPER, **WIDE}),
+            ("wider + rate", {**PAPER, **WIDE, "rate": True}),
+            ("alphas + widen + settle",
+             {**PAPER, "alphas": WIDE["alphas"], "widen": 3, "settle": 10}),
+            ("beam", {"model": "paper", "search": "beam"}),
+            ("default: joint model, auto", {"model": "joint", "search": "auto"})]
 
 
 def run(jobs: int) -> list[str]:
@@ -67,7 +72,10 @@ def main() -> None:
              "to 10 stages repeating the last heading after each merge (`--settle 10`). "
              "*beam*: a beam search over 32 absolute headings that keeps, each stage, the 10 "
              "beliefs whose mass is closest to one meeting place along shortest paths "
-             "(`--search beam`). "
+             "(`--search beam`). *default*: what `blindloc plan` does with no options: "
+             "the joint belief model (the accumulated heading error) and `--search auto` "
+             "(greedy, then the beam if greedy does not localize). All other rows predict "
+             "with the seed's model (`--model paper`). "
              "Seconds: from map to plan (configuration space, visibility, paths, planning; no "
              "cache) on this 2-core "
              f"machine with --jobs {args.jobs}.")

@@ -23,6 +23,7 @@ from blindloc import __version__
 from blindloc.belief import step, uniform_prior
 from blindloc.cells import Cells, discretize
 from blindloc.cspace import CSpace, configuration_space
+from blindloc.joint import joint_prior, joint_step
 from blindloc.maps import parse_map
 from blindloc.paths import Geometry, path_graph
 from blindloc.simulate import Simulator, simulate
@@ -121,6 +122,37 @@ def bench_step(lines: list[str]) -> None:
         "|---|---:|---:|---:|---:|", *rows, ""]
 
 
+def bench_joint(lines: list[str]) -> None:
+    cspace, cells = build(0.05)
+    profiles = visibility_profiles(cspace, cells)
+    headings = [1.2, -0.4, 2.6, 0.9, -2.0, 0.3, 1.9, -1.1, 2.9]
+    paper = uniform_prior(cells)
+    joint = joint_prior(paper, 0.01, 200)
+    for k, u in enumerate(headings, start=1):
+        paper = step(paper, profiles, u, k, 0.01)
+        joint = joint_step(joint, profiles, u, k, 0.01)
+    bins = int(np.count_nonzero(joint.mass.any(axis=0)))
+    pairs = [(median_time(lambda u=u: joint_step(joint, profiles, u, 10, 0.01), repeat=7,
+                          number=5),
+              median_time(lambda u=u: step(paper, profiles, u, 10, 0.01), repeat=7,
+                          number=50))
+             for u in (0.3, 1.0, 2.0, -1.5, -2.7, 2.9)]
+    t_joint = statistics.median(p[0] for p in pairs)
+    t_paper = statistics.median(p[1] for p in pairs)
+    ratio = statistics.median(p[0] / p[1] for p in pairs)
+    lines += [
+        "## One joint-model stage at k = 10, office map", "",
+        "The belief over (cell, accumulated heading error) after 9 tracked stages, bins of "
+        "sigma/2; the baseline is one paper-model stage from the same start. Target: at most "
+        "(bins holding mass) x one paper-model stage.", "",
+        "| joint stage | paper stage | ratio | bins holding mass | ratio / bins |",
+        "|---:|---:|---:|---:|---:|",
+        f"| {t_joint * 1e3:.2f} ms | {t_paper * 1e6:.0f} us | {ratio:.1f} | {bins} "
+        f"| {ratio / bins:.2f} |", "",
+        "Planning time with each model, per shipped map, is in the README's joint-model "
+        "table (`make results`).", ""]
+
+
 def bench_simulate(lines: list[str]) -> None:
     cspace, cells = build(0.05)
     headings = list(np.random.default_rng(0).uniform(-np.pi, np.pi, 40))
@@ -183,6 +215,7 @@ def main() -> None:
              "Each ratio compares two measurements made in the same run.", ""]
     bench_visibility(lines, args.sample)
     bench_step(lines)
+    bench_joint(lines)
     bench_simulate(lines)
     bench_scaling(lines)
     lines.append(f"Total benchmark time: {time.perf_counter() - started:.0f} s.")

@@ -1,16 +1,19 @@
 """Predicted vs simulated success, and the figures: ``make results`` and ``make figures``.
 
-For every shipped map it plans with the paper's search and with the beam search (paper
-settings: sigma = 0.01 rad, alpha = 0.1, N = 10, epsilon = 0.05 m, delta = 0.05) and runs each
-plan 20,000 times: with one accumulated heading error (the real physics), with independent
-errors (the seed model's assumption) and with the error doubled. ``--figures`` instead draws
-the better of the two plans of each map into docs/figures/.
+For every shipped map it plans with the paper's search and with the beam search, both
+predicting with the seed's belief model (paper settings: sigma = 0.01 rad, alpha = 0.1,
+N = 10, epsilon = 0.05 m, delta = 0.05), and runs each plan 20,000 times: with one
+accumulated heading error (the real physics), with independent errors (the seed model's
+assumption) and with the error doubled. A second table compares the default planner with
+the paper model and with the joint model. ``--figures`` instead draws the better of the two
+joint-model plans of each map into docs/figures/.
 """
 
 from __future__ import annotations
 
 import argparse
 import re
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -19,7 +22,7 @@ from blindloc.cells import Cells, discretize
 from blindloc.cspace import CSpace, configuration_space
 from blindloc.maps import Map, parse_map
 from blindloc.paths import Geometry, path_graph
-from blindloc.planner import Plan, Settings, plan
+from blindloc.planner import Model, Plan, Settings, plan
 from blindloc.render import Frame, render
 from blindloc.simulate import simulate
 from blindloc.visibility import Profiles, visibility_profiles
@@ -40,14 +43,15 @@ class Planned:
     plans: dict[str, Plan]
 
 
-def plans(world: Map, jobs: int) -> Planned:
-    """Plan a map with both searches."""
+def plans(world: Map, jobs: int, model: Model = "paper") -> Planned:
+    """Plan a map with both searches (the seed's belief model unless told otherwise)."""
     cspace = configuration_space(world, EPSILON)
     cells = discretize(cspace)
     profiles = visibility_profiles(cspace, cells)
     geometry = Geometry(cspace, path_graph(cspace))
     return Planned(cspace, cells, profiles, {
-        search: plan(cells, profiles, geometry, Settings(search=search), jobs=jobs)
+        search: plan(cells, profiles, geometry, Settings(search=search, model=model),
+                     jobs=jobs)
         for search in ("greedy", "beam")})
 
 
@@ -79,6 +83,36 @@ def table(jobs: int) -> str:
     return intro + "\n\n" + "\n".join(lines) + "\n"
 
 
+def models(jobs: int) -> str:
+    """The paper model's plans against the joint model's, each checked by simulation."""
+    lines = ["| map | paper: stages | predicted | simulated | seconds "
+             "| joint: stages | predicted | simulated | seconds |",
+             "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for name in MAPS:
+        path = ROOT / "maps" / f"{name}.yaml"
+        world = parse_map(path.read_bytes(), str(path))
+        cspace = configuration_space(world, EPSILON)
+        cells = discretize(cspace)
+        profiles = visibility_profiles(cspace, cells)
+        geometry = Geometry(cspace, path_graph(cspace))
+        row = [name]
+        for model in ("paper", "joint"):
+            t0 = time.perf_counter()
+            result = plan(cells, profiles, geometry, Settings(model=model), jobs=jobs)
+            seconds = time.perf_counter() - t0
+            out = simulate(cspace, [s.heading for s in result.steps], 0.01, result.point,
+                           EPSILON, trials=TRIALS, seed=1)
+            row += [str(len(result.steps)), f"{result.probability:.4f}",
+                    f"{out.success:.4f} ± {out.half_width:.4f}", f"{seconds:.1f}"]
+        lines.append("| " + " | ".join(row) + " |")
+        print(lines[-1], flush=True)
+    intro = ("The default planner (`--search auto`: greedy, then the beam search if greedy "
+             "does not localize; delta = 0.05) predicting with each model, and each plan run "
+             f"{TRIALS:,} times with one accumulated heading error (seed 1). Seconds: planning "
+             f"only (profiles and paths built beforehand), --jobs {jobs}, this 2-core machine.")
+    return intro + "\n\n" + "\n".join(lines) + "\n"
+
+
 def figures(jobs: int) -> list[str]:
     out_dir = ROOT / "docs" / "figures"
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -86,7 +120,7 @@ def figures(jobs: int) -> list[str]:
     for name in MAPS:
         path = ROOT / "maps" / f"{name}.yaml"
         world = parse_map(path.read_bytes(), str(path))
-        planned = plans(world, jobs)
+        planned = plans(world, jobs, model="joint")
         both = planned.plans
         search = max(both, key=lambda s: (both[s].probability, -len(both[s].steps)))
         result = both[search]
@@ -120,13 +154,20 @@ def main() -> None:
     if args.figures:
         names = figures(args.jobs)
         text = "\n".join(f"![{n}](docs/figures/{n}.png)" for n in names) + "\n"
-        marker = "figures"
+        body = _fill(body, "figures", text)
     else:
         text = table(args.jobs)
-        (ROOT / "docs" / "simulation.md").write_text("# Predicted vs simulated\n\n" + text)
-        marker = "simulation"
-    readme.write_text(re.sub(rf"(<!-- {marker} -->\n).*?(<!-- /{marker} -->)",
-                             lambda m: m[1] + text + m[2], body, flags=re.S))
+        both = models(args.jobs)
+        (ROOT / "docs" / "simulation.md").write_text(
+            "# Predicted vs simulated\n\n" + text + "\n## Paper model vs joint model\n\n"
+            + both)
+        body = _fill(_fill(body, "simulation", text), "models", both)
+    readme.write_text(body)
+
+
+def _fill(body: str, marker: str, text: str) -> str:
+    return re.sub(rf"(<!-- {marker} -->\n).*?(<!-- /{marker} -->)",
+                  lambda m: m[1] + text + m[2], body, flags=re.S)
 
 
 if __name__ == "__main__":

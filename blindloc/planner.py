@@ -573,18 +573,13 @@ def plan(cells: Cells, profiles: Profiles, geometry: Geometry, settings: Setting
     if p0.shape != (len(cells),) or not np.all(p0 >= 0) or abs(p0.sum() - 1) > 1e-9:
         raise InputError(f"the prior must be {len(cells)} probabilities summing to 1")
     planner = _Planner(cells, profiles, geometry, s)
-    pool: ProcessPoolExecutor | None = None
+    if s.search != "greedy":
+        # Before the workers start, so that their copies have the distances.
+        planner.prepare_beam()
+    pool = ProcessPoolExecutor(jobs, initializer=_init_worker, initargs=(planner,)) \
+        if jobs > 1 else None
     try:
         def run(search: Callable[..., list[float]]) -> list[float]:
-            nonlocal pool
-            if search is _beam and not len(planner.distances):
-                planner.prepare_beam()
-                if pool is not None:   # the workers' copies lack the distances
-                    pool.shutdown()
-                    pool = None
-            if pool is None and jobs > 1:
-                pool = ProcessPoolExecutor(jobs, initializer=_init_worker,
-                                           initargs=(planner,))
             return search(planner, planner.start(p0), pool, progress)
 
         if s.search == "auto":
