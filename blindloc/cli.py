@@ -949,5 +949,8 @@ def main(argv: list[str] | None = None) -> int:
     return ExitCode.OK
 
 
+# The robot's commands live with the robot; importing them registers them on ``app``.
+from blindloc.robot import commands as _robot_commands  # noqa: E402,F401
+
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(main())

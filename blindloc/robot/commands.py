@@ -1,0 +1,385 @@
+"""The robot's commands: ``execute``, ``emulate`` and ``calibrate`` (registered on the CLI)."""
+
+from __future__ import annotations
+
+import json
+import math
+import signal
+import sys
+from pathlib import Path
+from types import FrameType
+from typing import Annotated, Any
+
+import numpy as np
+import typer
+import yaml
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+from blindloc.cache import atomic_write
+from blindloc.cli import (
+    ExitCode,
+    app,
+    build,
+    emit,
+    err,
+    load_plan,
+    parse_floats,
+    read_text,
+    write_output,
+)
+from blindloc.errors import InputError
+from blindloc.planio import parse_plan
+from blindloc.robot import oi
+from blindloc.robot.driver import LinkError, Roomba, SafetyAbort, SystemClock, open_port
+
+#: Drive time (s) allowed without a bump when no map says how far a drive can go.
+MAX_DRIVE_S = 60.0
+
+CALIBRATION = "blindloc.calibration/1"
+
+PortOpt = Annotated[str, typer.Option(
+    "--port", "-p", metavar="PORT", show_default=False,
+    help="Serial port: /dev/ttyUSB0, a pty path from 'blindloc emulate', socket://host:port "
+         "or any pyserial URL.")]
+ModelOpt = Annotated[str, typer.Option(
+    "--model", metavar="|".join(oi.MODELS),
+    help="Robot generation: sets the default baud and the wheelbase.")]
+SpeedOpt = Annotated[float, typer.Option(
+    "--speed", metavar="M/S", help="Wheel speed for drives and spins, metres per second "
+                                   "(0.02 .. 0.5).")]
+
+
+def _model(name: str) -> oi.Model:
+    if name not in oi.MODELS:
+        raise InputError(f"--model must be one of {', '.join(oi.MODELS)}, got {name!r}")
+    return oi.MODELS[name]
+
+
+def _speed(speed: float) -> int:
+    if not (math.isfinite(speed) and 0.02 <= speed <= 0.5):
+        raise InputError(f"--speed must lie in 0.02 .. 0.5 m/s, got {speed:g}")
+    return round(speed * 1000)
+
+
+def _baud(text: str, model: oi.Model) -> int | None:
+    if text == "auto":
+        return None
+    if text == "default":
+        return model.baud
+    try:
+        rate = int(text)
+    except ValueError:
+        rate = 0
+    if rate not in oi.BAUD_CODES:
+        raise InputError(f"--baud must be auto, default or one of 19200, 57600, 115200, "
+                         f"got {text!r}")
+    return rate
+
+
+def read_calibration(path: Path) -> dict[str, Any]:
+    """Read a calibration file written by ``blindloc calibrate``."""
+    text, source = read_text(str(path), "calibration")
+    try:
+        doc = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise InputError(f"{source}: not valid YAML: {exc}") from None
+    if not isinstance(doc, dict) or doc.get("format") != CALIBRATION:
+        raise InputError(f"{source}: not a blindloc calibration (format: {CALIBRATION})")
+    for key in ("angular_rate", "speed"):
+        value = doc.get(key)
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
+            raise InputError(f"{source}: {key} must be a number > 0, got {value!r}")
+    return doc
+
+
+class _Stop(Exception):
+    """SIGTERM, turned into an exception so that the motors stop on the way out."""
+
+
+def _on_sigterm(signum: int, frame: FrameType | None) -> None:
+    raise _Stop()
+
+
+def _dry_run(turns: list[float], rate: float, speed: int) -> None:
+    def show(what: str, data: bytes) -> None:
+        emit(f"{what:<34} {' '.join(str(b) for b in data)}")
+
+    show("stop a stale stream", oi.pause_stream())
+    show("start (Passive)", bytes([oi.START]))
+    show("query bumps, drops, cliffs", oi.query(1))
+    show("safe", bytes([oi.CONTROL]))
+    for k, turn in enumerate(turns, start=1):
+        if turn:
+            show(f"stage {k}: spin {math.degrees(turn):+.1f} deg for "
+                 f"{abs(turn) / rate:.3f} s", oi.drive(speed, oi.SPIN_LEFT if turn > 0
+                                                       else oi.SPIN_RIGHT))
+            show(f"stage {k}: stop", oi.stop())
+        show(f"stage {k}: drive straight", oi.drive(speed, oi.STRAIGHT))
+        show(f"stage {k}: poll every 15 ms", oi.query(1))
+        show(f"stage {k}: stop at the bump", oi.stop())
+    show("end: stop", oi.stop())
+    show("end: Passive", bytes([oi.START]))
+
+
+@app.command(epilog="Example: blindloc execute lab-plan.json --port /dev/ttyUSB0 --map "
+                    "maps/lab.yaml --log run.jsonl. Exit codes: 0 done, 4 aborted for "
+                    "safety, 5 link error, 130 interrupted (motors stopped).")
+def execute(
+    plan_file: Annotated[str, typer.Argument(metavar="PLAN", show_default=False,
+                                             help="Plan file (JSON), or - for stdin.")],
+    port: Annotated[str | None, typer.Option(
+        "--port", "-p", metavar="PORT", help="Serial port (see 'calibrate --help'); not "
+                                             "needed with --dry-run.")] = None,
+    baud: Annotated[str, typer.Option(
+        metavar="auto|default|115200|57600|19200",
+        help="Baud rate; auto probes 115200, 57600, 19200; default: the model's.")
+    ] = "default",
+    model: ModelOpt = "create2",
+    calibration: Annotated[Path | None, typer.Option(
+        metavar="FILE", help="calib.yaml from 'blindloc calibrate': the measured spin rate.")
+    ] = None,
+    speed: SpeedOpt = 0.2,
+    map_file: Annotated[str | None, typer.Option(
+        "--map", "-m", metavar="MAP",
+        help="The plan's map: its SHA-256 must match, and it bounds how long a drive may "
+             "take.")] = None,
+    log: Annotated[Path | None, typer.Option(
+        metavar="FILE", help="Write one JSON line per stage here (stage, turn, seconds "
+                             "spun and driven, bump bits).")] = None,
+    max_drive_s: Annotated[float | None, typer.Option(
+        metavar="S", show_default=f"from --map, else {MAX_DRIVE_S:g}",
+        help="Abort if a drive runs this many seconds without a bump.")] = None,
+    dry_run: Annotated[bool, typer.Option(
+        "--dry-run", help="Print the command bytes of the run on stdout; no port.")] = False,
+    yes: Annotated[bool, typer.Option(
+        "--yes", "-y", help="Do not ask before moving the robot.")] = False,
+) -> None:
+    """Replay a plan on a Roomba: per stage, spin by the turn, drive until the bump."""
+    robot_model = _model(model)
+    v = _speed(speed)
+    rate = 2 * speed / robot_model.wheelbase
+    if calibration is not None:
+        cal = read_calibration(calibration)
+        # The calibrated rate scales with wheel speed.
+        rate = float(cal["angular_rate"]) * speed / float(cal["speed"])
+    if map_file is not None:
+        run = load_plan(plan_file, map_file)
+        doc, turns = run.doc, [float(s["turn"]) for s in run.doc["steps"]]
+        lo, hi = np.min(run.world.cspace.rings[0], axis=0), np.max(run.world.cspace.rings[0],
+                                                                   axis=0)
+        longest = float(np.hypot(*(hi - lo)))
+        limit = max_drive_s if max_drive_s is not None else 1.5 * longest / speed + 2.0
+    else:
+        text, source = read_text(plan_file, "plan")
+        doc = parse_plan(text, source)
+        turns = [float(s["turn"]) for s in doc["steps"]]
+        limit = max_drive_s if max_drive_s is not None else MAX_DRIVE_S
+    if not (math.isfinite(limit) and limit > 0):
+        raise InputError(f"--max-drive-s must be > 0 seconds, got {limit:g}")
+    if dry_run:
+        _dry_run(turns, rate, v)
+        return
+    if port is None:
+        raise InputError("--port is needed to move a robot (or use --dry-run)")
+    rate_baud = _baud(baud, robot_model)
+    x, y = doc["result"]["point"]
+    err.print(f"plan: {len(turns)} stages for map {doc['map']['name']!r}; the robot should end "
+              f"within {doc['model']['epsilon']:g} m of ({x:.3f}, {y:.3f}) with probability "
+              f"{doc['result']['probability']:.3f}. Speed {speed:g} m/s, spin rate "
+              f"{rate:.3f} rad/s, drives abort after {limit:.0f} s.")
+    if not yes:
+        if not sys.stdin.isatty():
+            raise InputError("refusing to move the robot without a confirmation: pass --yes")
+        if not typer.confirm("Place the robot against a wall, facing the plan's initial "
+                             "heading. Start?", err=True):
+            raise typer.Exit(ExitCode.OK)
+    lines = []
+    robot: Roomba | None = None
+    previous = signal.signal(signal.SIGTERM, _on_sigterm)
+    try:
+        robot = Roomba(open_port(port, rate_baud or robot_model.baud), robot_model,
+                       SystemClock())
+        if rate_baud is None:
+            found = robot.probe()
+            err.print(f"the robot answers at {found} baud")
+        else:
+            robot.connect()
+        robot.safe()
+        with Progress(TextColumn("{task.description}"), BarColumn(), TimeElapsedColumn(),
+                      console=err, transient=True, disable=not err.is_terminal) as bar:
+            task = bar.add_task("stage 1", total=len(turns))
+            for k, turn in enumerate(turns, start=1):
+                bar.update(task, description=f"stage {k}/{len(turns)}: spin")
+                spun = robot.spin(turn, rate, v)
+                bar.update(task, description=f"stage {k}/{len(turns)}: drive")
+                drove = robot.drive_until_bump(v, limit)
+                lines.append(json.dumps({"stage": k, "turn": turn, "spin_s": round(spun, 4),
+                                         "drive_s": round(drove.seconds, 4),
+                                         "bumps": drove.bumps}))
+                bar.advance(task)
+        err.print(f"done: {len(turns)} stages")
+    except SafetyAbort as exc:
+        err.print(f"aborted: {exc}")
+        raise typer.Exit(4) from None
+    except LinkError as exc:
+        err.print(f"link error: {exc}")
+        raise typer.Exit(5) from None
+    except _Stop:
+        err.print("terminated: motors stopped")
+        raise typer.Exit(ExitCode.INTERRUPTED) from None
+    finally:
+        if robot is not None:
+            robot.close()
+        signal.signal(signal.SIGTERM, previous)
+        if log is not None and lines:
+            target = log
+            write_output(target, lambda: atomic_write(target, ("\n".join(lines) + "\n")
+                                                      .encode()))
+
+
+@app.command(epilog="Example: blindloc emulate maps/lab.yaml --sigma 0.01 --poses poses.jsonl "
+                    "& blindloc execute plan.json --port <the printed path> --yes")
+def emulate(
+    map_file: Annotated[str, typer.Argument(metavar="MAP", show_default=False,
+                                            help="The map the virtual robot lives in.")],
+    sigma: Annotated[float, typer.Option(
+        metavar="RAD", help="Heading error added at the start of every straight drive, "
+                            "std. dev. in radians (it accumulates).")] = 0.01,
+    rate_error: Annotated[float, typer.Option(
+        metavar="F", help="Spin rate bias: the robot turns (1 + F) times the nominal "
+                          "rate.")] = 0.0,
+    seed: Annotated[int, typer.Option(metavar="S", help="Seed of the heading errors and "
+                                                        "of the start point.")] = 1,
+    start: Annotated[str | None, typer.Option(
+        metavar="X,Y", help="Where the robot's centre starts, metres (default: a random "
+                            "point on the walls).")] = None,
+    heading: Annotated[float, typer.Option(
+        metavar="RAD", help="The robot's true initial heading.")] = 0.0,
+    model: ModelOpt = "create2",
+    poses: Annotated[Path | None, typer.Option(
+        metavar="FILE", help="Append the true pose as a JSON line at every drive command "
+                             "and at exit (the side channel a test reads).")] = None,
+) -> None:
+    """Run a virtual Roomba on a pseudo-terminal; print the port path, serve until Ctrl-C."""
+    from blindloc.robot.emulator import Emulator, Pose, PtyServer
+
+    robot_model = _model(model)
+    if not (math.isfinite(sigma) and sigma >= 0):
+        raise InputError(f"--sigma must be a number of radians >= 0, got {sigma:g}")
+    if seed < 0:
+        raise InputError(f"--seed must be >= 0, got {seed}")
+    w = build(map_file, 0.05, None)
+    if start is None:
+        from blindloc.simulate import Simulator
+
+        q, _ = Simulator(w.cspace).uniform_starts(1, np.random.default_rng(seed))
+        x0, y0 = float(q[0, 0]), float(q[0, 1])
+    else:
+        x0, y0 = parse_floats(start, "--start", 2)
+    emu = Emulator(w.cspace, Pose(x0, y0, heading), robot_model, sigma=sigma,
+                   rate_error=rate_error, seed=seed)
+    clock = SystemClock()
+    server = PtyServer(emu, clock.now, robot_model.baud).start()
+    emit(server.path)
+    sys.stdout.flush()
+    err.print(f"virtual {robot_model.name} on {server.path} at {robot_model.baud} baud, "
+              f"centre ({emu.pose.x:.3f}, {emu.pose.y:.3f}); Ctrl-C to stop")
+    written = 0
+    previous = signal.signal(signal.SIGTERM, _on_sigterm)
+    try:
+        while True:
+            clock.sleep(0.1)
+            written = _dump(poses, emu, written)
+    except (KeyboardInterrupt, _Stop):
+        pass
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+        server.close()
+        with server.lock:
+            emu.advance(clock.now())
+            emu.log.append({"t": emu.since, "x": emu.pose.x, "y": emu.pose.y,
+                            "theta": emu.pose.theta})
+        _dump(poses, emu, written)
+
+
+def _dump(path: Path | None, emu: Any, written: int) -> int:
+    if path is None or len(emu.log) == written:
+        return written
+    with path.open("a") as f:
+        for row in emu.log[written:]:
+            f.write(json.dumps(row) + "\n")
+    return int(len(emu.log))
+
+
+@app.command(epilog="Example: blindloc calibrate --port /dev/ttyUSB0 --turns 4 -o calib.yaml")
+def calibrate(
+    port: Annotated[str | None, typer.Option(
+        "--port", "-p", metavar="PORT", help="Serial port (a device path, a pty path, "
+                                             "socket://host:port).")] = None,
+    model: ModelOpt = "create2",
+    speed: SpeedOpt = 0.2,
+    turns: Annotated[int, typer.Option(metavar="N", help="Full turns to spin (1..20).")] = 4,
+    measured: Annotated[str | None, typer.Option(
+        metavar="DEG[,DEG...]",
+        help="How far the robot really turned, degrees; several values from repeated runs "
+             "also estimate the per-stage heading error. Without it: spin and ask.")] = None,
+    output: Annotated[Path, typer.Option(
+        "--output", "-o", metavar="FILE", help="Where to write the calibration.")
+    ] = Path("calib.yaml"),
+    yes: Annotated[bool, typer.Option("--yes", "-y", help="Do not ask before spinning.")
+                   ] = False,
+) -> None:
+    """Measure the spin rate: spin N timed turns, then say how far the robot really turned."""
+    robot_model = _model(model)
+    v = _speed(speed)
+    if not 1 <= turns <= 20:
+        raise InputError(f"--turns must lie in 1..20, got {turns}")
+    nominal = 2 * speed / robot_model.wheelbase
+    seconds = turns * 2 * math.pi / nominal
+    values = parse_floats(measured, "--measured") if measured else None
+    if values is None or port is not None:
+        if port is None:
+            raise InputError("--port is needed to spin the robot (or give --measured)")
+        if not yes and not sys.stdin.isatty():
+            raise InputError("refusing to move the robot without a confirmation: pass --yes")
+        if not yes and not typer.confirm(f"Spin {turns} turns ({seconds:.1f} s)?", err=True):
+            raise typer.Exit(ExitCode.OK)
+        robot = Roomba(open_port(port, robot_model.baud), robot_model, SystemClock())
+        try:
+            robot.connect()
+            robot.safe()
+            robot.spin(turns * 2 * math.pi, nominal, v)
+        except SafetyAbort as exc:
+            err.print(f"aborted: {exc}")
+            raise typer.Exit(4) from None
+        except LinkError as exc:
+            err.print(f"link error: {exc}")
+            raise typer.Exit(5) from None
+        finally:
+            robot.close()
+        if values is None:
+            answer = typer.prompt(f"It spun {seconds:.2f} s at a nominal {turns * 360} deg. "
+                                  "How many degrees did it really turn?", err=True)
+            values = parse_floats(answer, "the answer")
+    if any(not 0 < d < 20 * 360 * 2 for d in values):
+        raise InputError(f"measured turns must be positive degrees, got {values}")
+    mean = float(np.mean(values))
+    rate = math.radians(mean) / seconds
+    doc: dict[str, Any] = {
+        "format": CALIBRATION, "model": robot_model.name, "speed": speed,
+        "angular_rate": round(rate, 6), "nominal_rate": round(nominal, 6),
+        "rate_factor": round(rate / nominal, 6), "turns": turns, "seconds": round(seconds, 4),
+        "measured_deg": values,
+    }
+    if len(values) > 1:
+        # The spread of one full-length spin, scaled to a quarter turn: a typical stage.
+        per_radian = math.radians(float(np.std(values, ddof=1))) / (turns * 2 * math.pi)
+        doc["sigma"] = round(max(per_radian * math.pi / 2, 1e-4), 6)
+        doc["sigma_source"] = f"{len(values)} repeated spins"
+    else:
+        doc["sigma"] = 0.01
+        doc["sigma_source"] = "default (repeat the spin and give several --measured values)"
+    write_output(output, lambda: atomic_write(output, yaml.safe_dump(doc, sort_keys=False)
+                                             .encode()))
+    err.print(f"angular rate {rate:.4f} rad/s at {speed:g} m/s ({rate / nominal:.3f} x "
+              f"nominal); sigma {doc['sigma']:g} rad ({doc['sigma_source']}); wrote {output}")

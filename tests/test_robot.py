@@ -1,0 +1,318 @@
+"""The robot: protocol bytes against the spec's golden vectors, the driver against the emulator."""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+import threading
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from blindloc.cli import main
+from blindloc.cspace import configuration_space
+from blindloc.maps import parse_map
+from blindloc.planio import dumps
+from blindloc.planner import Settings, plan_map
+from blindloc.robot import oi
+from blindloc.robot.driver import LinkError, Roomba, SafetyAbort, open_port, run_plan
+from blindloc.robot.emulator import Emulator, Pose, PtyServer
+
+MAPS = Path(__file__).resolve().parent.parent / "maps"
+ANSI = re.compile(r"\x1b\[[0-9;?]*[A-Za-z]")
+CREATE2 = oi.MODELS["create2"]
+
+
+# -- bytes ---------------------------------------------------------------------------------
+
+def test_drive_golden_vector_and_special_radii() -> None:
+    assert oi.drive(-200, 500) == bytes([137, 255, 56, 1, 244])
+    assert oi.drive(200, oi.STRAIGHT) == bytes([137, 0, 200, 128, 0])
+    assert oi.drive(100, oi.SPIN_LEFT) == bytes([137, 0, 100, 0, 1])
+    assert oi.drive(100, oi.SPIN_RIGHT) == bytes([137, 0, 100, 255, 255])
+    assert oi.stop() == bytes([137, 0, 0, 0, 0])
+    assert oi.query(7) == bytes([142, 7]) and oi.pause_stream() == bytes([150, 0])
+    assert oi.baud(57600) == bytes([129, 10]) and oi.baud(115200) == bytes([129, 11])
+    for bad in ((501, 0), (0, 2001), (0, -2001)):
+        with pytest.raises(ValueError):
+            oi.drive(*bad)
+
+
+def test_sensor_decoding() -> None:
+    b = oi.bumps(0b0001)
+    assert b.right and not b.left and b.bumped and not b.dropped
+    assert oi.bumps(0b0010).left and oi.bumps(0b0011).bumped
+    assert oi.bumps(0b0100).drop_right and oi.bumps(0b1000).drop_left
+    assert not oi.bumps(0b10000).dropped and oi.bumps(0b10000, sci=True).drop_caster
+    g = oi.group1(bytes([2, 0, 0, 1, 0, 0, 0, 0, 0, 0]))
+    assert g.bumps.left and g.cliff
+    with pytest.raises(ValueError):
+        oi.group1(bytes([40] + [0] * 9))
+    with pytest.raises(ValueError):
+        oi.group1(bytes(9))
+    assert oi.GROUP_SIZES == {0: 26, 1: 10, 2: 6, 3: 10, 100: 80}
+    assert (oi.MODELS["roomba400"].baud, oi.MODELS["roomba400"].wheelbase) == (57600, 0.258)
+    assert (CREATE2.baud, CREATE2.wheelbase) == (115200, 0.235)
+
+
+GOLDEN = bytes([19, 5, 29, 2, 25, 13, 0, 163])
+
+
+def test_stream_frame_golden_and_parser() -> None:
+    assert oi.stream_frame({29: bytes([2, 25]), 13: bytes([0])}) == GOLDEN
+    parser = oi.StreamParser()
+    assert list(parser.feed(GOLDEN)) == [{29: bytes([2, 25]), 13: bytes([0])}]
+
+
+def test_stream_parser_survives_junk_lost_bytes_and_bad_checksums() -> None:
+    parser = oi.StreamParser()
+    bad = bytearray(GOLDEN)
+    bad[-1] ^= 0xFF
+    lost = GOLDEN[:3] + GOLDEN[4:]
+    data = b"\x00\xff\x13" + bytes(bad) + lost + GOLDEN + b"\x13\x05" + GOLDEN
+    frames: list[dict[int, bytes]] = []
+    for i in range(0, len(data), 3):   # in pieces, as a serial port delivers them
+        frames += parser.feed(data[i:i + 3])
+    assert frames == [{29: bytes([2, 25]), 13: bytes([0])}] * 2
+    assert parser.dropped > 0
+
+
+# -- the driver against the emulator, in virtual time --------------------------------------
+
+class FakeClock:
+    """Virtual time: sleeping advances it at once (after the emulator caught up)."""
+
+    def __init__(self) -> None:
+        self.t = 0.0
+        self.settle: Callable[[], None] = lambda: None
+        self.hooks: list[Callable[[float], None]] = []
+
+    def now(self) -> float:
+        return self.t
+
+    def sleep(self, seconds: float) -> None:
+        self.settle()
+        self.t += max(seconds, 0.0)
+        for hook in self.hooks:
+            hook(self.t)
+
+
+@pytest.fixture(scope="module")
+def lab() -> tuple[object, object, dict[str, object]]:
+    world = parse_map((MAPS / "lab.yaml").read_bytes(), str(MAPS / "lab.yaml"))
+    cspace = configuration_space(world, 0.05)
+    doc = json.loads(dumps(plan_map(world, 0.05, Settings()), world, 0.05))
+    return world, cspace, doc
+
+
+@pytest.fixture
+def rig(lab: tuple[object, object, dict[str, object]], request: pytest.FixtureRequest
+        ) -> Iterator[tuple[Emulator, PtyServer, Roomba, FakeClock, list[bytes]]]:
+    _, cspace, _ = lab
+    options = getattr(request, "param", {})
+    clock = FakeClock()
+    emu = Emulator(cspace, Pose(1.0, 0.17, 0.0), CREATE2,  # type: ignore[arg-type]
+                   sigma=options.get("sigma", 0.0), seed=options.get("seed", 1),
+                   bumper=options.get("bumper", True))
+    server = PtyServer(emu, clock.now, options.get("robot_baud", 115200),
+                       stale=options.get("stale", False)).start()
+    clock.settle = server.settle
+    sent: list[bytes] = []
+    robot = Roomba(open_port(server.path, options.get("baud", 115200), timeout=2.0), CREATE2,
+                   clock, sent=sent.append)
+    yield emu, server, robot, clock, sent
+    robot.close()
+    server.close()
+
+
+RATE = 2 * 0.2 / CREATE2.wheelbase
+
+
+@pytest.mark.parametrize("rig", [{}, {"sigma": 0.01, "seed": 3}], indirect=True,
+                         ids=["noiseless", "noisy"])
+def test_executing_a_plan_brings_the_robot_to_the_planned_point(
+        lab: tuple[object, object, dict[str, object]],
+        rig: tuple[Emulator, PtyServer, Roomba, FakeClock, list[bytes]]) -> None:
+    _, _, doc = lab
+    emu, server, robot, clock, _ = rig
+    robot.connect()
+    robot.safe()
+    rows: list[dict[str, object]] = []
+    steps = doc["steps"]
+    run_plan(robot, [s["turn"] for s in steps], RATE, 200, 60, log=rows.append)  # type: ignore[index, union-attr]
+    server.settle()
+    target = doc["result"]["point"]  # type: ignore[index]
+    assert math.hypot(emu.pose.x - target[0], emu.pose.y - target[1]) <= 0.05
+    assert len(rows) == len(steps) and all(r["bumps"] for r in rows)  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("rig", [{"robot_baud": 57600}], indirect=True)
+def test_wrong_baud_is_a_clear_link_error(rig: tuple[Emulator, PtyServer, Roomba, FakeClock,
+                                                     list[bytes]]) -> None:
+    _, _, robot, _, _ = rig
+    robot.port.timeout = 0.2  # type: ignore[attr-defined]
+    with pytest.raises(LinkError, match="wrong baud rate"):
+        robot.connect()
+
+
+@pytest.mark.parametrize("rig", [{"stale": True}], indirect=True)
+def test_a_stale_stream_at_connect_is_ignored(rig: tuple[Emulator, PtyServer, Roomba,
+                                                         FakeClock, list[bytes]]) -> None:
+    emu, _, robot, _, sent = rig
+    robot.connect()
+    assert sent[0] == oi.pause_stream()
+    assert not robot.sensors().bumps.bumped   # the stale frames said "bumped"; it is not
+
+
+def test_a_wheel_drop_mid_drive_aborts_with_the_motors_stopped(
+        rig: tuple[Emulator, PtyServer, Roomba, FakeClock, list[bytes]]) -> None:
+    emu, server, robot, clock, sent = rig
+    robot.connect()
+    robot.safe()
+    robot.spin(1.2, RATE, 200)
+    clock.hooks.append(lambda t: emu.inject(drop=True) if t > clock_start + 2.0 else None)
+    clock_start = clock.t
+    with pytest.raises(SafetyAbort, match="wheel dropped"):
+        robot.drive_until_bump(200, 60)
+    server.settle()
+    assert emu.velocity == 0 and sent[-1] == oi.stop()
+
+
+@pytest.mark.parametrize("rig", [{"bumper": False}], indirect=True)
+def test_a_bumper_that_never_fires_aborts_on_time(
+        rig: tuple[Emulator, PtyServer, Roomba, FakeClock, list[bytes]]) -> None:
+    emu, server, robot, clock, sent = rig
+    robot.connect()
+    robot.safe()
+    robot.spin(1.2, RATE, 200)
+    start = clock.t
+    with pytest.raises(SafetyAbort, match="no bump after 5.0 s"):
+        robot.drive_until_bump(200, 5.0)
+    assert 5.0 < clock.t - start < 5.1 and sent[-1] == oi.stop()
+
+
+def test_ctrl_c_mid_drive_sends_the_stop_bytes(
+        rig: tuple[Emulator, PtyServer, Roomba, FakeClock, list[bytes]]) -> None:
+    emu, server, robot, clock, sent = rig
+    robot.connect()
+    robot.safe()
+    robot.spin(1.2, RATE, 200)
+
+    def interrupt(t: float) -> None:
+        if t > 1.0 + start:
+            raise KeyboardInterrupt
+
+    start = clock.t
+    clock.hooks.append(interrupt)
+    with pytest.raises(KeyboardInterrupt):
+        robot.drive_until_bump(200, 60)
+    clock.hooks.clear()
+    robot.close()   # what execute's finally does
+    server.settle()
+    assert sent[-2:] == [oi.stop(), bytes([oi.START])]
+    assert emu.velocity == 0 and emu.mode == 1
+
+
+def test_the_emulator_presses_the_bumper_on_the_side_of_the_wall() -> None:
+    world = parse_map("outer: [[0, 0], [4, 0], [4, 4], [0, 4]]\n", "square.yaml")
+    cspace = configuration_space(world, 0.05)
+    for heading, bits in ((0.0, 3), (0.6, 1), (-0.6, 2)):
+        emu = Emulator(cspace, Pose(2.0, 2.0, heading), CREATE2)
+        emu.handle(bytes([128, 130]) + oi.drive(200, oi.STRAIGHT), 0.0)
+        # Drive east into the wall x = 4: turned left of it, the wall is on the right.
+        emu.handle(b"", 20.0)
+        assert emu.packet(7)[0] == bits, heading
+    # Passive mode ignores Drive; Safe mode stops and drops to Passive on a cliff.
+    emu = Emulator(cspace, Pose(2.0, 2.0, 0.0), CREATE2)
+    emu.handle(bytes([128]) + oi.drive(200, oi.STRAIGHT), 0.0)
+    assert emu.velocity == 0
+    emu.handle(bytes([130]) + oi.drive(200, oi.STRAIGHT), 0.0)
+    emu.inject(cliff=True)
+    assert emu.velocity == 0 and emu.mode == 1
+
+
+# -- the commands --------------------------------------------------------------------------
+
+def run(capsys: pytest.CaptureFixture[str], *args: object) -> tuple[int, str, str]:
+    code = main([str(a) for a in args])
+    out, err = capsys.readouterr()
+    return code, ANSI.sub("", out), ANSI.sub("", err)
+
+
+@pytest.fixture(scope="module")
+def small(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    # A 1.2 x 0.9 m box with a notch: a plan there runs in seconds of real time.
+    folder = tmp_path_factory.mktemp("small")
+    room = folder / "box.yaml"
+    room.write_text("outer: [[0, 0], [1.2, 0], [1.2, 0.9], [0.5, 0.9], [0.5, 0.6], "
+                    "[0, 0.6]]\n")
+    world = parse_map(room.read_bytes(), str(room))
+    plan = folder / "plan.json"
+    plan.write_text(dumps(plan_map(world, 0.05, Settings()), world, 0.05))
+    return room, plan
+
+
+def test_execute_dry_run_prints_the_bytes(capsys: pytest.CaptureFixture[str],
+                                          small: tuple[Path, Path]) -> None:
+    room, plan = small
+    code, out, _ = run(capsys, "execute", plan, "--dry-run")
+    assert code == 0 and "137 0 200 128 0" in out and out.strip().endswith("128")
+    code, _, err = run(capsys, "execute", plan)
+    assert code == 1 and "--port is needed" in err
+    code, _, err = run(capsys, "execute", plan, "--port", "/dev/nonexistent-port", "--yes")
+    assert code == 5 and "cannot open the serial port" in err
+    code, _, err = run(capsys, "execute", plan, "--map", MAPS / "lab.yaml", "--dry-run")
+    assert code == 1 and "was made for the map" in err
+
+
+def test_execute_runs_a_plan_on_the_emulator_in_real_time(
+        capsys: pytest.CaptureFixture[str], tmp_path: Path, small: tuple[Path, Path]) -> None:
+    from blindloc.robot.driver import SystemClock
+
+    room, plan = small
+    world = parse_map(room.read_bytes(), str(room))
+    cspace = configuration_space(world, 0.05)
+    emu = Emulator(cspace, Pose(0.0, 0.3, 0.0), CREATE2)
+    server = PtyServer(emu, SystemClock().now, 115200).start()
+    log = tmp_path / "run.jsonl"
+    try:
+        code, _, err = run(capsys, "execute", plan, "--port", server.path, "--yes", "--map",
+                           room, "--speed", 0.5, "--log", log)
+    finally:
+        server.close()
+    doc = json.loads(plan.read_text())
+    assert code == 0, err
+    rows = [json.loads(line) for line in log.read_text().splitlines()]
+    assert [r["stage"] for r in rows] == list(range(1, len(doc["steps"]) + 1))
+    x, y = doc["result"]["point"]
+    # Real time: a spin is off by the scheduling jitter of the two threads, a few ms.
+    assert math.hypot(emu.pose.x - x, emu.pose.y - y) <= 0.08
+
+
+def test_calibrate_writes_the_rate_and_execute_reads_it(capsys: pytest.CaptureFixture[str],
+                                                        tmp_path: Path,
+                                                        small: tuple[Path, Path]) -> None:
+    out = tmp_path / "calib.yaml"
+    code, _, err = run(capsys, "calibrate", "--measured", "1300,1310,1290", "--turns", 4,
+                       "-o", out)
+    assert code == 0, err
+    cal = yaml.safe_load(out.read_text())
+    nominal = 2 * 0.2 / CREATE2.wheelbase
+    assert cal["angular_rate"] == pytest.approx(math.radians(1300) / (4 * 2 * math.pi
+                                                                      / nominal), rel=1e-5)
+    assert cal["rate_factor"] == pytest.approx(1300 / 1440, rel=1e-5) and cal["sigma"] > 0
+    _, plan = small
+    code, text, _ = run(capsys, "execute", plan, "--dry-run", "--calibration", out)
+    first = json.loads(plan.read_text())["steps"][0]["turn"]
+    seconds = abs(first) / (cal["angular_rate"])
+    assert code == 0 and f"for {seconds:.3f} s" in text
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("format: blindloc.calibration/1\nangular_rate: -1\nspeed: 0.2\n")
+    code, _, err = run(capsys, "execute", plan, "--dry-run", "--calibration", bad)
+    assert code == 1 and "angular_rate must be a number > 0" in err
+    assert np.isfinite(cal["seconds"])
+    assert threading.active_count() >= 1
