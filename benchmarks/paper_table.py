@@ -14,7 +14,7 @@ import re
 import time
 from pathlib import Path
 
-from blindloc.maps import parse_map
+from blindloc.cli import read_map
 from blindloc.planner import Settings, plan_map
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -29,7 +29,11 @@ ROWS = [
     ("jagged", "jagged room", {}, "52 steps", ">= 0.95"),
     ("arms", "arms (star) room", {}, "not solved", "-"),
     ("office", "12 x 8 m three-room office", {}, "-", ">= 0.95 in <= 200"),
+    ("turtlebot3-world/map", "ROS SLAM map: turtlebot3 world (r = 0.105 m)", {}, "-",
+     "localizes"),
 ]
+#: Maps without a robot radius of their own (ROS occupancy grids).
+RADIUS = {"turtlebot3-world/map": 0.105}
 # All but the last predict with the seed's belief model, as the paper does.
 PAPER = {"model": "paper", "search": "greedy"}
 SEARCHES = [("paper", PAPER), ("wider", {**PAPER, **WIDE}),
@@ -45,7 +49,7 @@ def run(jobs: int) -> list[str]:
              "|---|---|---:|---:|---:|---|---|"]
     for name, label, extra, paper, target in ROWS:
         path = ROOT / "maps" / f"{name}.yaml"
-        world = parse_map(path.read_bytes(), str(path))
+        world = read_map(str(path), RADIUS.get(name))
         for search, options in SEARCHES:
             settings = Settings(delta=0.01, **{**extra, **options})
             t0 = time.perf_counter()

@@ -19,8 +19,9 @@ from pathlib import Path
 
 from blindloc.belief import step, uniform_prior
 from blindloc.cells import Cells, discretize
+from blindloc.cli import read_map
 from blindloc.cspace import CSpace, configuration_space
-from blindloc.maps import Map, parse_map
+from blindloc.maps import Map
 from blindloc.paths import Geometry, path_graph
 from blindloc.planner import Model, Plan, Settings, plan
 from blindloc.render import Frame, render
@@ -28,7 +29,9 @@ from blindloc.simulate import simulate
 from blindloc.visibility import Profiles, visibility_profiles
 
 ROOT = Path(__file__).resolve().parent.parent
-MAPS = ["square", "lab", "two-holes", "jagged", "arms", "office"]
+MAPS = ["square", "lab", "two-holes", "jagged", "arms", "office", "turtlebot3-world/map"]
+#: Maps without a robot radius of their own (ROS occupancy grids).
+RADIUS = {"turtlebot3-world/map": 0.105}
 EPSILON = 0.05
 TRIALS = 20_000
 
@@ -60,7 +63,7 @@ def table(jobs: int) -> str:
              "| noise x 2 |", "|---|---|---:|---:|---:|---:|---:|"]
     for name in MAPS:
         path = ROOT / "maps" / f"{name}.yaml"
-        world = parse_map(path.read_bytes(), str(path))
+        world = read_map(str(path), RADIUS.get(name))
         planned = plans(world, jobs)
         for search, result in planned.plans.items():
             headings = [s.heading for s in result.steps]
@@ -90,7 +93,7 @@ def models(jobs: int) -> str:
              "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for name in MAPS:
         path = ROOT / "maps" / f"{name}.yaml"
-        world = parse_map(path.read_bytes(), str(path))
+        world = read_map(str(path), RADIUS.get(name))
         cspace = configuration_space(world, EPSILON)
         cells = discretize(cspace)
         profiles = visibility_profiles(cspace, cells)
@@ -119,7 +122,7 @@ def figures(jobs: int) -> list[str]:
     names = []
     for name in MAPS:
         path = ROOT / "maps" / f"{name}.yaml"
-        world = parse_map(path.read_bytes(), str(path))
+        world = read_map(str(path), RADIUS.get(name))
         planned = plans(world, jobs, model="joint")
         both = planned.plans
         search = max(both, key=lambda s: (both[s].probability, -len(both[s].steps)))
@@ -138,9 +141,10 @@ def figures(jobs: int) -> list[str]:
         data = render(world, cspace, cells, frames, trajectories=paths, dpi=60,
                       title=f"{name}: {search} plan, {k} stages, predicted "
                             f"{result.probability:.3f}")
-        (out_dir / f"{name}.png").write_bytes(data)
-        names.append(name)
-        print(f"docs/figures/{name}.png", flush=True)
+        stem = name.split("/")[0]
+        (out_dir / f"{stem}.png").write_bytes(data)
+        names.append(stem)
+        print(f"docs/figures/{stem}.png", flush=True)
     return names
 
 

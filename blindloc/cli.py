@@ -14,7 +14,7 @@ import time
 import typing
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager, suppress
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from enum import IntEnum
 from pathlib import Path
 from typing import Annotated, Any, Literal, cast
@@ -55,11 +55,20 @@ from blindloc.cells import Cells, discretize
 from blindloc.cspace import CSpace, configuration_space
 from blindloc.errors import BlindlocError, CacheError, InputError, MapError
 from blindloc.joint import joint_prior, joint_step
-from blindloc.maps import Map, parse_map
+from blindloc.maps import ROOMBA_RADIUS, Map, parse_map
 from blindloc.paths import Geometry, path_graph
 from blindloc.planio import dumps, parse_plan
 from blindloc.planner import Model, Search, Settings
 from blindloc.planner import plan as make_plan
+from blindloc.rosmap import (
+    free_region,
+    is_ros_map,
+    map_text,
+    occupancy,
+    parse_meta,
+    polygonize,
+    ros_sha256,
+)
 from blindloc.simulate import SLACK as SUCCESS_SLACK
 from blindloc.simulate import simulate as run_simulation
 from blindloc.visibility import Profiles, visibility_profiles
@@ -147,14 +156,57 @@ def warn(message: str) -> None:
 
 
 def read_map(path: str, robot_radius: float | None) -> Map:
-    """Read and parse a map file, ``-`` for stdin."""
+    """Read and parse a map file, ``-`` for stdin; a ROS map_server yaml is converted."""
     if path == "-":
         return parse_map(sys.stdin.buffer.read(), "<stdin>", robot_radius)
     try:
         data = Path(path).read_bytes()
     except OSError as exc:
         raise MapError(path, f"cannot read the map: {exc.strerror or exc}") from None
+    if Path(path).suffix.lower() in (".yaml", ".yml") and is_ros_map(data.decode("utf-8",
+                                                                                  "replace")):
+        return read_ros_map(path, data, robot_radius)[0]
     return parse_map(data, path, robot_radius)
+
+
+def _underlay(path: str) -> Any:
+    """Return the occupancy grid under a ROS map, for render (None for a polygon map)."""
+    from blindloc.render import Underlay
+
+    if path == "-" or Path(path).suffix.lower() not in (".yaml", ".yml"):
+        return None
+    data = Path(path).read_bytes()
+    text = data.decode("utf-8", "replace")
+    if not is_ros_map(text):
+        return None
+    meta = parse_meta(text, path)
+    grid = occupancy(meta, (Path(path).parent / meta.image).read_bytes(), path)
+    return Underlay(grid=grid, resolution=meta.resolution, origin=meta.origin)
+
+
+def read_ros_map(path: str, data: bytes, robot_radius: float | None,
+                 simplify: float | None = None, min_hole_area: float | None = None,
+                 region: tuple[float, float] | None = None, unknown_free: bool = False
+                 ) -> tuple[Map, str]:
+    """Convert a ROS map (yaml + image) to a polygon map; also return the map's YAML text."""
+    meta = parse_meta(data.decode("utf-8", "replace"), path)
+    image_path = Path(path).parent / meta.image
+    try:
+        image = image_path.read_bytes()
+    except OSError as exc:
+        raise MapError(path, f"cannot read the image {image_path}: "
+                             f"{exc.strerror or exc}") from None
+    grid = occupancy(meta, image, path)
+    mask = free_region(grid, meta, path, region, unknown_free)
+    tolerance = meta.resolution if simplify is None else simplify
+    speck = 4 * meta.resolution ** 2 if min_hole_area is None else min_hole_area
+    if tolerance < 0 or speck < 0:
+        raise InputError("--simplify and --min-hole-area must be >= 0")
+    poly = polygonize(mask, meta, tolerance, speck)
+    name = Path(path).parent.name if Path(path).stem == "map" else Path(path).stem
+    text = map_text(poly, meta, name or "ros-map")
+    world = parse_map(text, path, robot_radius, default_radius=ROOMBA_RADIUS)
+    return replace(world, sha256=ros_sha256(data, image)), text
 
 
 @dataclass(frozen=True)
@@ -899,12 +951,14 @@ def render(
                       float(run.doc["result"]["point"][1]))
             paths = run_simulation(w.cspace, headings, sigma, target, run.epsilon,
                                    trials=trajectories, seed=seed, keep=trajectories).paths
+        under = _underlay(map_file)
         if gif:
-            data = make_gif(w.map, w.cspace, w.cells, frames, trajectories=paths, title=title)
+            data = make_gif(w.map, w.cspace, w.cells, frames, trajectories=paths, title=title,
+                            underlay=under)
         else:
             fmt: Literal["png", "svg"] = "svg" if suffix == ".svg" else "png"
             data = make_figure(w.map, w.cspace, w.cells, frames, trajectories=paths, fmt=fmt,
-                               title=title)
+                               title=title, underlay=under)
     write_bytes(output, data)
     if not quiet and output != "-":
         err.print(f"wrote {output} ({len(frames)} {'frames' if gif else 'panels'})")
@@ -947,6 +1001,53 @@ def main(argv: list[str] | None = None) -> int:
             os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return ExitCode.BROKEN_PIPE
     return ExitCode.OK
+
+
+@app.command(epilog="Example: blindloc convert maps/turtlebot3-world/map.yaml -o arena.yaml")
+def convert(
+    ros_map: Annotated[str, typer.Argument(
+        metavar="ROS_MAP_YAML", show_default=False,
+        help="A ROS map_server map.yaml (its image path is relative to it).")],
+    output: Annotated[str, typer.Option(
+        "--output", "-o", metavar="FILE", help="Where to write the polygon map (YAML); - for "
+                                               "stdout.")] = "-",
+    simplify: Annotated[float | None, typer.Option(
+        metavar="M", show_default="one pixel",
+        help="Simplify the outline with this tolerance, metres.")] = None,
+    min_hole_area: Annotated[float | None, typer.Option(
+        metavar="M2", show_default="4 pixels",
+        help="Drop obstacles (holes) smaller than this, square metres: SLAM specks.")] = None,
+    region: Annotated[str | None, typer.Option(
+        metavar="X,Y", help="Keep the free region containing this point, metres (default: "
+                            "the largest).")] = None,
+    unknown_free: Annotated[bool, typer.Option(
+        "--unknown-free", help="Treat unknown cells as free (default: as obstacles).")
+    ] = False,
+    robot_radius: RadiusOpt = None,
+    quiet: QuietOpt = False,
+) -> None:
+    """Convert a ROS occupancy-grid map into a blindloc polygon map, to inspect and edit."""
+    try:
+        data = Path(ros_map).read_bytes()
+    except OSError as exc:
+        raise MapError(ros_map, f"cannot read the map: {exc.strerror or exc}") from None
+    if not is_ros_map(data.decode("utf-8", "replace")):
+        raise MapError(ros_map, "not a ROS map_server yaml (it needs 'image' and "
+                                "'resolution')")
+    point = None if region is None else parse_floats(region, "--region", 2)
+    world, text = read_ros_map(ros_map, data, robot_radius, simplify, min_hole_area,
+                               None if point is None else (point[0], point[1]), unknown_free)
+    cspace = configuration_space(world, 0.05)
+    if output == "-":
+        emit(text.rstrip("\n"))
+    else:
+        target = Path(output)
+        write_output(target, lambda: _write_text(target, text))
+    if not quiet:
+        err.print(f"{ros_map}: {len(world.outer)} outer vertices, {len(world.holes)} holes, "
+                  f"free area {world.polygon().area:.2f} m^2; configuration space for "
+                  f"radius {world.robot_radius:g} m: {cspace.polygon().area:.2f} m^2"
+                  + ("" if output == "-" else f"; wrote {output}"))
 
 
 # The robot's commands live with the robot; importing them registers them on ``app``.

@@ -23,6 +23,7 @@ from matplotlib.colors import ListedColormap, LogNorm, to_rgba
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle
 from matplotlib.patches import Polygon as PolygonPatch
+from matplotlib.transforms import Affine2D
 from numpy.typing import NDArray
 from PIL import Image
 
@@ -88,9 +89,29 @@ def figure_pixels(panels: int, dpi: int, title: bool) -> tuple[int, int]:
     return math.floor(width * dpi), math.floor(height * dpi)
 
 
+@dataclass(frozen=True)
+class Underlay:
+    """An occupancy grid drawn under the polygons (a ROS map), to show the polygons' fit.
+
+    Attributes
+    ----------
+    grid : ndarray of shape (h, w)
+        0 free, 1 occupied, 2 unknown; row 0 is the image's top.
+    resolution : float
+        Metres per pixel.
+    origin : tuple of float
+        (x, y, yaw) of the lower-left pixel.
+    """
+
+    grid: NDArray[np.int8]
+    resolution: float
+    origin: tuple[float, float, float]
+
+
 def render(world: Map, cspace: CSpace, cells: Cells, frames: Sequence[Frame],
            trajectories: NDArray[np.float64] | None = None, fmt: Format = "png",
-           title: str | None = None, dpi: int = 100) -> bytes:
+           title: str | None = None, dpi: int = 100, underlay: Underlay | None = None
+           ) -> bytes:
     """Draw the belief of each frame as a coloured band along the boundary of C.
 
     Parameters
@@ -107,6 +128,8 @@ def render(world: Map, cspace: CSpace, cells: Cells, frames: Sequence[Frame],
         Figure title.
     dpi : int
         Dots per inch; the size in pixels is :func:`figure_pixels`.
+    underlay : Underlay, optional
+        An occupancy grid to draw under the map.
 
     Returns
     -------
@@ -128,14 +151,14 @@ def render(world: Map, cspace: CSpace, cells: Cells, frames: Sequence[Frame],
     fig = Figure(figsize=_figsize(cols, rows, title is not None), dpi=dpi, layout="constrained")
     axes = [fig.add_subplot(rows, cols, i + 1) for i in range(len(frames))]
     for ax, frame in zip(axes, frames, strict=True):
-        _panel(ax, world, cspace, cells, frame, trajectories, norm)
+        _panel(ax, world, cspace, cells, frame, trajectories, norm, underlay)
     _finish(fig, axes, norm, title)
     return _encode(fig, fmt, dpi)
 
 
 def animate(world: Map, cspace: CSpace, cells: Cells, frames: Sequence[Frame],
             trajectories: NDArray[np.float64] | None = None, title: str | None = None,
-            dpi: int = 80, frame_ms: int = 500) -> bytes:
+            dpi: int = 80, frame_ms: int = 500, underlay: Underlay | None = None) -> bytes:
     """Draw the frames as an animated GIF, one panel per GIF frame, on one colour scale.
 
     Parameters
@@ -163,7 +186,7 @@ def animate(world: Map, cspace: CSpace, cells: Cells, frames: Sequence[Frame],
     for frame in frames:
         fig = Figure(figsize=_figsize(1, 1, title is not None), dpi=dpi, layout="constrained")
         ax = fig.add_subplot()
-        _panel(ax, world, cspace, cells, frame, trajectories, norm)
+        _panel(ax, world, cspace, cells, frame, trajectories, norm, underlay)
         _finish(fig, [ax], norm, title)
         with Image.open(io.BytesIO(_encode(fig, "png", dpi))) as png:
             images.append(png.convert("RGB").quantize())
@@ -269,11 +292,20 @@ def _check(cells: Cells, frames: Sequence[Frame],
 
 
 def _panel(ax: Axes, world: Map, cspace: CSpace, cells: Cells, frame: Frame,
-           trajectories: NDArray[np.float64] | None, norm: LogNorm) -> None:
+           trajectories: NDArray[np.float64] | None, norm: LogNorm,
+           underlay: Underlay | None = None) -> None:
     # Obstacles are the axes background showing through; free space is painted white over it.
     ax.set_facecolor(OBSTACLE)
     ax.add_patch(PolygonPatch(world.outer, closed=True, facecolor="white", edgecolor=WALL,
                               linewidth=1.2, zorder=1))
+    if underlay is not None:
+        shade = np.choose(np.asarray(underlay.grid, dtype=np.intp), [1.0, 0.0, 0.6])
+        h, w = shade.shape
+        ox, oy, yaw = underlay.origin
+        place = Affine2D().rotate(yaw).translate(ox, oy) + ax.transData
+        ax.imshow(shade, cmap="gray", vmin=0, vmax=1, alpha=0.45, interpolation="nearest",
+                  extent=(0, w * underlay.resolution, 0, h * underlay.resolution),
+                  transform=place, zorder=1.5)
     for hole in world.holes:
         ax.add_patch(PolygonPatch(hole, closed=True, facecolor=OBSTACLE, edgecolor=WALL,
                                   linewidth=1.2, zorder=1))

@@ -259,6 +259,11 @@ def emulate(
     poses: Annotated[Path | None, typer.Option(
         metavar="FILE", help="Append the true pose as a JSON line at every drive command "
                              "and at exit (the side channel a test reads).")] = None,
+    drop_after: Annotated[float | None, typer.Option(
+        metavar="S", help="Lift a wheel this many seconds after start (a fault to rehearse "
+                          "the abort).")] = None,
+    cliff_after: Annotated[float | None, typer.Option(
+        metavar="S", help="Show a cliff this many seconds after start.")] = None,
 ) -> None:
     """Run a virtual Roomba on a pseudo-terminal; print the port path, serve until Ctrl-C."""
     from blindloc.robot.emulator import Emulator, Pose, PtyServer
@@ -286,9 +291,16 @@ def emulate(
               f"centre ({emu.pose.x:.3f}, {emu.pose.y:.3f}); Ctrl-C to stop")
     written = 0
     previous = signal.signal(signal.SIGTERM, _on_sigterm)
+    began = clock.now()
     try:
         while True:
             clock.sleep(0.1)
+            elapsed = clock.now() - began
+            with server.lock:
+                if drop_after is not None and elapsed >= drop_after and not emu.drops:
+                    emu.inject(drop=True)
+                if cliff_after is not None and elapsed >= cliff_after and not emu.cliff:
+                    emu.inject(cliff=True)
             written = _dump(poses, emu, written)
     except (KeyboardInterrupt, _Stop):
         pass

@@ -195,6 +195,15 @@ class Roomba:
         self.write(bytes([oi.CONTROL]))
         self.clock.sleep(MODE_WAIT)
 
+    def full(self) -> None:
+        """Enter Full mode: the robot's own cliff and wheel-drop reflexes are off.
+
+        The driver's checks still abort on them; Safe mode (the default) is the safer one.
+        """
+        self.safe()
+        self.write(bytes([oi.FULL]))
+        self.clock.sleep(MODE_WAIT)
+
     def stop(self) -> None:
         """Stop the wheels."""
         self.write(oi.stop())
