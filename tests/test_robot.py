@@ -313,6 +313,41 @@ def test_calibrate_writes_the_rate_and_execute_reads_it(capsys: pytest.CaptureFi
     bad = tmp_path / "bad.yaml"
     bad.write_text("format: blindloc.calibration/1\nangular_rate: -1\nspeed: 0.2\n")
     code, _, err = run(capsys, "execute", plan, "--dry-run", "--calibration", bad)
-    assert code == 1 and "angular_rate must be a number > 0" in err
+    assert code == 1 and "angular_rate must be a finite number > 0" in err
     assert np.isfinite(cal["seconds"])
     assert threading.active_count() >= 1
+
+
+def test_firmware_that_reports_mode_plus_one_still_shows_passive(
+        rig: tuple[Emulator, PtyServer, Roomba, FakeClock, list[bytes]]) -> None:
+    emu, server, robot, clock, _ = rig
+    real = emu.packet
+    emu.packet = lambda pid: bytes([real(35)[0] + 1]) if pid == 35 else real(pid)  # type: ignore[method-assign]
+    robot.connect()
+    robot.safe()
+    assert robot.mode() == 2
+    emu.mode = 1   # a reflex dropped it to Passive
+    assert robot.mode() == 1
+
+
+def test_robot_command_errors_are_caught_before_moving(
+        capsys: pytest.CaptureFixture[str], tmp_path: Path, small: tuple[Path, Path]) -> None:
+    from blindloc.robot.commands import _Stop
+
+    # SIGTERM must not look like a link error to the driver's except clauses.
+    assert not issubclass(_Stop, Exception)
+    _, plan = small
+    cal = tmp_path / "inf.yaml"
+    cal.write_text("format: blindloc.calibration/1\nangular_rate: .inf\nspeed: 0.2\n")
+    code, _, err = run(capsys, "execute", plan, "--dry-run", "--calibration", cal)
+    assert code == 1 and "finite number > 0" in err
+    code, _, err = run(capsys, "execute", plan, "--port", "/dev/null", "--yes", "--log",
+                       tmp_path / "no" / "run.jsonl")
+    assert code == 1 and "--log" in err and "cannot write" in err
+    code, _, err = run(capsys, "calibrate", "--port", "/dev/nonexistent-port", "--yes")
+    assert code == 5 and "cannot open the serial port" in err
+    code, _, err = run(capsys, "calibrate", "--measured", "14000", "--turns", 1)
+    assert code == 1 and "within half of the nominal" in err
+    code, _, err = run(capsys, "emulate", MAPS / "square.yaml", "--poses",
+                       tmp_path / "no" / "p.jsonl")
+    assert code == 1 and "no such directory" in err

@@ -87,13 +87,18 @@ def read_calibration(path: Path) -> dict[str, Any]:
         raise InputError(f"{source}: not a blindloc calibration (format: {CALIBRATION})")
     for key in ("angular_rate", "speed"):
         value = doc.get(key)
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
-            raise InputError(f"{source}: {key} must be a number > 0, got {value!r}")
+        if isinstance(value, bool) or not isinstance(value, (int, float)) \
+                or not (value > 0 and math.isfinite(value)):
+            raise InputError(f"{source}: {key} must be a finite number > 0, got {value!r}")
     return doc
 
 
-class _Stop(Exception):
-    """SIGTERM, turned into an exception so that the motors stop on the way out."""
+class _Stop(BaseException):
+    """SIGTERM, turned into an exception so that the motors stop on the way out.
+
+    A BaseException, so that no ``except Exception`` on the way (a serial read, the baud
+    probe) mistakes it for a link error.
+    """
 
 
 def _on_sigterm(signum: int, frame: FrameType | None) -> None:
@@ -151,6 +156,9 @@ def execute(
         help="Abort if a drive runs this many seconds without a bump.")] = None,
     dry_run: Annotated[bool, typer.Option(
         "--dry-run", help="Print the command bytes of the run on stdout; no port.")] = False,
+    full: Annotated[bool, typer.Option(
+        "--full", help="Full mode instead of Safe: the robot's own cliff and wheel-drop "
+                       "reflexes are off (blindloc still aborts on them).")] = False,
     yes: Annotated[bool, typer.Option(
         "--yes", "-y", help="Do not ask before moving the robot.")] = False,
 ) -> None:
@@ -193,7 +201,13 @@ def execute(
         if not typer.confirm("Place the robot against a wall, facing the plan's initial "
                              "heading. Start?", err=True):
             raise typer.Exit(ExitCode.OK)
-    lines = []
+    sink = None
+    if log is not None:
+        try:
+            # Opened before the robot moves; each stage's line is flushed as it happens.
+            sink = log.open("w", encoding="utf-8")
+        except OSError as exc:
+            raise InputError(f"--log {log}: cannot write: {exc.strerror or exc}") from None
     robot: Roomba | None = None
     previous = signal.signal(signal.SIGTERM, _on_sigterm)
     try:
@@ -204,7 +218,10 @@ def execute(
             err.print(f"the robot answers at {found} baud")
         else:
             robot.connect()
-        robot.safe()
+        if full:
+            robot.full()
+        else:
+            robot.safe()
         with Progress(TextColumn("{task.description}"), BarColumn(), TimeElapsedColumn(),
                       console=err, transient=True, disable=not err.is_terminal) as bar:
             task = bar.add_task("stage 1", total=len(turns))
@@ -213,9 +230,11 @@ def execute(
                 spun = robot.spin(turn, rate, v)
                 bar.update(task, description=f"stage {k}/{len(turns)}: drive")
                 drove = robot.drive_until_bump(v, limit)
-                lines.append(json.dumps({"stage": k, "turn": turn, "spin_s": round(spun, 4),
-                                         "drive_s": round(drove.seconds, 4),
-                                         "bumps": drove.bumps}))
+                if sink is not None:
+                    sink.write(json.dumps({"stage": k, "turn": turn, "spin_s": round(spun, 4),
+                                           "drive_s": round(drove.seconds, 4),
+                                           "bumps": drove.bumps}) + "\n")
+                    sink.flush()
                 bar.advance(task)
         err.print(f"done: {len(turns)} stages")
     except SafetyAbort as exc:
@@ -224,17 +243,16 @@ def execute(
     except LinkError as exc:
         err.print(f"link error: {exc}")
         raise typer.Exit(5) from None
-    except _Stop:
-        err.print("terminated: motors stopped")
+    except (_Stop, KeyboardInterrupt) as exc:
+        what = "terminated" if isinstance(exc, _Stop) else "interrupted"
+        err.print(f"{what}: motors stopped, robot in Passive mode")
         raise typer.Exit(ExitCode.INTERRUPTED) from None
     finally:
         if robot is not None:
             robot.close()
         signal.signal(signal.SIGTERM, previous)
-        if log is not None and lines:
-            target = log
-            write_output(target, lambda: atomic_write(target, ("\n".join(lines) + "\n")
-                                                      .encode()))
+        if sink is not None:
+            sink.close()
 
 
 @app.command(epilog="Example: blindloc emulate maps/lab.yaml --sigma 0.01 --poses poses.jsonl "
@@ -273,6 +291,10 @@ def emulate(
         raise InputError(f"--sigma must be a number of radians >= 0, got {sigma:g}")
     if seed < 0:
         raise InputError(f"--seed must be >= 0, got {seed}")
+    if not (math.isfinite(heading) and math.isfinite(rate_error) and rate_error > -1):
+        raise InputError("--heading must be finite and --rate-error a number > -1")
+    if poses is not None and not poses.resolve().parent.is_dir():
+        raise InputError(f"--poses {poses}: no such directory")
     w = build(map_file, 0.05, None)
     if start is None:
         from blindloc.simulate import Simulator
@@ -317,9 +339,12 @@ def emulate(
 def _dump(path: Path | None, emu: Any, written: int) -> int:
     if path is None or len(emu.log) == written:
         return written
-    with path.open("a") as f:
-        for row in emu.log[written:]:
-            f.write(json.dumps(row) + "\n")
+    try:
+        with path.open("a") as f:
+            for row in emu.log[written:]:
+                f.write(json.dumps(row) + "\n")
+    except OSError as exc:
+        raise InputError(f"--poses {path}: cannot write: {exc.strerror or exc}") from None
     return int(len(emu.log))
 
 
@@ -356,7 +381,11 @@ def calibrate(
             raise InputError("refusing to move the robot without a confirmation: pass --yes")
         if not yes and not typer.confirm(f"Spin {turns} turns ({seconds:.1f} s)?", err=True):
             raise typer.Exit(ExitCode.OK)
-        robot = Roomba(open_port(port, robot_model.baud), robot_model, SystemClock())
+        try:
+            robot = Roomba(open_port(port, robot_model.baud), robot_model, SystemClock())
+        except LinkError as exc:
+            err.print(f"link error: {exc}")
+            raise typer.Exit(5) from None
         try:
             robot.connect()
             robot.safe()
@@ -373,8 +402,10 @@ def calibrate(
             answer = typer.prompt(f"It spun {seconds:.2f} s at a nominal {turns * 360} deg. "
                                   "How many degrees did it really turn?", err=True)
             values = parse_floats(answer, "the answer")
-    if any(not 0 < d < 20 * 360 * 2 for d in values):
-        raise InputError(f"measured turns must be positive degrees, got {values}")
+    nominal_deg = turns * 360
+    if not values or any(not 0.5 * nominal_deg <= d <= 1.5 * nominal_deg for d in values):
+        raise InputError(f"measured turns must be degrees within half of the nominal "
+                         f"{nominal_deg} deg, got {values}")
     mean = float(np.mean(values))
     rate = math.radians(mean) / seconds
     doc: dict[str, Any] = {

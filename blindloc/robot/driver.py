@@ -120,6 +120,8 @@ class Roomba:
         self.sent = sent
         self.last_query = -1e9
         self.moving = False
+        #: Some 600-series firmware reports the OI mode plus one; learnt at connect.
+        self.mode_offset = 0
 
     def write(self, data: bytes) -> None:
         """Send a command; a vanished port is a LinkError."""
@@ -166,8 +168,7 @@ class Roomba:
         """OI mode (0 off, 1 passive, 2 safe, 3 full); None on SCI, which cannot tell."""
         if self.model.sci:
             return None
-        m = self.query(35, 1)[0]
-        return m if m <= 3 else m - 1   # some 600-series firmware reports mode + 1
+        return int(self.query(35, 1)[0]) - self.mode_offset
 
     def connect(self) -> None:
         """Wake the link: stop a stale stream, flush, Start (Passive), check it answers."""
@@ -177,6 +178,9 @@ class Roomba:
         self.write(bytes([oi.START]))
         self.clock.sleep(MODE_WAIT)
         self.sensors()
+        if not self.model.sci:
+            # Just after Start the robot is Passive (1): firmware that says 2 adds one.
+            self.mode_offset = 1 if self.query(35, 1)[0] == 2 else 0
 
     def probe(self) -> int:
         """Find the baud rate: the first of 115200, 57600, 19200 that answers group 1."""
@@ -216,7 +220,7 @@ class Roomba:
                 self.port.write(data)
                 if self.sent is not None:
                     self.sent(data)
-            except Exception:   # the port may be gone: nothing more to do
+            except BaseException:   # noqa: B036 - the port may be gone, or a second signal
                 break
         self.moving = False
         try:
