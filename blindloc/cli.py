@@ -84,12 +84,18 @@ class ExitCode(IntEnum):
     USAGE = 2
     #: The job ran but did not reach its goal (a plan that does not localize).
     NOT_REACHED = 3
+    #: ``execute`` stopped the robot for safety (a wheel drop, a cliff, no bump in time).
+    SAFETY_ABORT = 4
+    #: The serial link to the robot failed.
+    LINK_ERROR = 5
     INTERRUPTED = 130
     #: The reader of stdout went away (128 + SIGPIPE).
     BROKEN_PIPE = 141
 
 
 EPILOG = ("Exit codes: 0 ok, 1 bad input (one line on stderr says what), 2 bad usage, "
+          "3 goal not reached (a plan that does not localize, a simulation below 1 - delta), "
+          "4 execute aborted for safety, 5 serial link error, "
           "130 interrupted, 141 stdout closed by its reader. Lengths are metres, angles "
           "radians counter-clockwise from +x.")
 
@@ -617,11 +623,7 @@ def plan(
 
         result = make_plan(w.cells, profiles, geometry, settings, jobs=jobs, progress=update)
     text = dumps(result, w.map, epsilon)
-    if output == "-":
-        emit(text.rstrip("\n"))
-    else:
-        target = Path(output)
-        write_output(target, lambda: _write_text(target, text))
+    put_text(output, text)
     if not quiet:
         x, y = result.point
         err.print(f"{w.map.name}: {len(result.steps)} stages, peak {result.probability:.4f} "
@@ -969,6 +971,15 @@ def _check_output(path: Path) -> None:
         raise InputError(f"{path}: is a directory, not a file to write to")
 
 
+def put_text(output: str, text: str) -> None:
+    """Write text output: to stdout for ``-``, else atomically to the file."""
+    if output == "-":
+        emit(text.rstrip("\n"))
+    else:
+        target = Path(output)
+        write_output(target, lambda: _write_text(target, text))
+
+
 def _write_text(path: Path, text: str) -> None:
     """Write ``text`` to ``path`` atomically."""
     _check_output(path)
@@ -1038,11 +1049,7 @@ def convert(
     world, text = read_ros_map(ros_map, data, robot_radius, simplify, min_hole_area,
                                None if point is None else (point[0], point[1]), unknown_free)
     cspace = configuration_space(world, 0.05)
-    if output == "-":
-        emit(text.rstrip("\n"))
-    else:
-        target = Path(output)
-        write_output(target, lambda: _write_text(target, text))
+    put_text(output, text)
     if not quiet:
         err.print(f"{ros_map}: {len(world.outer)} outer vertices, {len(world.holes)} holes, "
                   f"free area {world.polygon().area:.2f} m^2; configuration space for "

@@ -351,3 +351,34 @@ def test_robot_command_errors_are_caught_before_moving(
     code, _, err = run(capsys, "emulate", MAPS / "square.yaml", "--poses",
                        tmp_path / "no" / "p.jsonl")
     assert code == 1 and "no such directory" in err
+
+
+def test_one_garbled_reply_is_asked_again_two_are_a_link_error() -> None:
+    class Noisy:
+        """A port whose first replies are garbage."""
+
+        baudrate = 115200
+
+        def __init__(self, bad: int) -> None:
+            self.bad = bad
+            self.written: list[bytes] = []
+
+        def write(self, data: bytes) -> int:
+            self.written.append(data)
+            return len(data)
+
+        def read(self, size: int) -> bytes:
+            if self.bad:
+                self.bad -= 1
+                return bytes([99] * size)
+            return bytes(size)
+
+        def reset_input_buffer(self) -> None:
+            pass
+
+        def close(self) -> None:
+            pass
+
+    assert not Roomba(Noisy(1), CREATE2, FakeClock()).sensors().bumps.bumped
+    with pytest.raises(LinkError, match="garbled"):
+        Roomba(Noisy(2), CREATE2, FakeClock()).sensors()

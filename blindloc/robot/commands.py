@@ -8,7 +8,7 @@ import signal
 import sys
 from pathlib import Path
 from types import FrameType
-from typing import Annotated, Any
+from typing import Annotated, Any, NoReturn
 
 import numpy as np
 import typer
@@ -103,6 +103,15 @@ class _Stop(BaseException):
 
 def _on_sigterm(signum: int, frame: FrameType | None) -> None:
     raise _Stop()
+
+
+def _robot_failed(exc: SafetyAbort | LinkError) -> NoReturn:
+    """Say why the robot stopped and exit 4 (safety) or 5 (link)."""
+    if isinstance(exc, SafetyAbort):
+        err.print(f"aborted: {exc}")
+        raise typer.Exit(ExitCode.SAFETY_ABORT) from None
+    err.print(f"link error: {exc}")
+    raise typer.Exit(ExitCode.LINK_ERROR) from None
 
 
 def _dry_run(turns: list[float], rate: float, speed: int) -> None:
@@ -237,12 +246,8 @@ def execute(
                     sink.flush()
                 bar.advance(task)
         err.print(f"done: {len(turns)} stages")
-    except SafetyAbort as exc:
-        err.print(f"aborted: {exc}")
-        raise typer.Exit(4) from None
-    except LinkError as exc:
-        err.print(f"link error: {exc}")
-        raise typer.Exit(5) from None
+    except (SafetyAbort, LinkError) as exc:
+        _robot_failed(exc)
     except (_Stop, KeyboardInterrupt) as exc:
         what = "terminated" if isinstance(exc, _Stop) else "interrupted"
         err.print(f"{what}: motors stopped, robot in Passive mode")
@@ -384,18 +389,13 @@ def calibrate(
         try:
             robot = Roomba(open_port(port, robot_model.baud), robot_model, SystemClock())
         except LinkError as exc:
-            err.print(f"link error: {exc}")
-            raise typer.Exit(5) from None
+            _robot_failed(exc)
         try:
             robot.connect()
             robot.safe()
             robot.spin(turns * 2 * math.pi, nominal, v)
-        except SafetyAbort as exc:
-            err.print(f"aborted: {exc}")
-            raise typer.Exit(4) from None
-        except LinkError as exc:
-            err.print(f"link error: {exc}")
-            raise typer.Exit(5) from None
+        except (SafetyAbort, LinkError) as exc:
+            _robot_failed(exc)
         finally:
             robot.close()
         if values is None:

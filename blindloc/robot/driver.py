@@ -157,8 +157,15 @@ class Roomba:
         return data
 
     def sensors(self) -> oi.Group1:
-        """Bumps, wheel drops and cliffs (group 1, which every generation has)."""
+        """Bumps, wheel drops and cliffs (group 1, which every generation has).
+
+        One garbled reply (line noise) is asked again; two in a row are a link error.
+        """
         data = self.query(1, oi.GROUP_SIZES[1])
+        try:
+            return oi.group1(data, self.model.sci)
+        except ValueError:
+            data = self.query(1, oi.GROUP_SIZES[1])
         try:
             return oi.group1(data, self.model.sci)
         except ValueError as exc:
