@@ -154,19 +154,18 @@ def main() -> None:
     parser.add_argument("--figures", action="store_true", help="draw docs/figures/ instead")
     args = parser.parse_args()
     readme = ROOT / "README.md"
-    body = readme.read_text()
     if args.figures:
         names = figures(args.jobs)
         text = "\n".join(f"![{n}](docs/figures/{n}.png)" for n in names) + "\n"
-        body = _fill(body, "figures", text)
+        # Read README only now: it may have been edited while the figures were drawn.
+        readme.write_text(_fill(readme.read_text(), "figures", text))
     else:
         text = table(args.jobs)
         both = models(args.jobs)
         (ROOT / "docs" / "simulation.md").write_text(
             "# Predicted vs simulated\n\n" + text + "\n## Paper model vs joint model\n\n"
             + both)
-        body = _fill(_fill(body, "simulation", text), "models", both)
-    readme.write_text(body)
+        readme.write_text(_fill(_fill(readme.read_text(), "simulation", text), "models", both))
 
 
 def _fill(body: str, marker: str, text: str) -> str:
