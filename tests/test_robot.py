@@ -382,3 +382,22 @@ def test_one_garbled_reply_is_asked_again_two_are_a_link_error() -> None:
     assert not Roomba(Noisy(1), CREATE2, FakeClock()).sensors().bumps.bumped
     with pytest.raises(LinkError, match="garbled"):
         Roomba(Noisy(2), CREATE2, FakeClock()).sensors()
+
+
+def test_the_emulator_speaks_each_generation_s_dialect() -> None:
+    world = parse_map("outer: [[0, 0], [4, 0], [4, 4], [0, 4]]\n", "square.yaml")
+    cspace = configuration_space(world, 0.05)
+    sci = Emulator(cspace, Pose(2.0, 2.0, 0.0), oi.MODELS["roomba400"])
+    assert sci.handle(bytes([130]), 0.0) == b"" and sci.mode == 0   # Off until Start
+    sci.handle(bytes([128, 131]), 0.0)
+    assert sci.mode == 1                                              # 131 needs Full on SCI
+    assert sci.handle(oi.query(7), 0.0) == b"" and len(sci.handle(oi.query(1), 0.0)) == 10
+    sci.handle(bytes([130, 173]), 0.0)
+    assert sci.mode == 2                                              # no Stop opcode on SCI
+    oi_robot = Emulator(cspace, Pose(2.0, 2.0, 0.0), CREATE2)
+    oi_robot.handle(bytes([128, 131]) + bytes([137, 3, 232, 128, 0]), 0.0)   # 1000 mm/s
+    assert oi_robot.mode == 2 and oi_robot.velocity == 500
+    # Backing into a wall presses no bumper (there is none at the back).
+    oi_robot.handle(oi.drive(-200, oi.STRAIGHT), 0.0)
+    oi_robot.handle(b"", 30.0)
+    assert oi_robot.pose.x == pytest.approx(0.0) and oi_robot.packet(7)[0] == 0

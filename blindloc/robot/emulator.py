@@ -4,8 +4,10 @@ It is the test double for ``execute`` and lets a user rehearse a run.
 
 The robot's centre moves in the configuration space C (a disk in the map is a point in C).
 A straight drive runs until it meets C's boundary, then the robot pushes against the wall
-with its bumper pressed. Every straight drive starts with a fresh N(0, sigma^2) added to the
-heading error the robot carries; spins turn at ``2 |v| / wheelbase`` times ``1 + rate_error``.
+with its bumper pressed. Arcs and Drive Direct are accepted but not modelled (the robot
+stays put): ``execute`` uses only straight drives and spins in place. Every straight drive
+starts with a fresh N(0, sigma^2) added to the heading error the robot carries; spins turn
+at ``2 |v| / wheelbase`` times ``1 + rate_error``.
 """
 
 from __future__ import annotations
@@ -119,6 +121,8 @@ class Emulator:
     def _contact(self, edge: int, heading: float) -> None:
         if not self.bumper or edge < 0:
             return
+        if math.cos(heading - self.pose.theta) < 0:
+            return   # backing into a wall: there is no rear bumper
         e = self.sim.e[edge]
         # The wall is where the inward normal points away from: left or right of the heading.
         side = math.remainder(math.atan2(-e[0], e[1]) - heading, 2 * math.pi)
@@ -182,16 +186,19 @@ class Emulator:
 
     def _command(self, cmd: bytes) -> bytes:
         op = cmd[0]
+        sci = self.model.sci
+        if op != oi.START and self.mode == 0:
+            return b""   # Off: only Start wakes the interface
         if op == oi.START:
             self.mode, self.velocity = 1, 0
-        elif op == oi.CONTROL or (op == oi.SAFE and self.mode == 3):
-            self.mode = 2
-        elif op == oi.FULL:
+        elif op == oi.CONTROL or (op == oi.SAFE and (self.mode == 3 or not sci)):
+            self.mode = 2   # SCI enters Safe by 131 only from Full
+        elif op == oi.FULL and (self.mode >= 2 or not sci):
             self.mode = 3
-        elif op == oi.STOP:
+        elif op == oi.STOP and not sci:
             self.mode, self.velocity = 0, 0
         elif op == oi.DRIVE and self.mode >= 2:
-            velocity = int.from_bytes(cmd[1:3], "big", signed=True)
+            velocity = max(-500, min(500, int.from_bytes(cmd[1:3], "big", signed=True)))
             radius = int.from_bytes(cmd[3:5], "big", signed=False)
             if velocity and radius in (oi.STRAIGHT, 0x7FFF) and self.velocity == 0:
                 # One stage, one heading error: it joins the error the robot carries.
@@ -200,6 +207,8 @@ class Emulator:
             self.log.append({"t": self.since, "x": self.pose.x, "y": self.pose.y,
                              "theta": self.pose.theta})
         elif op == oi.SENSORS:
+            if sci and cmd[1] > 3:
+                return b""   # SCI knows only the groups 0-3
             return self.packet(cmd[1])
         elif op == 149:
             return b"".join(self.packet(pid) for pid in cmd[2:])
