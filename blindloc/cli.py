@@ -210,8 +210,15 @@ def read_ros_map(path: str, data: bytes, robot_radius: float | None,
         raise InputError("--simplify and --min-hole-area must be >= 0")
     poly = polygonize(mask, meta, tolerance, speck)
     name = Path(path).parent.name if Path(path).stem == "map" else Path(path).stem
-    text = map_text(poly, meta, name or "ros-map")
-    world = parse_map(text, path, robot_radius, default_radius=ROOMBA_RADIUS)
+    radius = ROOMBA_RADIUS if robot_radius is None else robot_radius
+    text = map_text(poly, meta, name or "ros-map", radius)
+    try:
+        world = parse_map(text, path, robot_radius)
+    except MapError as exc:
+        # The lines would be those of the generated polygons, not of the user's yaml.
+        raise MapError(path, f"the polygons traced from {meta.image} are not a valid map "
+                             f"({exc.detail}); try other --simplify or --min-hole-area "
+                             "values with blindloc convert") from None
     return replace(world, sha256=ros_sha256(data, image)), text
 
 

@@ -9,10 +9,11 @@ pushed away from the wall just enough that at most ``alpha`` of the mass fails t
 
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import numpy as np
@@ -37,6 +38,9 @@ BEAM_DIRECTIONS = 32
 #: Metres of gathering cost one nat of entropy is worth in the beam search's score: enough
 #: to prefer, of two beliefs gathered equally far, the one piled into fewer cells.
 ENTROPY_WEIGHT = 0.05
+
+#: The extra alphas the last resort of ``--search auto`` tries for every candidate pair.
+WIDER_ALPHAS = (0.02, 0.05, 0.2, 0.3, 0.5)
 
 #: The beam search stops after this many stages without lowering its best score.
 BEAM_PATIENCE = 20
@@ -87,8 +91,10 @@ class Settings:
         ``greedy``: Algorithm 4. ``beam`` (beyond the paper): a beam search over absolute
         headings that keeps the ``beam_width`` beliefs of lowest gathering cost each stage
         (see :func:`gathering_cost`); it uses ``directions`` headings (32 when 0) and ignores
-        the pair-subplan options. ``auto``: greedy, then, if that plan does not localize,
-        the beam search too; the plan with the higher peak wins (ties: fewer stages).
+        the pair-subplan options. ``auto``: greedy; if that plan does not localize, the
+        beam search; if neither does, greedy with the extra alphas and directions of
+        ``WIDER_ALPHAS`` (unless alphas or directions are set). The plan with the highest
+        peak wins (ties: fewer stages).
     beam_width : int
         Beliefs kept per stage by the beam search.
     model : {"paper", "joint"}
@@ -583,12 +589,21 @@ def plan(cells: Cells, profiles: Profiles, geometry: Geometry, settings: Setting
             return search(planner, planner.start(p0), pool, progress)
 
         if s.search == "auto":
+            # Cheapest first; each next search only if the best plan so far falls short.
             headings = run(_greedy)
-            if _outcome(planner, p0, headings).probability < 1 - s.delta:
-                other = run(_beam)
-                a, b = _outcome(planner, p0, headings), _outcome(planner, p0, other)
-                if (b.probability, -len(other)) > (a.probability, -len(headings)):
-                    headings = other
+            best = _outcome(planner, p0, headings)
+            tries: list[tuple[_Planner, Callable[..., list[float]]]] = [(planner, _beam)]
+            if not s.alphas and not s.directions:
+                wider = copy.copy(planner)
+                wider.s = replace(s, alphas=WIDER_ALPHAS, directions=BEAM_DIRECTIONS)
+                tries.append((wider, _greedy))
+            for who, search in tries:
+                if best.probability >= 1 - s.delta:
+                    break
+                other = search(who, who.start(p0), pool, progress)
+                plan_b = _outcome(planner, p0, other)
+                if (plan_b.probability, -len(other)) > (best.probability, -len(headings)):
+                    headings, best = other, plan_b
         else:
             headings = run(_beam if s.search == "beam" else _greedy)
     finally:

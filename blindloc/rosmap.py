@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import hashlib
 import io
+import json
 import math
 from dataclasses import dataclass
 
@@ -30,6 +31,9 @@ from shapely.geometry import Polygon, box
 from blindloc.errors import MapError
 
 FREE, OCCUPIED, UNKNOWN = 0, 1, 2
+
+#: Largest image read (pixels): a SLAM map is a few million at most.
+MAX_PIXELS = 50_000_000
 MODES = ("trinary", "scale", "raw")
 
 
@@ -106,9 +110,18 @@ def occupancy(meta: RosMeta, image: bytes, source: str) -> NDArray[np.int8]:
 
     try:
         with Image.open(io.BytesIO(image)) as img:
-            pixels = np.asarray(img.convert("L") if img.mode not in ("L", "I", "I;16")
-                                else img, dtype=np.float64)
-    except (UnidentifiedImageError, OSError, ValueError) as exc:
+            if img.width * img.height > MAX_PIXELS:
+                raise MapError(source, f"the image {meta.image} has {img.width} x "
+                                       f"{img.height} pixels, more than {MAX_PIXELS:,}")
+            if img.mode.startswith("I"):
+                # 16-bit grey: map_server reads it scaled to 0..255.
+                pixels = np.asarray(img, dtype=np.float64) / 257.0
+            else:
+                pixels = np.asarray(img.convert("L"), dtype=np.float64)
+    except UnidentifiedImageError:
+        raise MapError(source, f"cannot read the image {meta.image}: not a PGM, PNG or other "
+                               "image Pillow knows") from None
+    except (OSError, ValueError, Image.DecompressionBombError) as exc:
         raise MapError(source, f"cannot read the image {meta.image}: {exc}") from None
     if pixels.ndim != 2 or pixels.size == 0:
         raise MapError(source, f"the image {meta.image} has no pixels")
@@ -143,8 +156,11 @@ def free_region(grid: NDArray[np.int8], meta: RosMeta, source: str,
     dx, dy = region[0] - ox, region[1] - oy
     c, s = math.cos(-yaw), math.sin(-yaw)
     px, py = c * dx - s * dy, s * dx + c * dy
-    col, row = int(math.floor(px / meta.resolution)), h - 1 - int(math.floor(py / meta.resolution))
-    if not (0 <= row < h and 0 <= col < grid.shape[1]) or labels[row, col] == 0:
+    fx, fy = px / meta.resolution, py / meta.resolution
+    inside = math.isfinite(fx) and math.isfinite(fy) and 0 <= fx < grid.shape[1] \
+        and 0 <= fy < h
+    row, col = (h - 1 - int(fy), int(fx)) if inside else (0, 0)
+    if not inside or labels[row, col] == 0:
         raise MapError(source, f"--region {region[0]:g},{region[1]:g} is not on a free cell "
                                "of the map")
     return np.asarray(labels == labels[row, col], dtype=bool)
@@ -162,28 +178,69 @@ def polygonize(mask: NDArray[np.bool_], meta: RosMeta, simplify: float,
         y0 = (h - 1 - i) * r
         for a, b in zip(edges[::2], edges[1::2], strict=True):
             boxes.append(box(a * r, y0, b * r, y0 + r))
-    shape = shapely.union_all(boxes, grid_size=r / 1000)
-    if shape.geom_type != "Polygon":
-        shape = max(getattr(shape, "geoms", [shape]), key=lambda g: g.area)
-    if simplify > 0:
-        shape = shape.simplify(simplify, preserve_topology=True)
+    shape = _open(shapely.union_all(boxes, grid_size=r / 1000), r)
     outer = Polygon(shape.exterior.coords)
-    holes = [hole for hole in shape.interiors if Polygon(hole).area >= min_hole_area]
-    shape = Polygon(outer.exterior.coords, [hole.coords for hole in holes])
+    holes = [Polygon(hole.coords) for hole in shape.interiors]
+    holes = [h for h in holes if h.area >= min_hole_area]
+    if simplify > 0:
+        outer = outer.simplify(simplify, preserve_topology=True)
+        # A thin wall (a diagonal one pixel wide) simplifies to nothing: keep such holes as
+        # they are rather than lose an obstacle.
+        holes = [t if t.area >= 0.5 * h.area else h
+                 for h, t in ((h, h.simplify(simplify, preserve_topology=True)) for h in holes)]
+    shape = Polygon(outer.exterior.coords, [h.exterior.coords for h in holes])
+    if _touching(shape):
+        # Simplifying brought two rings together again: part them once more.
+        shape = _open(shape, r)
     ox, oy, yaw = meta.origin
     shape = affinity.rotate(shape, yaw, origin=(0, 0), use_radians=True)
     return affinity.translate(shape, ox, oy)  # type: ignore[no-any-return]
 
 
-def map_text(poly: Polygon, meta: RosMeta, name: str) -> str:
+def _open(shape: shapely.Geometry, resolution: float) -> Polygon:
+    """Undo contacts at single points; keep the largest piece.
+
+    Free pixels that meet only at a corner make holes that touch the outline (or each
+    other) at a point, and split a one-pixel diagonal wall into pixels that touch at their
+    corners. Shrinking the free space by a fraction of a pixel and growing it back parts
+    such contacts: the wall becomes one obstacle, and rings never touch.
+    """
+    d = resolution / 20
+    # Grown back with bevelled corners, so that two corners that met at a point stay apart.
+    shape = shape.buffer(-d, join_style="mitre").buffer(d, join_style="bevel")
+    if shape.geom_type != "Polygon":
+        shape = max(getattr(shape, "geoms", [shape]), key=lambda g: g.area)
+    return shape  # type: ignore[no-any-return]
+
+
+def _touching(shape: Polygon) -> bool:
+    """Whether two rings of the polygon meet (or the polygon is not valid)."""
+    if not shape.is_valid:
+        return True
+    rings = [shape.exterior, *shape.interiors]
+    tree = shapely.STRtree(rings)
+    a, b = tree.query(rings, predicate="intersects")
+    return bool(np.any(a < b))
+
+
+def map_text(poly: Polygon, meta: RosMeta, name: str, robot_radius: float) -> str:
     """Return the polygon as a blindloc map file (YAML) that says where it came from."""
     def ring(coords: object) -> str:
-        pts = list(coords)[:-1]  # type: ignore[call-overload]
-        return "\n".join(f"  - [{x:.4f}, {y:.4f}]" for x, y in pts)
+        # Micrometres: finer than any map, coarse enough that points that round together
+        # are merged here rather than refused as a zero-length edge.
+        pts: list[tuple[float, float]] = []
+        for x, y in list(coords)[:-1]:  # type: ignore[call-overload]
+            p = (round(x, 6) + 0.0, round(y, 6) + 0.0)
+            if not pts or p != pts[-1]:
+                pts.append(p)
+        if len(pts) > 1 and pts[0] == pts[-1]:
+            pts.pop()
+        return "\n".join(f"  - [{x:.6f}, {y:.6f}]" for x, y in pts)
 
     lines = [f"# Converted from the ROS map {meta.image} ({meta.resolution:g} m/pixel, origin "
              f"{list(meta.origin)}) by blindloc convert.",
-             "format: blindloc.map/1", f"name: {name}", "units: m", "outer:",
+             "format: blindloc.map/1", f"name: {json.dumps(name)}", "units: m",
+             f"robot_radius: {robot_radius:g}", "outer:",
              ring(poly.exterior.coords)]
     if poly.interiors:
         lines.append("holes:")

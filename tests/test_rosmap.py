@@ -169,3 +169,39 @@ def test_shipped_ros_example_localizes(capsys: pytest.CaptureFixture[str],
     assert doc["result"]["localized"] and doc["model"]["robot_radius"] == 0.105
     # The map's identity covers the image too.
     assert doc["map"]["name"] == "turtlebot3-world" and len(doc["map"]["sha256"]) == 64
+
+
+def test_corner_contacts_thin_walls_names_and_radius(tmp_path: Path,
+                                                    capsys: pytest.CaptureFixture[str]) -> None:
+    # Free pixels meeting only at corners, a one-pixel diagonal wall, and a folder whose
+    # name YAML would read as a number.
+    pixels = np.full((40, 40), 254)
+    pixels[0], pixels[-1], pixels[:, 0], pixels[:, -1] = 0, 0, 0, 0
+    for i in range(8, 32):
+        pixels[i, i] = 0                      # the diagonal wall
+    pixels[1, 2], pixels[2, 1] = 0, 0         # a notch touching the border at a corner
+    pixels[2, 2] = 254
+    folder = tmp_path / "12"
+    folder.mkdir()
+    path = ros_files(folder, pixels, (0.0, 0.0, 0.0), 0.05)
+    out = tmp_path / "room.yaml"
+    code, _, err = run(capsys, "convert", path, "-o", out, "-r", 0.05)
+    assert code == 0, err
+    world = parse_map(out.read_bytes(), str(out))
+    assert world.name == "12" and world.robot_radius == 0.05
+    # The wall survives as an obstacle at least as long as the 24 pixels it is made of.
+    assert len(world.holes) == 1 and Polygon(world.holes[0]).length > 2 * 24 * 0.05 * 0.9
+
+
+def test_sixteen_bit_images_and_a_region_far_away(tmp_path: Path,
+                                                  capsys: pytest.CaptureFixture[str]) -> None:
+    from PIL import Image
+
+    grey = np.array([[65535, 0, 205 * 257, 65535]], dtype=np.uint16)
+    Image.fromarray(grey).save(tmp_path / "x.png")
+    meta = parse_meta("image: x.png\nresolution: 0.05\n", "m.yaml")
+    got = occupancy(meta, (tmp_path / "x.png").read_bytes(), "m.yaml")
+    assert list(got[0]) == [FREE, OCCUPIED, UNKNOWN, FREE]
+    path = ros_files(tmp_path, np.full((20, 20), 254), (0.0, 0.0, 0.0), 0.05)
+    code, _, err = run(capsys, "convert", path, "--region", "1e308,0")
+    assert code == 1 and "not on a free cell" in err
