@@ -109,8 +109,9 @@ def models(jobs: int) -> str:
                     f"{out.success:.4f} ± {out.half_width:.4f}", f"{seconds:.1f}"]
         lines.append("| " + " | ".join(row) + " |")
         print(lines[-1], flush=True)
-    intro = ("The default planner (`--search auto`: greedy, then the beam search if greedy "
-             "does not localize; delta = 0.05) predicting with each model, and each plan run "
+    intro = ("The default planner (`--search auto`: greedy; then the beam search, then the "
+             "wider greedy search, while the plan does not localize; delta = 0.05) "
+             "predicting with each model, and each plan run "
              f"{TRIALS:,} times with one accumulated heading error (seed 1). Seconds: planning "
              f"only (profiles and paths built beforehand), --jobs {jobs}, this 2-core machine.")
     return intro + "\n\n" + "\n".join(lines) + "\n"
