@@ -5,11 +5,9 @@ from __future__ import annotations
 import json
 import math
 import re
-import threading
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
-import numpy as np
 import pytest
 import yaml
 
@@ -314,8 +312,8 @@ def test_calibrate_writes_the_rate_and_execute_reads_it(capsys: pytest.CaptureFi
     bad.write_text("format: blindloc.calibration/1\nangular_rate: -1\nspeed: 0.2\n")
     code, _, err = run(capsys, "execute", plan, "--dry-run", "--calibration", bad)
     assert code == 1 and "angular_rate must be a finite number > 0" in err
-    assert np.isfinite(cal["seconds"])
-    assert threading.active_count() >= 1
+    # The spin it timed is the nominal time of the turns asked for.
+    assert cal["seconds"] == pytest.approx(4 * 2 * math.pi / nominal, abs=1e-4)
 
 
 def test_firmware_that_reports_mode_plus_one_still_shows_passive(
