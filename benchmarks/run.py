@@ -19,13 +19,16 @@ import numpy as np
 import scipy
 import shapely
 
+from benchmarks.paper_table import RADIUS, ROWS
 from blindloc import __version__
 from blindloc.belief import step, uniform_prior
 from blindloc.cells import Cells, discretize
+from blindloc.cli import read_map
 from blindloc.cspace import CSpace, configuration_space
 from blindloc.joint import joint_prior, joint_step
 from blindloc.maps import parse_map
 from blindloc.paths import Geometry, path_graph
+from blindloc.planner import Settings, plan
 from blindloc.simulate import Simulator, simulate
 from blindloc.visibility import visibility_profiles
 from tests.reference import visible_pieces
@@ -149,8 +152,52 @@ def bench_joint(lines: list[str]) -> None:
         "|---:|---:|---:|---:|---:|",
         f"| {t_joint * 1e3:.2f} ms | {t_paper * 1e6:.0f} us | {ratio:.1f} | {bins} "
         f"| {ratio / bins:.2f} |", "",
-        "Planning time with each model, per shipped map, is in the README's joint-model "
-        "table (`make results`).", ""]
+        "Planning time with each model, search by search, is in the next section.", ""]
+
+
+def bench_planning(lines: list[str]) -> None:
+    rows = []
+    ratios = []
+    for name in dict.fromkeys(row[0] for row in ROWS):
+        world = read_map(str(ROOT / "maps" / f"{name}.yaml"), RADIUS.get(name))
+        cspace = configuration_space(world, 0.05)
+        cells = discretize(cspace)
+        profiles = visibility_profiles(cspace, cells)
+        geometry = Geometry(cspace, path_graph(cspace))
+        for search in ("greedy", "beam"):
+            out = []
+            for model in ("paper", "joint"):
+                settings = Settings(model=model, search=search)
+                times = []
+                for _ in range(3):
+                    t0 = time.perf_counter()
+                    result = plan(cells, profiles, geometry, settings)
+                    times.append(time.perf_counter() - t0)
+                    if times[-1] > 5:
+                        break   # one run of a long plan is enough: its noise is small
+                out.append((len(result.steps), statistics.median(times)))
+            (n_p, t_p), (n_j, t_j) = out
+            ratios.append(t_j / t_p)
+            per_stage = (t_j / max(n_j, 1)) / (t_p / max(n_p, 1))
+            rows.append(f"| {name} | {search} | {n_p} | {t_p:.2f} s | {n_j} | {t_j:.2f} s "
+                        f"| {t_j / t_p:.1f} | {per_stage:.1f} |")
+    lines += [
+        "## Planning time: joint model against paper model, search by search", "",
+        "Each shipped map planned with the default settings (delta = 0.05), one worker, "
+        "profiles and paths built beforehand (the beam's all-pairs distances are counted); "
+        "the median of three runs, or one run when it takes over 5 s. Both models run the "
+        "same search, so the ratio is the cost of the model. A search stops when its plan "
+        "localizes in its own model, so the two can plan different numbers of stages: the "
+        "paper model, which overpredicts, can stop early where the joint model keeps "
+        "searching. The last column divides that out. Target: at most 5x.", "",
+        "| map | search | paper: stages | seconds | joint: stages | seconds | ratio "
+        "| ratio per stage |",
+        "|---|---|---:|---:|---:|---:|---:|---:|", *rows, "",
+        f"Median ratio {statistics.median(ratios):.1f}, largest {max(ratios):.1f}. "
+        "`--search auto` (the default) runs a further search only while the plan does not "
+        "localize, so where the joint model honestly predicts less it can run more "
+        "searches than the paper model does; those times are in the README's "
+        "joint-model table.", ""]
 
 
 def bench_simulate(lines: list[str]) -> None:
@@ -216,6 +263,7 @@ def main() -> None:
     bench_visibility(lines, args.sample)
     bench_step(lines)
     bench_joint(lines)
+    bench_planning(lines)
     bench_simulate(lines)
     bench_scaling(lines)
     lines.append(f"Total benchmark time: {time.perf_counter() - started:.0f} s.")

@@ -29,7 +29,7 @@ BINS_PER_SIGMA = 2.0
 
 #: Masses below this are dropped after each diffusion (and the rest renormalized): repeated
 #: convolution widens the support linearly in k while the mass in it grows only as sqrt(k).
-PRUNE = 1e-17
+PRUNE = 1e-12
 
 #: Points per bin of the midpoint rule behind the diffusion kernel (uniform mass in a bin).
 _QUAD = 64
@@ -39,20 +39,27 @@ _QUAD = 64
 class JointBelief:
     """Probabilities over (cell, heading-error bin).
 
+    The bins form a fixed grid; only the window of it that can hold mass is stored, so that
+    early stages (and a belief whose error is known well) cost little.
+
     Attributes
     ----------
-    mass : ndarray of shape (m, nb)
+    mass : ndarray of shape (m, n)
         ``mass[i, b]``: the chance that the robot is on cell i with accumulated heading error
-        in bin b. Sums to 1.
+        in grid bin ``first + b``. Sums to 1.
     width : float
-        Bin width, radians; bin b is centred on ``(b - centre) * width``.
+        Bin width, radians; grid bin g is centred on ``(g - centre) * width``.
     centre : int
-        The bin centred on error 0.
+        The grid bin centred on error 0.
     circular : bool
-        Whether the bins cover the whole circle (they wrap) or a span wide enough to hold
-        the error for the planned number of stages.
+        Whether the grid covers the whole circle (it wraps, and is stored whole) or a span
+        wide enough to hold the error for the planned number of stages.
     exact_zero : bool
         True before the first stage: the error is exactly 0, not spread over its bin.
+    first : int
+        The grid bin of ``mass[:, 0]``.
+    bins : int
+        Bins in the grid.
     """
 
     mass: NDArray[np.float64] = field(repr=False)
@@ -60,15 +67,17 @@ class JointBelief:
     centre: int
     circular: bool
     exact_zero: bool = False
+    first: int = 0
+    bins: int = 0
 
     def marginal(self) -> NDArray[np.float64]:
         """Return the position marginal P(cell i), shape (m,)."""
         return np.asarray(self.mass.sum(axis=1), dtype=np.float64)
 
     def errors(self) -> NDArray[np.float64]:
-        """Return the bin centres, radians, shape (nb,)."""
-        return np.asarray((np.arange(self.mass.shape[1]) - self.centre) * self.width,
-                          dtype=np.float64)
+        """Return the centres of the stored bins, radians, shape (n,)."""
+        return np.asarray((self.first + np.arange(self.mass.shape[1]) - self.centre)
+                          * self.width, dtype=np.float64)
 
 
 def joint_prior(p: NDArray[np.float64], sigma: float, stages: int,
@@ -105,10 +114,14 @@ def joint_prior(p: NDArray[np.float64], sigma: float, stages: int,
     else:
         half = int(math.ceil(span / width))
         nb, centre, circular = 2 * half + 1, half, False
-    mass = np.zeros((len(p), nb))
-    mass[:, centre] = p
+    if circular:
+        mass = np.zeros((len(p), nb))
+        mass[:, centre] = p
+        first = 0
+    else:
+        mass, first = np.array(p, dtype=np.float64)[:, None], centre
     return JointBelief(mass=mass, width=width, centre=centre, circular=circular,
-                       exact_zero=True)
+                       exact_zero=True, first=first, bins=nb)
 
 
 @lru_cache(maxsize=64)
@@ -155,22 +168,26 @@ def joint_step(belief: JointBelief, profiles: Profiles, heading: float, stage: i
         raise InputError(f"the joint model needs sigma > 0 radians, got {sigma}")
     kernel = _kernel(sigma, belief.width, belief.exact_zero)
     reach = (len(kernel) - 1) // 2
-    nb = belief.mass.shape[1]
-    used = np.flatnonzero(belief.mass.any(axis=0))
-    a, b = 0, nb - 1
-    if len(used) and not belief.circular:
-        # Only the bins the error can reach this stage: the rest hold no mass.
-        a, b = max(int(used[0]) - reach, 0), min(int(used[-1]) + reach, nb - 1)
-    spread = diffuse(np.ascontiguousarray(belief.mass[:, a:b + 1]), kernel, belief.circular)
+    mass = belief.mass
+    if belief.circular:
+        a, start = belief.first, np.ascontiguousarray(mass)
+    else:
+        # The grid bins the error can reach this stage; the grid's ends clamp (diffuse).
+        used = np.flatnonzero(mass.any(axis=0))
+        lo, hi = (int(used[0]), int(used[-1])) if len(used) else (0, 0)
+        a = max(belief.first + lo - reach, 0)
+        b = min(belief.first + hi + reach, belief.bins - 1)
+        start = np.zeros((len(mass), b - a + 1))
+        start[:, belief.first + lo - a:belief.first + hi + 1 - a] = mass[:, lo:hi + 1]
+    spread = diffuse(start, kernel, belief.circular)
     total = spread.sum()
     spread[spread < PRUNE] = 0.0
     spread *= total / spread.sum()
+    errors = (a + np.arange(spread.shape[1]) - belief.centre) * belief.width
     ch = _chain(profiles)
-    moved = joint_drive(spread, profiles.normal_angle, float(heading),
-                        np.ascontiguousarray(belief.errors()[a:b + 1]), belief.width,
+    moved = joint_drive(spread, profiles.normal_angle, float(heading), errors, belief.width,
                         ch.offsets, ch.count, ch.bounds, ch.target, ch.table, ch.bin_width)
-    out = np.zeros_like(belief.mass)
     # What stays is the bin's mass less the parts that left: rounding may leave -1e-18.
-    out[:, a:b + 1] = np.maximum(moved, 0.0)
-    return JointBelief(mass=out, width=belief.width, centre=belief.centre,
-                       circular=belief.circular)
+    np.maximum(moved, 0.0, out=moved)
+    return JointBelief(mass=moved, width=belief.width, centre=belief.centre,
+                       circular=belief.circular, first=a, bins=belief.bins)
