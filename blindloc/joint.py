@@ -183,7 +183,8 @@ def joint_step(belief: JointBelief, profiles: Profiles, heading: float, stage: i
     total = spread.sum()
     spread[spread < PRUNE] = 0.0
     spread *= total / spread.sum()
-    errors = (a + np.arange(spread.shape[1]) - belief.centre) * belief.width
+    errors = np.asarray((a + np.arange(spread.shape[1]) - belief.centre) * belief.width,
+                        dtype=np.float64)
     ch = _chain(profiles)
     moved = joint_drive(spread, profiles.normal_angle, float(heading), errors, belief.width,
                         ch.offsets, ch.count, ch.bounds, ch.target, ch.table, ch.bin_width)
