@@ -5,6 +5,10 @@ likely cell with that of another along shortest paths in C (Algorithm 3), every 
 pushed away from the wall just enough that at most ``alpha`` of the mass fails to move
 (Algorithm 2, in closed form); the candidate that lowers the entropy most is appended
 (Algorithm 4), until the peak cell holds ``1 - delta`` or nothing helps.
+
+Beyond the paper, two beam searches over absolute headings: one scored by how far the mass is
+from one meeting place (``beam``), and one that first gathers the mass into one room and then
+into one corner, scored by expected numbers of noisy drives (``rooms``, :mod:`blindloc.funnels`).
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ from scipy.special import ndtr, ndtri
 from blindloc.belief import EntropyKind, entropy, nearest_cell, peak, step, uniform_prior
 from blindloc.cells import Cells
 from blindloc.errors import InputError
+from blindloc.funnels import corner_cells, expected_stages, rooms, transitions
 from blindloc.joint import BINS_PER_SIGMA, JointBelief, joint_prior, joint_step
 from blindloc.maps import Map
 from blindloc.paths import Geometry
@@ -45,7 +50,23 @@ WIDER_ALPHAS = (0.02, 0.05, 0.2, 0.3, 0.5)
 #: The beam search stops after this many stages without lowering its best score.
 BEAM_PATIENCE = 20
 
-Search = Literal["greedy", "beam", "auto"]
+#: The rooms search: headings of its transition matrices, and their heading-error spreads
+#: (radians) for finding rooms and counting stages to a room, and for counting stages to a
+#: corner. Wider than sigma: plans run for tens of stages, and the error grows.
+ROOM_HEADINGS = 64
+ROOM_SPREAD = 0.05
+CORNER_SPREAD = 0.08
+#: Its first phase ends once one room holds this much mass, or after ROOM_STAGES stages.
+ROOM_FULL = 0.99
+ROOM_STAGES = 80
+#: Its patience (stages without a better score) in the first and the second phase.
+ROOM_PATIENCE = 30
+CORNER_PATIENCE = 40
+#: A corner counted with "stay" is reached only through headings that keep at least this
+#: much of its own mass in place (then it can hold what it gathered).
+STAY = 0.99
+
+Search = Literal["greedy", "beam", "rooms", "auto"]
 Model = Literal["paper", "joint"]
 
 
@@ -87,14 +108,17 @@ class Settings:
     rate : bool
         Choose the candidate that lowers the entropy most per stage, not most in all (shorter
         plans; the paper takes the lowest entropy).
-    search : {"greedy", "beam", "auto"}
+    search : {"greedy", "beam", "rooms", "auto"}
         ``greedy``: Algorithm 4. ``beam`` (beyond the paper): a beam search over absolute
         headings that keeps the ``beam_width`` beliefs of lowest gathering cost each stage
         (see :func:`gathering_cost`); it uses ``directions`` headings (32 when 0) and ignores
-        the pair-subplan options. ``auto``: greedy; if that plan does not localize, the
-        beam search; if neither does, greedy with the extra alphas and directions of
-        ``WIDER_ALPHAS`` (unless alphas or directions are set). The plan with the highest
-        peak wins (ties: fewer stages).
+        the pair-subplan options. ``rooms`` (beyond the paper): a beam search that first
+        gathers the mass into one room, then into one corner of it, scoring beliefs by the
+        expected stages their mass needs to get there (:func:`rooms_search`). ``auto``:
+        greedy; while the best plan so far does not localize, then the rooms search, the
+        beam search, and greedy with the extra alphas and directions of ``WIDER_ALPHAS``
+        (unless alphas or directions are set). The plan with the highest peak wins (ties:
+        fewer stages).
     beam_width : int
         Beliefs kept per stage by the beam search.
     model : {"paper", "joint"}
@@ -135,8 +159,8 @@ class Settings:
             raise InputError(f"model must be paper or joint, got {self.model!r}")
         if not (math.isfinite(self.bins_per_sigma) and self.bins_per_sigma >= 0.5):
             raise InputError(f"bins per sigma must be >= 0.5, got {self.bins_per_sigma}")
-        if self.search not in ("greedy", "beam", "auto"):
-            raise InputError(f"search must be greedy, beam or auto, got {self.search!r}")
+        if self.search not in ("greedy", "beam", "rooms", "auto"):
+            raise InputError(f"search must be greedy, beam, rooms or auto, got {self.search!r}")
         for name in ("candidates", "max_steps", "subplan_steps", "widen", "beam_width"):
             if getattr(self, name) < 1:
                 raise InputError(f"{name} must be >= 1, got {getattr(self, name)}")
@@ -300,14 +324,24 @@ class _Planner:
         self.normals = cells.normal_angle
         count = settings.directions or BEAM_DIRECTIONS
         self.headings = [wrap(2 * math.pi * d / count) for d in range(count)]
-        self.distances = np.zeros((0, 0))
+        #: The beam searches' scores: name -> (matrix D, with entropy); a belief p scores
+        #: ``min(p @ D)``, or its :func:`gathering_cost` when "with entropy".
+        self.scores: dict[str, tuple[NDArray[np.float64], bool]] = {}
 
     def prepare_beam(self) -> None:
         """Compute what the beam search needs: shortest paths between all cell midpoints."""
+        if "gather" in self.scores:
+            return
         d = self.geometry.distances(self.cells.mid)
         finite = d[np.isfinite(d)]
         # No path (a numerical miss between two points of one connected C): far, not inf.
-        self.distances = np.where(np.isfinite(d), d, 2 * float(finite.max(initial=1.0)))
+        self.scores["gather"] = (np.where(np.isfinite(d), d, 2 * float(finite.max(initial=1.0))),
+                                 True)
+
+    def score(self, p: NDArray[np.float64], key: str) -> float:
+        """Return a belief's score under the beam score ``key`` (lower is better)."""
+        d, with_entropy = self.scores[key]
+        return gathering_cost(p, d, self.entropy(p)) if with_entropy else float(np.min(p @ d))
 
     def entropy(self, p: NDArray[np.float64]) -> float:
         return entropy(p, self.cells, self.s.entropy)
@@ -427,9 +461,9 @@ def gathering_cost(p: NDArray[np.float64], distances: NDArray[np.float64],
     return float(np.min(p @ distances)) + ENTROPY_WEIGHT * entropy_nats
 
 
-def _expand(planner: _Planner, p: _Belief, k: int, which: tuple[int, ...] | None = None
-            ) -> list[tuple[float, int, _Belief | None]]:
-    """Score the headings ``which`` (all: None) from belief p at stage k.
+def _expand(planner: _Planner, p: _Belief, k: int, which: tuple[int, ...] | None = None,
+            key: str = "gather") -> list[tuple[float, int, _Belief | None]]:
+    """Score the headings ``which`` (all: None) from belief p at stage k, by score ``key``.
 
     With ``which`` None in the joint model only the paper model's prediction from the
     position marginal is scored (a screen; no belief is returned): the joint step costs
@@ -441,12 +475,11 @@ def _expand(planner: _Planner, p: _Belief, k: int, which: tuple[int, ...] | None
         u = planner.headings[d]
         q = _Belief(step(p.p, planner.profiles, u, k, planner.s.sigma), None) if screen \
             else planner.advance(p, u, k)
-        out.append((gathering_cost(q.p, planner.distances, planner.entropy(q.p)), d,
-                    None if screen else q))
+        out.append((planner.score(q.p, key), d, None if screen else q))
     return out
 
 
-def _run_expand(args: tuple[_Belief, int, tuple[int, ...] | None]
+def _run_expand(args: tuple[_Belief, int, tuple[int, ...] | None, str]
                 ) -> list[tuple[float, int, _Belief | None]]:
     assert _WORKER is not None
     return _expand(_WORKER, *args)
@@ -461,30 +494,47 @@ SCREEN = 3
 DISTINCT = 1e-2
 
 
-def _beam(planner: _Planner, p0: _Belief, pool: ProcessPoolExecutor | None,
-          progress: Callable[[int, float, float], None] | None) -> list[float]:
-    """Beam search over absolute headings; the headings of the highest peak it reached."""
-    s = planner.s
-    beams: list[tuple[float, tuple[float, ...], _Belief]] = [
-        (gathering_cost(p0.p, planner.distances, planner.entropy(p0.p)), (), p0)]
-    best_peak, best_plan = peak(p0.p)[1], beams[0][1]
-    best_score, since = beams[0][0], 0
-    for k in range(1, s.max_steps + 1):
-        if best_peak >= 1 - s.delta:
-            break
-        def run(args: list[tuple[_Belief, int, tuple[int, ...] | None]]
-                ) -> list[list[tuple[float, int, _Belief | None]]]:
-            if pool is not None:
-                return list(pool.map(_run_expand, args))
-            return [_expand(planner, *a) for a in args]
+def _peak(p: NDArray[np.float64]) -> float:
+    return float(np.max(p))
 
-        expanded = run([(b[2], k, None) for b in beams])
+
+def _beam(planner: _Planner, p0: _Belief, pool: ProcessPoolExecutor | None,
+          progress: Callable[[int, float, float], None] | None, key: str = "gather",
+          start: tuple[float, ...] = (), width: int | None = None, stages: int | None = None,
+          pick: Callable[[NDArray[np.float64]], float] = _peak, goal: float | None = None,
+          patience: int = BEAM_PATIENCE) -> tuple[tuple[float, ...], _Belief]:
+    """Beam search over absolute headings, continuing the plan ``start`` (which led to p0).
+
+    Keeps the ``width`` distinct beliefs of lowest score ``key`` each stage; stops once a
+    belief reaches ``pick(p) >= goal`` (default: the peak reaches 1 - delta), after
+    ``stages`` stages, or after ``patience`` stages without a better score. Returns the
+    plan and belief of the highest ``pick`` seen.
+    """
+    s = planner.s
+    width = width or s.beam_width
+    goal = 1 - s.delta if goal is None else goal
+    stages = s.max_steps - len(start) if stages is None else min(stages, s.max_steps - len(start))
+    beams: list[tuple[float, tuple[float, ...], _Belief]] = [
+        (planner.score(p0.p, key), start, p0)]
+    best_pick, best = pick(p0.p), beams[0]
+    best_score, since = beams[0][0], 0
+
+    def run(args: list[tuple[_Belief, int, tuple[int, ...] | None, str]]
+            ) -> list[list[tuple[float, int, _Belief | None]]]:
+        if pool is not None:
+            return list(pool.map(_run_expand, args))
+        return [_expand(planner, *a) for a in args]
+
+    for k in range(len(start) + 1, len(start) + stages + 1):
+        if best_pick >= goal:
+            break
+        expanded = run([(b[2], k, None, key) for b in beams])
         if s.model == "joint":
             screened = sorted((sc, bi, di) for bi, res in enumerate(expanded)
-                              for sc, di, _ in res)[: SCREEN * s.beam_width]
+                              for sc, di, _ in res)[: SCREEN * width]
             chosen = [tuple(sorted(di for _, bj, di in screened if bj == bi))
                       for bi in range(len(beams))]
-            expanded = run([(b[2], k, c) for b, c in zip(beams, chosen, strict=True)])
+            expanded = run([(b[2], k, c, key) for b, c in zip(beams, chosen, strict=True)])
         ranked = sorted((sc, bi, j) for bi, res in enumerate(expanded)
                         for j, (sc, _, _) in enumerate(res))
         kept: list[tuple[float, tuple[float, ...], _Belief]] = []
@@ -493,22 +543,116 @@ def _beam(planner: _Planner, p0: _Belief, pool: ProcessPoolExecutor | None,
             assert q is not None
             if all(np.abs(q.p - other[2].p).sum() > DISTINCT for other in kept):
                 kept.append((sc, beams[bi][1] + (planner.headings[di],), q))
-                if len(kept) == s.beam_width:
+                if len(kept) == width:
                     break
         beams = kept
-        masses = [peak(b[2].p)[1] for b in beams]
-        top = int(np.argmax(masses))
-        if masses[top] > best_peak:
-            best_peak, best_plan = masses[top], beams[top][1]
+        values = [pick(b[2].p) for b in beams]
+        top = int(np.argmax(values))
+        if values[top] > best_pick:
+            best_pick, best = values[top], beams[top]
         if progress is not None:
-            progress(k, planner.entropy(beams[top][2].p), masses[top])
+            progress(k, planner.entropy(beams[top][2].p), peak(beams[top][2].p)[1])
         if beams[0][0] < best_score - MIN_GAIN:
             best_score, since = beams[0][0], 0
         else:
             since += 1
-            if since >= BEAM_PATIENCE:
+            if since >= patience:
                 break
-    return list(best_plan)
+    return best[1], best[2]
+
+
+def _beam_search(planner: _Planner, p0: _Belief, pool: ProcessPoolExecutor | None,
+                 progress: Callable[[int, float, float], None] | None) -> list[float]:
+    return list(_beam(planner, p0, pool, progress)[0])
+
+
+def rooms_search(planner: _Planner, p0: _Belief,
+                 progress: Callable[[int, float, float], None] | None = None) -> list[float]:
+    """Gather the mass into one room, then into one corner of it (beyond the paper).
+
+    Greedy pair merging and the gathering cost both stall where the mass sits in several
+    rooms: carrying it through a doorway first spreads it. This search scores a belief by
+    the expected number of noisy drives its mass needs (:mod:`blindloc.funnels`), which
+    knows how hard each doorway is to pass from where the mass is.
+
+    1. Rooms are found from the map's transitions (:func:`blindloc.funnels.rooms`). With
+       more than one, a beam search minimizes ``min_r E_p[V_r]``, V_r the expected stages to
+       room r, until one room holds ``ROOM_FULL`` of the mass.
+    2. From there a beam search minimizes ``min_c E_p[V_c]`` over the corners c of that
+       room: first with V_c counted only through headings that keep a robot on c (so c can
+       hold what it gathers), then through any heading, then by the gathering cost.
+    Both phases run with beam widths w, 2w and 3w (w = ``beam_width``) until a plan
+    localizes; the highest peak wins (ties: fewer stages).
+
+    Parameters
+    ----------
+    planner : _Planner
+        The planning run (its settings, headings and scores).
+    p0 : _Belief
+        The belief before the first stage.
+    progress : callable, optional
+        As for :func:`plan`.
+
+    Returns
+    -------
+    list of float
+        The plan's headings.
+    """
+    s, cells = planner.s, planner.cells
+    circle = [2 * math.pi * h / ROOM_HEADINGS for h in range(ROOM_HEADINGS)]
+    moves = transitions(planner.profiles, circle, ROOM_SPREAD)
+    label = rooms(cells, moves)
+    count = int(label.max()) + 1
+    if count > 1:
+        planner.scores["room"] = (expected_stages(moves, label[:, None] == np.arange(count)),
+                                  False)
+
+    def room_mass(p: NDArray[np.float64]) -> float:
+        return float(np.bincount(label, p, minlength=count).max())
+
+    corner_moves = transitions(planner.profiles, circle, CORNER_SPREAD)
+    corners = corner_cells(cells)
+    best: tuple[float, int, list[float]] | None = None
+    for width in (s.beam_width, 2 * s.beam_width, 3 * s.beam_width):
+        start: tuple[float, ...] = ()
+        b = p0
+        if count > 1:
+            start, b = _beam(planner, p0, None, progress, key="room", width=width,
+                             stages=ROOM_STAGES, pick=room_mass, goal=ROOM_FULL,
+                             patience=ROOM_PATIENCE)
+        room = int(np.argmax(np.bincount(label, b.p, minlength=count)))
+        targets = np.flatnonzero(corners & (label == room))
+        for kind in ("stay", "any", "gather"):
+            key = f"{kind}:{room}"
+            if kind == "gather":
+                planner.prepare_beam()
+                key = "gather"
+            elif len(targets) == 0:
+                continue
+            elif key not in planner.scores:
+                goal = np.zeros((len(cells), len(targets)), dtype=bool)
+                goal[targets, np.arange(len(targets))] = True
+                allow = np.stack([m.diagonal()[targets] for m in corner_moves]) >= STAY \
+                    if kind == "stay" else None
+                planner.scores[key] = (expected_stages(corner_moves, goal, allow), False)
+            # Aim past 1 - delta: the cell model's prediction is a little optimistic (robots
+            # stand anywhere on a cell, not on its midpoint), so a plan that stops at the
+            # first belief over the line can fall short of it in the real physics.
+            headings, q = _beam(planner, b, None, progress, key=key, start=start, width=width,
+                                goal=1 - s.delta / 2, patience=CORNER_PATIENCE)
+            mass = peak(q.p)[1]
+            if best is None or (mass, -len(headings)) > (best[0], best[1]):
+                best = (mass, -len(headings), list(headings))
+            if best[0] >= 1 - s.delta:
+                return best[2]
+    assert best is not None
+    return best[2]
+
+
+def _rooms_search(planner: _Planner, p0: _Belief, pool: ProcessPoolExecutor | None,
+                  progress: Callable[[int, float, float], None] | None) -> list[float]:
+    # The scores of the second phase depend on where the first ends: one process.
+    return rooms_search(planner, p0, progress)
 
 
 def _greedy(planner: _Planner, p: _Belief, pool: ProcessPoolExecutor | None,
@@ -579,7 +723,7 @@ def plan(cells: Cells, profiles: Profiles, geometry: Geometry, settings: Setting
     if p0.shape != (len(cells),) or not np.all(p0 >= 0) or abs(p0.sum() - 1) > 1e-9:
         raise InputError(f"the prior must be {len(cells)} probabilities summing to 1")
     planner = _Planner(cells, profiles, geometry, s)
-    if s.search != "greedy":
+    if s.search in ("beam", "auto"):
         # Before the workers start, so that their copies have the distances.
         planner.prepare_beam()
     pool = ProcessPoolExecutor(jobs, initializer=_init_worker, initargs=(planner,)) \
@@ -592,7 +736,8 @@ def plan(cells: Cells, profiles: Profiles, geometry: Geometry, settings: Setting
             # Cheapest first; each next search only if the best plan so far falls short.
             headings = run(_greedy)
             best = _outcome(planner, p0, headings)
-            tries: list[tuple[_Planner, Callable[..., list[float]]]] = [(planner, _beam)]
+            tries: list[tuple[_Planner, Callable[..., list[float]]]] = [
+                (planner, _rooms_search), (planner, _beam_search)]
             if not s.alphas and not s.directions:
                 wider = copy.copy(planner)
                 wider.s = replace(s, alphas=WIDER_ALPHAS, directions=BEAM_DIRECTIONS)
@@ -605,7 +750,8 @@ def plan(cells: Cells, profiles: Profiles, geometry: Geometry, settings: Setting
                 if (plan_b.probability, -len(other)) > (best.probability, -len(headings)):
                     headings, best = other, plan_b
         else:
-            headings = run(_beam if s.search == "beam" else _greedy)
+            headings = run({"beam": _beam_search, "rooms": _rooms_search,
+                            "greedy": _greedy}[s.search])
     finally:
         if pool is not None:
             pool.shutdown()
