@@ -41,6 +41,7 @@ SEARCHES = [("paper", PAPER), ("wider", {**PAPER, **WIDE}),
             ("alphas + widen + settle",
              {**PAPER, "alphas": WIDE["alphas"], "widen": 3, "settle": 10}),
             ("beam", {"model": "paper", "search": "beam"}),
+            ("rooms", {"model": "paper", "search": "rooms"}),
             ("default: joint model, auto", {"model": "joint", "search": "auto"})]
 
 
@@ -76,10 +77,12 @@ def main() -> None:
              "to 10 stages repeating the last heading after each merge (`--settle 10`). "
              "*beam*: a beam search over 32 absolute headings that keeps, each stage, the 10 "
              "beliefs whose mass is closest to one meeting place along shortest paths "
-             "(`--search beam`). *default*: what `blindloc plan` does with no options: "
-             "the joint belief model (the accumulated heading error) and `--search auto` "
-             "(greedy; then the beam, then the wider greedy search, while the plan does not "
-             "localize). All other rows predict "
+             "(`--search beam`). *rooms*: a beam search that gathers the mass into one room, "
+             "then into one corner of it, scored by the expected number of noisy drives the "
+             "mass needs to get there (`--search rooms`). *default*: what `blindloc plan` "
+             "does with no options: the joint belief model (the accumulated heading error) "
+             "and `--search auto` (greedy; then the rooms search, the beam search and the "
+             "wider greedy search, while the plan does not localize). All other rows predict "
              "with the seed's model (`--model paper`). "
              "Seconds: from map to plan (configuration space, visibility, paths, planning; no "
              "cache) on this 2-core "

@@ -1,11 +1,11 @@
 """Predicted vs simulated success, and the figures: ``make results`` and ``make figures``.
 
-For every shipped map it plans with the paper's search and with the beam search, both
+For every shipped map it plans with the paper's search, the beam and the rooms searches, all
 predicting with the seed's belief model (paper settings: sigma = 0.01 rad, alpha = 0.1,
 N = 10, epsilon = 0.05 m, delta = 0.05), and runs each plan 20,000 times: with one
 accumulated heading error (the real physics), with independent errors (the seed model's
 assumption) and with the error doubled. A second table compares the default planner with
-the paper model and with the joint model. ``--figures`` instead draws the better of the two
+the paper model and with the joint model. ``--figures`` instead draws the best of the three
 joint-model plans of each map into docs/figures/.
 """
 
@@ -17,10 +17,11 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from blindloc.belief import step, uniform_prior
+from blindloc.belief import uniform_prior
 from blindloc.cells import Cells, discretize
 from blindloc.cli import read_map
 from blindloc.cspace import CSpace, configuration_space
+from blindloc.joint import joint_prior, joint_step
 from blindloc.maps import Map
 from blindloc.paths import Geometry, path_graph
 from blindloc.planner import Model, Plan, Settings, plan
@@ -47,7 +48,7 @@ class Planned:
 
 
 def plans(world: Map, jobs: int, model: Model = "paper") -> Planned:
-    """Plan a map with both searches (the seed's belief model unless told otherwise)."""
+    """Plan a map with each search (the seed's belief model unless told otherwise)."""
     cspace = configuration_space(world, EPSILON)
     cells = discretize(cspace)
     profiles = visibility_profiles(cspace, cells)
@@ -55,7 +56,7 @@ def plans(world: Map, jobs: int, model: Model = "paper") -> Planned:
     return Planned(cspace, cells, profiles, {
         search: plan(cells, profiles, geometry, Settings(search=search, model=model),
                      jobs=jobs)
-        for search in ("greedy", "beam")})
+        for search in ("greedy", "beam", "rooms")})
 
 
 def table(jobs: int) -> str:
@@ -109,8 +110,9 @@ def models(jobs: int) -> str:
                     f"{out.success:.4f} ± {out.half_width:.4f}", f"{seconds:.1f}"]
         lines.append("| " + " | ".join(row) + " |")
         print(lines[-1], flush=True)
-    intro = ("The default planner (`--search auto`: greedy; then the beam search, then the "
-             "wider greedy search, while the plan does not localize; delta = 0.05) "
+    intro = ("The default planner (`--search auto`: greedy; then the rooms search, the beam "
+             "search and the wider greedy search, while the plan does not localize; delta = "
+             "0.05) "
              "predicting with each model, and each plan run "
              f"{TRIALS:,} times with one accumulated heading error (seed 1). Seconds: planning "
              f"only (profiles and paths built beforehand), --jobs {jobs}, this 2-core machine.")
@@ -133,8 +135,10 @@ def figures(jobs: int) -> list[str]:
         k = len(headings)
         chosen = sorted({round(i * k / 3) for i in range(4)})
         beliefs = [uniform_prior(cells)]
+        joint = joint_prior(beliefs[0], 0.01, k)
         for stage, u in enumerate(headings, start=1):
-            beliefs.append(step(beliefs[-1], profiles, u, stage, 0.01))
+            joint = joint_step(joint, profiles, u, stage, 0.01)
+            beliefs.append(joint.marginal())
         frames = [Frame(stage=s, belief=beliefs[s], heading=headings[s - 1] if s else None)
                   for s in chosen]
         paths = simulate(cspace, headings, 0.01, result.point, EPSILON, trials=4, seed=1,

@@ -314,7 +314,7 @@ def check_search(kind: str) -> Search:
     for ok in typing.get_args(Search):
         if kind == ok:
             return cast(Search, ok)
-    raise InputError(f"--search must be 'greedy', 'beam' or 'auto', got {kind!r}")
+    raise InputError(f"--search must be 'greedy', 'beam', 'rooms' or 'auto', got {kind!r}")
 
 
 def check_model(kind: str) -> Model:
@@ -582,12 +582,15 @@ def plan(
         "--rate", help="Beyond the paper: pick the candidate that lowers the entropy most "
                        "per stage.")] = False,
     search: Annotated[str, typer.Option(
-        metavar="auto|greedy|beam",
+        metavar="auto|greedy|beam|rooms",
         help="greedy: the paper's Algorithm 4. beam (beyond the paper): keep the "
              "--beam-width beliefs whose mass is closest to one meeting place (shortest "
              "paths, metres) over --directions headings (32 when 0) each stage; ignores "
-             "the pair options. auto: greedy, and the beam too if greedy does not "
-             "localize; the better plan wins.")] = "auto",
+             "the pair options. rooms (beyond the paper): a beam search that gathers the "
+             "mass into one room, then into one corner of it, scored by the expected number "
+             "of noisy drives the mass needs to get there; one process. auto: greedy; while "
+             "the plan does not localize, then rooms, beam and greedy with wider options; "
+             "the best plan wins.")] = "auto",
     model: ModelOpt = "joint",
     beam_width: Annotated[int, typer.Option(
         metavar="B", help="Beliefs the beam search keeps per stage.")] = 10,

@@ -1,0 +1,134 @@
+"""Funnels (transitions, expected stages, rooms, corners) and the rooms search built on them."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.sparse import csr_matrix
+
+from blindloc.belief import step, uniform_prior
+from blindloc.cells import discretize
+from blindloc.cspace import configuration_space
+from blindloc.funnels import CAP, corner_cells, expected_stages, rooms, transitions
+from blindloc.maps import parse_map
+from blindloc.paths import Geometry, path_graph
+from blindloc.planner import Settings, plan
+from blindloc.simulate import simulate
+from blindloc.visibility import visibility_profiles
+from tests.strategies import worlds
+
+MAPS = Path(__file__).resolve().parent.parent / "maps"
+CIRCLE = [2 * math.pi * h / 64 for h in range(64)]
+
+
+def setup(name: str):  # type: ignore[no-untyped-def]
+    world = parse_map((MAPS / f"{name}.yaml").read_bytes(), f"{name}.yaml")
+    cspace = configuration_space(world, 0.05)
+    cells = discretize(cspace)
+    return cspace, cells, visibility_profiles(cspace, cells), Geometry(cspace, path_graph(cspace))
+
+
+@settings(max_examples=25, deadline=None)
+@given(world=worlds(max_cells=50), data=st.data())
+def test_transitions_move_mass_as_one_belief_stage_does(world, data):  # type: ignore[no-untyped-def]
+    cspace, cells = world
+    profiles = visibility_profiles(cspace, cells)
+    u = data.draw(st.floats(-math.pi, math.pi))
+    s = data.draw(st.sampled_from([0.01, 0.05, 0.2]))
+    (t,) = transitions(profiles, [u], s)
+    assert np.allclose(np.asarray(t.sum(axis=1)).ravel(), 1.0, atol=1e-12)
+    assert t.min() >= 0
+    p = uniform_prior(cells)
+    # A belief stage at k = 1 has error N(0, sigma^2): the same law, moved by the same cells.
+    assert np.abs(t.T @ p - step(p, profiles, u, 1, s)).max() < 1e-7
+
+
+def test_expected_stages_of_a_chain_with_retries() -> None:
+    # Cell 0 reaches the goal (cell 2) through cell 1; each drive succeeds with chance 1/4
+    # (else the robot stays), so each leg takes 4 stages on average. A second heading
+    # jumps from 0 straight to the goal with chance 1/10: worse than 8.
+    q = 0.25
+    a = csr_matrix(np.array([[1 - q, q, 0], [0, 1 - q, q], [0, 0, 1.0]]))
+    b = csr_matrix(np.array([[0.9, 0, 0.1], [0, 1.0, 0], [0, 0, 1.0]]))
+    goal = np.array([[False], [False], [True]])
+    v = expected_stages([a, b], goal)
+    assert v[:, 0] == pytest.approx([8.0, 4.0, 0.0], abs=1e-3)
+    # Without the first heading, cell 1 cannot reach the goal: capped, and cell 0 takes 10.
+    v = expected_stages([a, b], goal, allow=np.array([[False], [True]]))
+    assert v[:, 0] == pytest.approx([10.0, CAP, 0.0], abs=1e-3)
+
+
+def plain_value_iteration(matrices, goal, sweeps):  # type: ignore[no-untyped-def]
+    """The textbook Bellman iteration, V = 1 + min_u T_u V: the reference."""
+    v = np.where(goal, 0.0, CAP)
+    for _ in range(sweeps):
+        v = np.minimum(1 + np.min([t @ v for t in matrices], axis=0), CAP)
+        v[goal] = 0.0
+    return v
+
+
+@settings(max_examples=10, deadline=None)
+@given(world=worlds(max_cells=40), data=st.data())
+def test_expected_stages_match_plain_value_iteration(world, data):  # type: ignore[no-untyped-def]
+    cspace, cells = world
+    profiles = visibility_profiles(cspace, cells)
+    matrices = transitions(profiles, CIRCLE[::4], data.draw(st.sampled_from([0.05, 0.2])))
+    target = data.draw(st.integers(0, len(cells) - 1))
+    goal = np.zeros((len(cells), 1), dtype=bool)
+    goal[target] = True
+    fast = expected_stages(matrices, goal, tol=1e-9, iterations=100_000)
+    slow = plain_value_iteration(matrices, goal, 20_000)
+    assert np.abs(fast - slow).max() < 1e-3 * max(1.0, float(slow.max()))
+
+
+def test_corners_of_a_square_are_its_four_corners() -> None:
+    world = parse_map("outer: [[0, 0], [4, 0], [4, 4], [0, 4]]\n", "square.yaml")
+    cells = discretize(configuration_space(world, 0.05))
+    found = corner_cells(cells)
+    assert found.sum() == 8
+    ends = np.concatenate([cells.start[found], cells.end[found]])
+    corners = {(round(x), round(y)) for x, y in ends if min(x, 4 - x) < 1e-9 and
+               min(y, 4 - y) < 1e-9}
+    assert corners == {(0, 0), (4, 0), (4, 4), (0, 4)}
+
+
+def test_one_room_is_one_room() -> None:
+    _, cells, profiles, _ = setup("lab")
+    assert not rooms(cells, transitions(profiles, CIRCLE, 0.05)).any()
+
+
+def test_the_office_has_its_three_rooms() -> None:
+    _, cells, profiles, _ = setup("office")
+    label = rooms(cells, transitions(profiles, CIRCLE, 0.05))
+    x, y = cells.mid.T
+    # The walls: x = 5 splits off the west room, y = 4.5 splits the east part in two.
+    truth = np.where(x < 5.0, 0, np.where(y < 4.5, 1, 2))
+    assert label.max() == 2
+    for r in range(3):
+        # Each room found is one true room, to a few cells at the doorway jambs.
+        share = np.bincount(truth[label == r], cells.length[label == r], minlength=3)
+        assert share.max() >= 0.98 * share.sum()
+    assert len(set(np.unique(truth[label == r])[0] for r in range(3))) == 3
+
+
+def test_rooms_are_deterministic() -> None:
+    _, cells, profiles, _ = setup("two-holes")
+    moves = transitions(profiles, CIRCLE, 0.05)
+    assert np.array_equal(rooms(cells, moves), rooms(cells, moves))
+
+
+@pytest.mark.parametrize("name", ["two-holes", "office"])
+def test_rooms_search_localizes_and_the_simulation_agrees(name: str) -> None:
+    # The office is where greedy pair merging and the gathering beam stall (README).
+    cspace, cells, profiles, geo = setup(name)
+    result = plan(cells, profiles, geo, Settings(search="rooms"))
+    assert result.localized and len(result.steps) <= 60
+    out = simulate(cspace, [s.heading for s in result.steps], 0.01, result.point, 0.05,
+                   trials=20_000, seed=1)
+    assert out.success >= 0.95
+    assert abs(out.success - result.probability) <= max(0.01, out.half_width)
