@@ -719,3 +719,18 @@ def test_plan_bad_values_are_one_line_exit_1(capsys: pytest.CaptureFixture[str],
 def test_plan_unreadable_map(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
     code, out, err = run(capsys, "plan", tmp_path / "nope.yaml", "--cache-dir", tmp_path)
     assert code == 1 and "nope.yaml" in err and "Traceback" not in err
+
+
+def test_readme_python_example_prints_what_it_says(capsys: pytest.CaptureFixture[str],
+                                                   monkeypatch: pytest.MonkeyPatch) -> None:
+    readme = (MAPS.parent / "README.md").read_text()
+    code = readme.split("## Python API", 1)[1].split("```python\n", 1)[1].split("```", 1)[0]
+    monkeypatch.chdir(MAPS.parent)
+    exec(compile(code, "README.md", "exec"), {})
+    printed = capsys.readouterr().out.splitlines()[-1].split()
+    said = code.strip().splitlines()[-1].split("# ", 1)[1].split()
+    # The comment shows each printed value's leading digits, cut with "...".
+    assert len(printed) == len(said)
+    for value, shown in zip(printed, said, strict=True):
+        head, _, tail = shown.partition("...")
+        assert value.startswith(head) and value.endswith(tail), (value, shown)
