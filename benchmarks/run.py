@@ -164,7 +164,7 @@ def bench_planning(lines: list[str]) -> None:
         cells = discretize(cspace)
         profiles = visibility_profiles(cspace, cells)
         geometry = Geometry(cspace, path_graph(cspace))
-        for search in ("greedy", "beam"):
+        for search in ("greedy", "beam", "rooms"):
             out = []
             for model in ("paper", "joint"):
                 settings = Settings(model=model, search=search)

@@ -14,13 +14,11 @@ heading drives (spectral clustering of its symmetrized flux between cells).
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from numpy.typing import NDArray
-from scipy.cluster.vq import kmeans2
+from scipy.cluster.vq import ClusterError, kmeans2
 from scipy.sparse import csr_matrix, diags
-from scipy.sparse.linalg import eigsh
+from scipy.sparse.linalg import ArpackNoConvergence, eigsh
 from scipy.special import ndtr
 
 from blindloc.cells import Cells
@@ -31,6 +29,8 @@ from blindloc.visibility import Profiles
 CAP = 200.0
 #: Transitions below this chance are dropped from the sparse matrices.
 NEGLIGIBLE = 1e-9
+#: Up to this many cells the rooms' eigenproblem is solved densely (robust, deterministic).
+DENSE = 5000
 
 
 def transitions(profiles: Profiles, headings: list[float],
@@ -136,31 +136,46 @@ def rooms(cells: Cells, matrices: list[csr_matrix], most: int = 8,
         Room of each cell, numbered in order of each room's first cell.
     """
     m = len(cells)
+    one = np.zeros(m, dtype=np.int64)
     if m < 3 * most:
-        return np.zeros(m, dtype=np.int64)
+        return one
     flux = diags(cells.length) @ (sum(matrices[1:], matrices[0]) / len(matrices))
     a = (flux + flux.T) / 2
     a = (a - diags(a.diagonal())).tocsr()
     degree = np.asarray(a.sum(axis=1)).ravel()
     if np.any(degree <= 0):
-        return np.zeros(m, dtype=np.int64)
+        return one
     scale = diags(1 / np.sqrt(degree))
-    # A fixed start vector makes ARPACK, and so the rooms, deterministic.
-    vals, vecs = eigsh(scale @ a @ scale, k=most + 1, which="LA", v0=np.ones(m))
-    order = np.argsort(-vals)
+    normalized = scale @ a @ scale
+    try:
+        if m <= DENSE:
+            vals, vecs = np.linalg.eigh(normalized.toarray())
+        else:
+            # A fixed start vector makes ARPACK, and so the rooms, deterministic.
+            vals, vecs = eigsh(normalized, k=most + 1, which="LA", v0=np.ones(m))
+    except (ArpackNoConvergence, np.linalg.LinAlgError):
+        return one   # no clear rooms: the planner treats the map as one room
+    order = np.argsort(-vals)[:most + 1]
     vals, vecs = vals[order], vecs[:, order]
     k = int(np.argmax(vals[:most] - vals[1:most + 1])) + 1
     if k == 1:
-        return np.zeros(m, dtype=np.int64)
+        return one
     y = vecs[:, :k] / np.sqrt(degree)[:, None]
-    y /= np.linalg.norm(y, axis=1, keepdims=True)
+    norms = np.linalg.norm(y, axis=1, keepdims=True)
+    if np.any(norms <= 0):
+        return one
+    y /= norms
     best: tuple[float, NDArray[np.int64]] | None = None
     for r in range(10):
-        centres, label = kmeans2(y, k, minit="++", rng=seed + r)
+        try:
+            centres, label = kmeans2(y, k, minit="++", rng=seed + r, missing="raise")
+        except ClusterError:
+            continue   # a start that left a cluster empty
         inertia = float(((y - centres[label]) ** 2).sum())
         if best is None or inertia < best[0]:
             best = (inertia, np.asarray(label, dtype=np.int64))
-    assert best is not None
+    if best is None:
+        return one
     present, first = np.unique(best[1], return_index=True)
     rank = np.zeros(k, dtype=np.int64)
     rank[present[np.argsort(first)]] = np.arange(len(present))
@@ -189,7 +204,9 @@ def corner_cells(cells: Cells, turn: float = 0.2) -> NDArray[np.bool_]:
     for r in np.unique(cells.ring):
         idx = np.flatnonzero(cells.ring == r)
         nxt[idx[-1]] = idx[0]
-    left = d[:, 0] * d[nxt, 1] - d[:, 1] * d[nxt, 0] > math.sin(turn)
+    cross = d[:, 0] * d[nxt, 1] - d[:, 1] * d[nxt, 0]
+    dot = np.einsum("ij,ij->i", d, d[nxt])
+    left = np.arctan2(cross, dot) > turn
     out = left.copy()
     out[nxt[left]] = True
     return np.asarray(out, dtype=bool)

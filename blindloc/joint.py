@@ -59,7 +59,7 @@ class JointBelief:
     first : int
         The grid bin of ``mass[:, 0]``.
     bins : int
-        Bins in the grid.
+        Bins in the grid (0: the stored bins are the whole grid).
     """
 
     mass: NDArray[np.float64] = field(repr=False)
@@ -69,6 +69,14 @@ class JointBelief:
     exact_zero: bool = False
     first: int = 0
     bins: int = 0
+
+    def __post_init__(self) -> None:
+        # Without a grid size the stored bins are the whole grid.
+        if self.bins == 0:
+            object.__setattr__(self, "bins", self.first + self.mass.shape[1])
+        if not (0 <= self.first and self.first + self.mass.shape[1] <= self.bins):
+            raise InputError(f"bins {self.first}..{self.first + self.mass.shape[1]} "
+                             f"outside a grid of {self.bins}")
 
     def marginal(self) -> NDArray[np.float64]:
         """Return the position marginal P(cell i), shape (m,)."""

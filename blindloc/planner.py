@@ -508,7 +508,8 @@ def _beam(planner: _Planner, p0: _Belief, pool: ProcessPoolExecutor | None,
     Keeps the ``width`` distinct beliefs of lowest score ``key`` each stage; stops once a
     belief reaches ``pick(p) >= goal`` (default: the peak reaches 1 - delta), after
     ``stages`` stages, or after ``patience`` stages without a better score. Returns the
-    plan and belief of the highest ``pick`` seen.
+    plan and belief of the highest ``pick`` seen. With a pool, the workers know only the
+    scores prepared before they started ("gather").
     """
     s = planner.s
     width = width or s.beam_width

@@ -707,13 +707,23 @@ def test_plan_that_stops_short_exits_3(capsys: pytest.CaptureFixture[str],
     (["--entropy", "shannon"], "--entropy must be"),
     (["--alphas", "0.1,x"], "--alphas"),
     (["--jobs", "0"], "--jobs"),
-], ids=["alpha-high", "alpha-zero", "epsilon", "sigma", "entropy", "alphas", "jobs"])
+    (["--search", "astar"], "--search must be"),
+], ids=["alpha-high", "alpha-zero", "epsilon", "sigma", "entropy", "alphas", "jobs", "search"])
 def test_plan_bad_values_are_one_line_exit_1(capsys: pytest.CaptureFixture[str],
                                              tmp_path: Path, args: list[str],
                                              says: str) -> None:
     code, out, err = run(capsys, "plan", MAPS / "square.yaml", "--cache-dir", tmp_path, *args)
     lines = [line for line in err.splitlines() if line.strip()]
     assert code == 1 and out == "" and len(lines) == 1 and says in lines[0]
+
+
+def test_plan_with_the_rooms_search(capsys: pytest.CaptureFixture[str],
+                                    tmp_path: Path) -> None:
+    code, out, err = run(capsys, "plan", MAPS / "two-holes.yaml", "--search", "rooms",
+                         "--cache-dir", tmp_path)
+    doc = json.loads(out)
+    assert code == 0 and doc["result"]["localized"] and doc["planner"]["search"] == "rooms"
+    assert doc["result"]["probability"] >= 0.95 and "stages" in err
 
 
 def test_plan_unreadable_map(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
@@ -732,5 +742,6 @@ def test_readme_python_example_prints_what_it_says(capsys: pytest.CaptureFixture
     # The comment shows each printed value's leading digits, cut with "...".
     assert len(printed) == len(said)
     for value, shown in zip(printed, said, strict=True):
-        head, _, tail = shown.partition("...")
-        assert value.startswith(head) and value.endswith(tail), (value, shown)
+        head, cut, tail = shown.partition("...")
+        assert (value.startswith(head) and value.endswith(tail)) if cut else value == shown, \
+            (value, shown)

@@ -109,11 +109,13 @@ def test_the_office_has_its_three_rooms() -> None:
     # The walls: x = 5 splits off the west room, y = 4.5 splits the east part in two.
     truth = np.where(x < 5.0, 0, np.where(y < 4.5, 1, 2))
     assert label.max() == 2
+    main = []
     for r in range(3):
         # Each room found is one true room, to a few cells at the doorway jambs.
         share = np.bincount(truth[label == r], cells.length[label == r], minlength=3)
         assert share.max() >= 0.98 * share.sum()
-    assert len(set(np.unique(truth[label == r])[0] for r in range(3))) == 3
+        main.append(int(np.argmax(share)))
+    assert sorted(main) == [0, 1, 2]
 
 
 def test_rooms_are_deterministic() -> None:
