@@ -62,6 +62,9 @@ ROOM_STAGES = 80
 #: Its patience (stages without a better score) in the first and the second phase.
 ROOM_PATIENCE = 30
 CORNER_PATIENCE = 40
+#: In the second phase a score (expected stages) that creeps down by less than this per
+#: stage is not progress: mass trickling into the corner would keep a stuck beam going.
+CORNER_GAIN = 1e-3
 #: A corner counted with "stay" is reached only through headings that keep at least this
 #: much of its own mass in place (then it can hold what it gathered).
 STAY = 0.99
@@ -502,12 +505,14 @@ def _beam(planner: _Planner, p0: _Belief, pool: ProcessPoolExecutor | None,
           progress: Callable[[int, float, float], None] | None, key: str = "gather",
           start: tuple[float, ...] = (), width: int | None = None, stages: int | None = None,
           pick: Callable[[NDArray[np.float64]], float] = _peak, goal: float | None = None,
-          patience: int = BEAM_PATIENCE) -> tuple[tuple[float, ...], _Belief]:
+          patience: int = BEAM_PATIENCE, gain: float = MIN_GAIN
+          ) -> tuple[tuple[float, ...], _Belief]:
     """Beam search over absolute headings, continuing the plan ``start`` (which led to p0).
 
     Keeps the ``width`` distinct beliefs of lowest score ``key`` each stage; stops once a
     belief reaches ``pick(p) >= goal`` (default: the peak reaches 1 - delta), after
-    ``stages`` stages, or after ``patience`` stages without a better score. Returns the
+    ``stages`` stages, or after ``patience`` stages in which the best score did not improve
+    by more than ``gain``. Returns the
     plan and belief of the highest ``pick`` seen. With a pool, the workers know only the
     scores prepared before they started ("gather").
     """
@@ -553,7 +558,7 @@ def _beam(planner: _Planner, p0: _Belief, pool: ProcessPoolExecutor | None,
             best_pick, best = values[top], beams[top]
         if progress is not None:
             progress(k, planner.entropy(beams[top][2].p), peak(beams[top][2].p)[1])
-        if beams[0][0] < best_score - MIN_GAIN:
+        if beams[0][0] < best_score - gain:
             best_score, since = beams[0][0], 0
         else:
             since += 1
@@ -640,7 +645,8 @@ def rooms_search(planner: _Planner, p0: _Belief,
             # stand anywhere on a cell, not on its midpoint), so a plan that stops at the
             # first belief over the line can fall short of it in the real physics.
             headings, q = _beam(planner, b, None, progress, key=key, start=start, width=width,
-                                goal=1 - s.delta / 2, patience=CORNER_PATIENCE)
+                                goal=1 - s.delta / 2, patience=CORNER_PATIENCE,
+                                gain=CORNER_GAIN)
             mass = peak(q.p)[1]
             if best is None or (mass, -len(headings)) > (best[0], best[1]):
                 best = (mass, -len(headings), list(headings))
