@@ -18,7 +18,7 @@ $(STAMP): pyproject.toml | $(BIN)/python
 
 demo: $(STAMP)
 	@mkdir -p out
-	$(BIN)/blindloc plan maps/lab.yaml --search beam -o out/lab-plan.json
+	$(BIN)/blindloc plan maps/lab.yaml -o out/lab-plan.json
 	@$(BIN)/python -c "import json; p = json.load(open('out/lab-plan.json')); r = p['result']; \
 	  print('plan: %d stages; then the robot is within %.2f m of (%.3f, %.3f) with probability %.3f' \
 	  % (len(p['steps']), p['model']['epsilon'], *r['point'], r['probability'])); \
