@@ -138,74 +138,112 @@ def drive(q: NDArray[np.float64], edge: NDArray[np.int64], heading: NDArray[np.f
     return moved
 
 
-@njit(cache=True)
-def diffuse(mass: NDArray[np.float64], kernel: NDArray[np.float64],
-            circular: bool) -> NDArray[np.float64]:
-    """Convolve every cell's error bins with ``kernel`` (centred; see blindloc.joint).
-
-    On a span that does not wrap, mass pushed past the last bin stays in it (the span is
-    sized so that this mass is negligible, and it is conserved, not lost).
-    """
-    m, nb = mass.shape
-    reach = (len(kernel) - 1) // 2
-    out = np.zeros_like(mass)
-    for i in range(m):
-        for b in range(nb):
-            x = mass[i, b]
-            if x <= 0.0:
-                continue
-            for d in range(-reach, reach + 1):
-                t = b + d
-                if circular:
-                    t %= nb
-                else:
-                    t = min(max(t, 0), nb - 1)
-                out[i, t] += x * kernel[d + reach]
-    return out
-
-
-@njit(cache=True)
-def joint_drive(mass: NDArray[np.float64], phi: NDArray[np.float64], heading: float,
-                errors: NDArray[np.float64], width: float, offsets: NDArray[np.intp],
-                count: NDArray[np.intp], bounds: NDArray[np.float64],
-                target: NDArray[np.intp], table: NDArray[np.intp],
+@njit(cache=True, fastmath={"contract"})
+def joint_stage(mass: NDArray[np.float64], first: int, lo: int, hi: int, a: int, width_out: int,
+                circular: bool, kernel: NDArray[np.float64], prune: float,
+                phi: NDArray[np.float64], heading: float, error0: float, width: float,
+                offsets: NDArray[np.intp], count: NDArray[np.intp],
+                bounds: NDArray[np.float64], target: NDArray[np.intp], table: NDArray[np.intp],
                 bin_width: float) -> NDArray[np.float64]:
-    """Drive each (cell, error bin) at ``heading + error`` through the cell's profile.
+    """One joint stage (see blindloc.joint): diffuse each cell's error bins, then drive them.
 
-    The bin's mass is uniform over its heading range of ``width`` radians; each profile
-    interval gets the part it covers, the rest (pointing into the wall) stays.
+    Input columns ``lo..hi`` of ``mass`` (grid bins ``first + c``) are convolved with the
+    centred ``kernel`` into the output window of ``width_out`` grid bins from ``a`` (all of
+    the grid, wrapping, when ``circular``; otherwise mass pushed past a grid end stays in its
+    end bin). Masses below ``prune`` are dropped and the rest renormalized. Output bin t holds
+    the error ``error0 + t * width``; its mass is uniform over a heading range of ``width``
+    radians, and each profile interval of the cell gets the part of it the interval covers,
+    the rest (pointing into the wall) stays.
     """
-    m, nb = mass.shape
+    m = mass.shape[0]
+    reach = (len(kernel) - 1) // 2
     bins = table.shape[1] - 1
-    out = np.zeros_like(mass)
+    inv = 1.0 / width
+    out = np.zeros((m, width_out))
+    buf = np.empty(width_out + 2 * reach)
+    total = 0.0
+    kept = 0.0
     for i in range(m):
+        # Diffusion into a buffer padded by the kernel's reach, so the inner loop is plain.
+        buf[:] = 0.0
+        for c in range(lo, hi + 1):
+            x = mass[i, c]
+            if x == 0.0:
+                continue
+            if circular:
+                # The kernel can be wider than a coarse circle: wrap every tap.
+                for d in range(2 * reach + 1):
+                    buf[reach + (c + d - reach) % width_out] += x * kernel[d]
+            else:
+                base = first + c - a
+                for d in range(2 * reach + 1):
+                    buf[base + d] += x * kernel[d]
+        if not circular:
+            # The window reaches past the grid only at its ends, where the mass stays.
+            for t in range(reach):
+                buf[reach] += buf[t]
+                buf[width_out + reach - 1] += buf[width_out + reach + t]
         o = offsets[i]
         n = count[i]
-        for b in range(nb):
-            x = mass[i, b]
-            if x <= 0.0:
+        j = 0
+        prev = math.inf
+        # Bin t's heading relative to the normal, wrapped into [-pi, pi) without a modulo
+        # per bin: the window spans at most the circle, so one turn back is enough.
+        r0 = (heading + error0 - phi[i] + math.pi) % (2.0 * math.pi) - math.pi
+        for t in range(width_out):
+            x = buf[reach + t]
+            total += x
+            if x < prune:
                 continue
+            kept += x
             if n == 0:
-                out[i, b] += x
+                out[i, t] += x
                 continue
-            r = (heading + errors[b] - phi[i] + math.pi) % (2.0 * math.pi) - math.pi
-            a, c = r - width / 2.0, r + width / 2.0
-            if c <= bounds[o] or a >= bounds[o + n]:
-                out[i, b] += x
+            r = r0 + t * width
+            if r >= math.pi:
+                r -= 2.0 * math.pi
+            lo_r, hi_r = r - width / 2.0, r + width / 2.0
+            if hi_r <= bounds[o] or lo_r >= bounds[o + n]:
+                out[i, t] += x
                 continue
-            q = min(max(int(math.floor((a + math.pi / 2.0) / bin_width)), 0), bins)
-            j = min(table[i, q], n)
-            while j > 0 and bounds[o + j] > a:
-                j -= 1
-            while j < n and bounds[o + j + 1] <= a:
+            if lo_r < prev:
+                # First bin of the row, or the heading wrapped past pi: look the interval up.
+                q = min(max(int(math.floor((lo_r + math.pi / 2.0) / bin_width)), 0), bins)
+                j = min(table[i, q], n)
+                while j > 0 and bounds[o + j] > lo_r:
+                    j -= 1
+            prev = lo_r
+            # Bins rise through the profile: the interval only moves forward.
+            while j < n and bounds[o + j + 1] <= lo_r:
                 j += 1
             moved = 0.0
-            while j < n and bounds[o + j] < c:
-                overlap = min(c, bounds[o + j + 1]) - max(a, bounds[o + j])
+            jj = j
+            while jj < n and bounds[o + jj] < hi_r:
+                overlap = min(hi_r, bounds[o + jj + 1]) - max(lo_r, bounds[o + jj])
                 if overlap > 0.0:
-                    f = x * (overlap / width)
-                    out[target[o + j], b] += f
+                    f = x * overlap * inv
+                    out[target[o + jj], t] += f
                     moved += f
-                j += 1
-            out[i, b] += x - moved
+                jj += 1
+            out[i, t] += x - moved
+    if kept > 0.0:
+        out *= total / kept
     return out
+
+
+@njit(cache=True)
+def wall_failure(d: float, errors: NDArray[np.float64], weights: NDArray[np.float64],
+                 sigma: float) -> float:
+    """Return the chance that ``d + e + r`` points into the wall.
+
+    e is drawn from ``weights`` (summing to 1) over ``errors``, r from N(0, sigma^2); angles
+    are relative to the wall's inward normal.
+    """
+    inv = 1.0 / sigma
+    total = 0.0
+    for b in range(len(errors)):
+        x = d + errors[b]
+        # Below -pi/2 or above pi/2 (1 - Phi(y) = Phi(-y)).
+        total += weights[b] * (_phi((-math.pi / 2.0 - x) * inv, _CDF, _PDF)
+                               + _phi((x - math.pi / 2.0) * inv, _CDF, _PDF))
+    return total

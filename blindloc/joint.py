@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.special import ndtr
 
-from blindloc._kernels import diffuse, joint_drive
+from blindloc._kernels import joint_stage
 from blindloc.belief import WINDOW, _chain
 from blindloc.errors import InputError
 from blindloc.visibility import Profiles
@@ -178,24 +178,18 @@ def joint_step(belief: JointBelief, profiles: Profiles, heading: float, stage: i
     reach = (len(kernel) - 1) // 2
     mass = belief.mass
     if belief.circular:
-        a, start = belief.first, np.ascontiguousarray(mass)
+        lo, hi, a, b = 0, belief.bins - 1, 0, belief.bins - 1
     else:
-        # The grid bins the error can reach this stage; the grid's ends clamp (diffuse).
+        # The grid bins the error can reach this stage; the grid's ends clamp.
         used = np.flatnonzero(mass.any(axis=0))
         lo, hi = (int(used[0]), int(used[-1])) if len(used) else (0, 0)
         a = max(belief.first + lo - reach, 0)
         b = min(belief.first + hi + reach, belief.bins - 1)
-        start = np.zeros((len(mass), b - a + 1))
-        start[:, belief.first + lo - a:belief.first + hi + 1 - a] = mass[:, lo:hi + 1]
-    spread = diffuse(start, kernel, belief.circular)
-    total = spread.sum()
-    spread[spread < PRUNE] = 0.0
-    spread *= total / spread.sum()
-    errors = np.asarray((a + np.arange(spread.shape[1]) - belief.centre) * belief.width,
-                        dtype=np.float64)
     ch = _chain(profiles)
-    moved = joint_drive(spread, profiles.normal_angle, float(heading), errors, belief.width,
-                        ch.offsets, ch.count, ch.bounds, ch.target, ch.table, ch.bin_width)
+    moved = joint_stage(np.ascontiguousarray(mass), belief.first, lo, hi, a, b - a + 1,
+                        belief.circular, kernel, PRUNE, profiles.normal_angle, float(heading),
+                        (a - belief.centre) * belief.width, belief.width, ch.offsets, ch.count,
+                        ch.bounds, ch.target, ch.table, ch.bin_width)
     # What stays is the bin's mass less the parts that left: rounding may leave -1e-18.
     np.maximum(moved, 0.0, out=moved)
     return JointBelief(mass=moved, width=belief.width, centre=belief.centre,

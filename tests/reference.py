@@ -168,3 +168,64 @@ def particle_joint(profiles: Profiles, prior: NDArray[np.float64], headings: lis
             if len(hit):
                 cell[t] = tgt[hit[0]]
     return np.bincount(cell, minlength=len(prior)) / n
+
+
+def _integrated_cdf(t: NDArray[np.float64]) -> NDArray[np.float64]:
+    """An antiderivative of Phi: d/dt [t Phi(t) + phi(t)] = Phi(t)."""
+    return np.asarray(t * ndtr(t) + np.exp(-t * t / 2) / math.sqrt(2 * math.pi))
+
+
+def literal_joint_step(mass: NDArray[np.float64], width: float, centre: int, circular: bool,
+                       exact_zero: bool, profiles: Profiles, heading: float,
+                       sigma: float) -> NDArray[np.float64]:
+    """One joint-model stage on the whole error grid, from the model's definition.
+
+    ``mass`` is (cells, grid bins), bin g centred on ``(g - centre) * width``. Diffusion: the
+    chance of going from bin g (mass uniform on it, or exactly on its centre before the first
+    stage) to bin h is integrated in closed form; past the ends of a span that does not wrap
+    the mass stays in the end bin. Drive: for every (cell, bin), the part of the bin's heading
+    range ``heading + e +- width / 2`` that each profile interval covers (modulo 2 pi) moves
+    to that interval's target; the rest stays. No truncation, no pruning.
+    """
+    m, nb = mass.shape
+    centres = (np.arange(nb) - centre) * width
+    lo_edge, hi_edge = centres - width / 2, centres + width / 2
+    # Transition from bin g to bin h, for every shift that lands on the grid or beyond.
+    shifts = np.arange(-nb - 2 * int(8 * sigma / width) - 2, nb + 2 * int(8 * sigma / width) + 3)
+    spread = np.zeros_like(mass)
+    for g in range(nb):
+        column = mass[:, g]
+        if not column.any():
+            continue
+        h_lo = centres[g] + shifts * width - width / 2
+        h_hi = h_lo + width
+        if exact_zero:
+            p = ndtr((h_hi - centres[g]) / sigma) - ndtr((h_lo - centres[g]) / sigma)
+        else:
+            a, b = lo_edge[g], hi_edge[g]
+            p = sigma / width * ((_integrated_cdf((h_hi - a) / sigma)
+                                  - _integrated_cdf((h_hi - b) / sigma))
+                                 - (_integrated_cdf((h_lo - a) / sigma)
+                                    - _integrated_cdf((h_lo - b) / sigma)))
+        dest = g + shifts
+        dest = dest % nb if circular else np.clip(dest, 0, nb - 1)
+        for h, q in zip(dest, p, strict=True):
+            spread[:, h] += column * q
+    out = np.zeros_like(mass)
+    for i in range(m):
+        lo, hi, tgt = profiles.intervals(i)
+        for g in range(nb):
+            x = spread[i, g]
+            if x == 0:
+                continue
+            a = heading + centres[g] - width / 2
+            b = a + width
+            left = x
+            for interval_lo, interval_hi, t in zip(lo, hi, tgt, strict=True):
+                covered = sum(max(0.0, min(b, interval_hi + s) - max(a, interval_lo + s))
+                              for s in (-4 * math.pi, -2 * math.pi, 0.0, 2 * math.pi,
+                                        4 * math.pi))
+                out[t, g] += x * covered / width
+                left -= x * covered / width
+            out[i, g] += left
+    return out

@@ -7,19 +7,20 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
+from numpy.typing import NDArray
 
 from blindloc.belief import step, uniform_prior
 from blindloc.cells import discretize
 from blindloc.cspace import configuration_space
 from blindloc.errors import InputError
-from blindloc.joint import joint_prior, joint_step
+from blindloc.joint import JointBelief, joint_prior, joint_step
 from blindloc.maps import parse_map
 from blindloc.planner import Settings, adjust_action, adjust_action_joint, plan_map
 from blindloc.simulate import simulate
 from blindloc.visibility import visibility_profiles
-from tests.reference import particle_joint
+from tests.reference import literal_joint_step, particle_joint
 from tests.strategies import worlds
 
 MAPS = Path(__file__).resolve().parent.parent / "maps"
@@ -110,3 +111,31 @@ def test_joint_predictions_match_simulation_with_accumulated_errors(name: str) -
                    trials=20_000, seed=1)
     assert abs(out.success - result.probability) <= max(0.01, out.half_width)
     assert result.localized and out.success >= 0.95
+
+
+def _whole_grid(belief: JointBelief) -> NDArray[np.float64]:
+    full = np.zeros((belief.mass.shape[0], belief.bins))
+    full[:, belief.first:belief.first + belief.mass.shape[1]] = belief.mass
+    return full
+
+
+@settings(max_examples=25, deadline=None)
+@given(world=worlds(max_cells=30), data=st.data())
+def test_joint_step_matches_the_literal_stage(world, data):  # type: ignore[no-untyped-def]
+    # Stage by stage from the same belief: the compiled stage (windowed, kernel truncated,
+    # tiny masses pruned, intervals walked in order) against the model written out whole.
+    # sigma = 1 makes a coarse circular grid that the kernel wraps more than once.
+    cspace, cells = world
+    profiles = visibility_profiles(cspace, cells)
+    sigma = data.draw(st.sampled_from([0.01, 0.05, 0.3, 1.0]))
+    p = np.asarray(data.draw(st.lists(st.floats(0.0, 1.0), min_size=len(cells),
+                                      max_size=len(cells))))
+    assume(p.sum() > 0.1)
+    joint = joint_prior(p / p.sum(), sigma, 4)
+    for k in range(1, 5):
+        u = data.draw(st.floats(-math.pi, math.pi))
+        expected = literal_joint_step(_whole_grid(joint), joint.width, joint.centre,
+                                      joint.circular, joint.exact_zero, profiles, u, sigma)
+        joint = joint_step(joint, profiles, u, k, sigma)
+        assert np.abs(_whole_grid(joint) - expected).sum() < 1e-5
+        assert joint.mass.sum() == pytest.approx(1.0, abs=1e-12)
