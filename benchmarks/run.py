@@ -164,7 +164,7 @@ def bench_planning(lines: list[str]) -> None:
         cells = discretize(cspace)
         profiles = visibility_profiles(cspace, cells)
         geometry = Geometry(cspace, path_graph(cspace))
-        for search in ("greedy", "beam", "rooms"):
+        for search in ("greedy", "beam", "rooms", "auto"):
             out = []
             for model in ("paper", "joint"):
                 settings = Settings(model=model, search=search)
@@ -189,15 +189,14 @@ def bench_planning(lines: list[str]) -> None:
         "same search, so the ratio is the cost of the model. A search stops when its plan "
         "localizes in its own model, so the two can plan different numbers of stages: the "
         "paper model, which overpredicts, can stop early where the joint model keeps "
-        "searching. The last column divides that out. Target: at most 5x.", "",
+        "searching. The last column divides that out. `auto` is the default planner: "
+        "greedy, then the other searches while the plan does not localize, so where the "
+        "joint model honestly predicts less it can run more searches than the paper model "
+        "does. Target: at most 5x.", "",
         "| map | search | paper: stages | seconds | joint: stages | seconds | ratio "
         "| ratio per stage |",
         "|---|---|---:|---:|---:|---:|---:|---:|", *rows, "",
-        f"Median ratio {statistics.median(ratios):.1f}, largest {max(ratios):.1f}. "
-        "`--search auto` (the default) runs a further search only while the plan does not "
-        "localize, so where the joint model honestly predicts less it can run more "
-        "searches than the paper model does; those times are in the README's "
-        "joint-model table.", ""]
+        f"Median ratio {statistics.median(ratios):.1f}, largest {max(ratios):.1f}.", ""]
 
 
 def bench_simulate(lines: list[str]) -> None:

@@ -25,6 +25,7 @@ from numpy.typing import NDArray
 from scipy.optimize import brentq
 from scipy.special import ndtr, ndtri
 
+from blindloc._kernels import wall_failure
 from blindloc.belief import EntropyKind, entropy, nearest_cell, peak, step, uniform_prior
 from blindloc.cells import Cells
 from blindloc.errors import InputError
@@ -298,11 +299,11 @@ def adjust_action_joint(u: float, normal: float, errors: NDArray[np.float64],
         The adjusted heading in (-pi, pi].
     """
     keep = weights > 0
-    e, g = errors[keep], weights[keep] / weights[keep].sum()
+    e = np.ascontiguousarray(errors[keep], dtype=np.float64)
+    g = np.ascontiguousarray(weights[keep] / weights[keep].sum(), dtype=np.float64)
 
     def fail(d: float) -> float:
-        x = d + e
-        return float(g @ (ndtr((-math.pi / 2 - x) / sigma) + 1 - ndtr((math.pi / 2 - x) / sigma)))
+        return float(wall_failure(d, e, g, sigma))
 
     d = wrap(u - normal)
     if fail(d) <= alpha:
@@ -496,6 +497,12 @@ SCREEN = 3
 #: Two beliefs closer than this in L1 are one for the beam (keeps the beam diverse).
 DISTINCT = 1e-2
 
+#: A beam search also stops when, at the rate its best ``pick`` rose over the last
+#: PROGRESS_WINDOW stages, it would still fall short of the goal PROGRESS_HORIZON stages on:
+#: a score can keep creeping down while the mass it measures no longer gathers.
+PROGRESS_WINDOW = 10
+PROGRESS_HORIZON = 40
+
 
 def _peak(p: NDArray[np.float64]) -> float:
     return float(np.max(p))
@@ -511,10 +518,10 @@ def _beam(planner: _Planner, p0: _Belief, pool: ProcessPoolExecutor | None,
 
     Keeps the ``width`` distinct beliefs of lowest score ``key`` each stage; stops once a
     belief reaches ``pick(p) >= goal`` (default: the peak reaches 1 - delta), after
-    ``stages`` stages, or after ``patience`` stages in which the best score did not improve
-    by more than ``gain``. Returns the
-    plan and belief of the highest ``pick`` seen. With a pool, the workers know only the
-    scores prepared before they started ("gather").
+    ``stages`` stages, after ``patience`` stages in which the best score did not improve
+    by more than ``gain``, or once the best ``pick`` rises too slowly to reach the goal (see
+    ``PROGRESS_HORIZON``). Returns the plan and belief of the highest ``pick`` seen. With a
+    pool, the workers know only the scores prepared before they started ("gather").
     """
     s = planner.s
     width = width or s.beam_width
@@ -524,6 +531,7 @@ def _beam(planner: _Planner, p0: _Belief, pool: ProcessPoolExecutor | None,
         (planner.score(p0.p, key), start, p0)]
     best_pick, best = pick(p0.p), beams[0]
     best_score, since = beams[0][0], 0
+    picks = [best_pick]
 
     def run(args: list[tuple[_Belief, int, tuple[int, ...] | None, str]]
             ) -> list[list[tuple[float, int, _Belief | None]]]:
@@ -558,6 +566,11 @@ def _beam(planner: _Planner, p0: _Belief, pool: ProcessPoolExecutor | None,
             best_pick, best = values[top], beams[top]
         if progress is not None:
             progress(k, planner.entropy(beams[top][2].p), peak(beams[top][2].p)[1])
+        picks.append(best_pick)
+        if len(picks) > PROGRESS_WINDOW:
+            rate = (best_pick - picks[-1 - PROGRESS_WINDOW]) / PROGRESS_WINDOW
+            if best_pick + rate * PROGRESS_HORIZON < goal:
+                break
         if beams[0][0] < best_score - gain:
             best_score, since = beams[0][0], 0
         else:

@@ -75,6 +75,18 @@ def test_predictions_are_the_belief_of_the_planned_headings(search, model):
     assert result.entropy < entropy(uniform_prior(cells), cells) - 1
 
 
+def test_a_beam_search_that_stops_gathering_gives_up() -> None:
+    # The jagged room's gathering cost keeps creeping down long after the peak stops
+    # rising: the search must stop within PROGRESS_WINDOW (10) stages of its best belief,
+    # not run on for the patience of the score (it used to run 36 stages).
+    world, cells, profiles, geo = setup("jagged")
+    seen: list[int] = []
+    result = plan(cells, profiles, geo, Settings(**BEAM),
+                  progress=lambda k, h, p: seen.append(k))
+    assert not result.localized
+    assert len(result.steps) < max(seen) <= len(result.steps) + 10
+
+
 @pytest.mark.parametrize("search", ["greedy", "beam"])
 def test_plans_do_not_depend_on_jobs(search):
     world, cells, profiles, geo = setup("two-holes")
