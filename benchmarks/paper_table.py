@@ -81,7 +81,7 @@ def main() -> None:
              "then into one corner of it, scored by the expected number of noisy drives the "
              "mass needs to get there (`--search rooms`). *default*: what `blindloc plan` "
              "does with no options: the joint belief model (the accumulated heading error) "
-             "and `--search auto` (greedy; then the rooms search, the beam search and the "
+             "and `--search auto` (greedy; then the beam search, the rooms search and the "
              "wider greedy search, while the plan does not localize). All other rows predict "
              "with the seed's model (`--model paper`). "
              "Seconds: from map to plan (configuration space, visibility, paths, planning; no "

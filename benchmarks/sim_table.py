@@ -110,7 +110,7 @@ def models(jobs: int) -> str:
                     f"{out.success:.4f} ± {out.half_width:.4f}", f"{seconds:.1f}"]
         lines.append("| " + " | ".join(row) + " |")
         print(lines[-1], flush=True)
-    intro = ("The default planner (`--search auto`: greedy; then the rooms search, the beam "
+    intro = ("The default planner (`--search auto`: greedy; then the beam search, the rooms "
              "search and the wider greedy search, while the plan does not localize; delta = "
              "0.05) "
              "predicting with each model, and each plan run "

@@ -589,7 +589,8 @@ def plan(
              "the pair options. rooms (beyond the paper): a beam search that gathers the "
              "mass into one room, then into one corner of it, scored by the expected number "
              "of noisy drives the mass needs to get there; one process. auto: greedy; while "
-             "the plan does not localize, then rooms, beam and greedy with wider options; "
+             "the plan does not localize, then beam, rooms and greedy with wider options "
+             "(cheapest first); "
              "the best plan wins.")] = "auto",
     model: ModelOpt = "joint",
     beam_width: Annotated[int, typer.Option(

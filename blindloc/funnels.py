@@ -27,8 +27,10 @@ from blindloc.visibility import Profiles
 #: Expected stages are capped here (a plan has at most 200 stages by default): a goal out of
 #: reach is "far", not infinite, and values near the cap need not creep to convergence.
 CAP = 200.0
-#: Transitions below this chance are dropped from the sparse matrices.
+#: Transitions below this chance are dropped from the sparse matrices; intervals farther
+#: than REACH spreads from the heading get less (Phi(-7) ~ 1e-12) and are not evaluated.
 NEGLIGIBLE = 1e-9
+REACH = 7.0
 #: Up to this many cells the rooms' eigenproblem is solved densely (robust, deterministic).
 DENSE = 5000
 
@@ -56,15 +58,31 @@ def transitions(profiles: Profiles, headings: list[float],
     src = np.repeat(np.arange(m), np.diff(profiles.offsets))
     centre = 0.5 * (profiles.lo + profiles.hi)
     out = []
+    cells = np.arange(m)
     for u in headings:
         # The heading's copy nearest each interval: intervals are at most pi wide.
         near = u + 2 * np.pi * np.round((centre - u) / (2 * np.pi))
-        w = ndtr((profiles.hi - near) / spread) - ndtr((profiles.lo - near) / spread)
-        keep = w > NEGLIGIBLE
-        moved = csr_matrix((w[keep], (src[keep], profiles.target[keep])), shape=(m, m))
-        stay = np.clip(1 - np.asarray(moved.sum(axis=1)).ravel(), 0.0, 1.0)
-        out.append((moved + diags(stay)).tocsr())
+        # Only intervals within REACH spreads of the heading can get more than NEGLIGIBLE.
+        close = np.flatnonzero((profiles.lo - near < REACH * spread)
+                               & (near - profiles.hi < REACH * spread))
+        w = ndtr((profiles.hi[close] - near[close]) / spread) \
+            - ndtr((profiles.lo[close] - near[close]) / spread)
+        keep = close[w > NEGLIGIBLE]
+        w = w[w > NEGLIGIBLE]
+        stay = np.clip(1 - np.bincount(src[keep], w, minlength=m), 0.0, 1.0)
+        # One construction: duplicate (row, column) pairs are summed.
+        out.append(csr_matrix((np.concatenate([w, stay]),
+                               (np.concatenate([src[keep], cells]),
+                                np.concatenate([profiles.target[keep], cells]))),
+                              shape=(m, m)))
     return out
+
+
+def _off_diagonal(t: csr_matrix) -> csr_matrix:
+    """Return ``t`` with its diagonal set to 0 (kept as explicit zeros: cheaper than removing)."""
+    rows = np.repeat(np.arange(t.shape[0]), np.diff(t.indptr))
+    return csr_matrix((np.where(t.indices == rows, 0.0, t.data), t.indices, t.indptr),
+                      shape=t.shape)
 
 
 def expected_stages(matrices: list[csr_matrix], goal: NDArray[np.bool_],
@@ -93,7 +111,7 @@ def expected_stages(matrices: list[csr_matrix], goal: NDArray[np.bool_],
     # Solved for the self-loop: a heading that mostly fails to move the robot would otherwise
     # take thousands of sweeps to converge (V = 1 + s V + ... is V = (1 + ...) / (1 - s)).
     stay = [t.diagonal() for t in matrices]
-    leave = [(t - diags(d)).tocsr() for t, d in zip(matrices, stay, strict=True)]
+    leave = [_off_diagonal(t) for t in matrices]
     factor = [np.divide(1.0, 1.0 - d, out=np.full(len(d), np.inf), where=d < 1.0)[:, None]
               for d in stay]
     v = np.where(goal, 0.0, CAP)

@@ -119,10 +119,10 @@ class Settings:
         the pair-subplan options. ``rooms`` (beyond the paper): a beam search that first
         gathers the mass into one room, then into one corner of it, scoring beliefs by the
         expected stages their mass needs to get there (:func:`rooms_search`). ``auto``:
-        greedy; while the best plan so far does not localize, then the rooms search, the
-        beam search, and greedy with the extra alphas and directions of ``WIDER_ALPHAS``
-        (unless alphas or directions are set). The plan with the highest peak wins (ties:
-        fewer stages).
+        greedy; while the best plan so far does not localize, then the beam search, the
+        rooms search, and greedy with the extra alphas and directions of ``WIDER_ALPHAS``
+        (unless alphas or directions are set): cheapest first, on most maps. The plan with
+        the highest peak wins (ties: fewer stages).
     beam_width : int
         Beliefs kept per stage by the beam search.
     model : {"paper", "joint"}
@@ -757,7 +757,7 @@ def plan(cells: Cells, profiles: Profiles, geometry: Geometry, settings: Setting
             headings = run(_greedy)
             best = _outcome(planner, p0, headings)
             tries: list[tuple[_Planner, Callable[..., list[float]]]] = [
-                (planner, _rooms_search), (planner, _beam_search)]
+                (planner, _beam_search), (planner, _rooms_search)]
             if not s.alphas and not s.directions:
                 wider = copy.copy(planner)
                 wider.s = replace(s, alphas=WIDER_ALPHAS, directions=BEAM_DIRECTIONS)
