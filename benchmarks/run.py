@@ -20,6 +20,7 @@ import scipy
 import shapely
 
 from benchmarks.paper_table import RADIUS, ROWS
+from benchmarks.sim_table import TRIALS
 from blindloc import __version__
 from blindloc.belief import step, uniform_prior
 from blindloc.cells import Cells, discretize
@@ -28,9 +29,9 @@ from blindloc.cspace import CSpace, configuration_space
 from blindloc.joint import joint_prior, joint_step
 from blindloc.maps import parse_map
 from blindloc.paths import Geometry, path_graph
-from blindloc.planner import Settings, plan
+from blindloc.planner import Plan, Settings, plan
 from blindloc.simulate import Simulator, simulate
-from blindloc.visibility import visibility_profiles
+from blindloc.visibility import Profiles, visibility_profiles
 from tests.reference import visible_pieces
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -155,32 +156,48 @@ def bench_joint(lines: list[str]) -> None:
         "Planning time with each model, search by search, is in the next section.", ""]
 
 
+def _timed_plan(cells: Cells, profiles: Profiles, geometry: Geometry,
+                settings: Settings) -> tuple[Plan, float]:
+    """Plan; the median seconds of three runs, or one run when it takes over 5 s."""
+    times = []
+    for _ in range(3):
+        t0 = time.perf_counter()
+        result = plan(cells, profiles, geometry, settings)
+        times.append(time.perf_counter() - t0)
+        if times[-1] > 5:
+            break   # one run of a long plan is enough: its noise is small
+    return result, statistics.median(times)
+
+
 def bench_planning(lines: list[str]) -> None:
-    rows = []
-    ratios = []
+    rows, auto_rows = [], []
+    ratios, auto_ratios = [], []
     for name in dict.fromkeys(row[0] for row in ROWS):
         world = read_map(str(ROOT / "maps" / f"{name}.yaml"), RADIUS.get(name))
         cspace = configuration_space(world, 0.05)
         cells = discretize(cspace)
         profiles = visibility_profiles(cspace, cells)
         geometry = Geometry(cspace, path_graph(cspace))
-        for search in ("greedy", "beam", "rooms", "auto"):
-            out = []
-            for model in ("paper", "joint"):
-                settings = Settings(model=model, search=search)
-                times = []
-                for _ in range(3):
-                    t0 = time.perf_counter()
-                    result = plan(cells, profiles, geometry, settings)
-                    times.append(time.perf_counter() - t0)
-                    if times[-1] > 5:
-                        break   # one run of a long plan is enough: its noise is small
-                out.append((len(result.steps), statistics.median(times)))
-            (n_p, t_p), (n_j, t_j) = out
+        for search in ("greedy", "beam", "rooms"):
+            (p, t_p), (j, t_j) = (_timed_plan(cells, profiles, geometry,
+                                              Settings(model=model, search=search))
+                                  for model in ("paper", "joint"))
+            n_p, n_j = len(p.steps), len(j.steps)
             ratios.append(t_j / t_p)
             per_stage = (t_j / max(n_j, 1)) / (t_p / max(n_p, 1))
             rows.append(f"| {name} | {search} | {n_p} | {t_p:.2f} s | {n_j} | {t_j:.2f} s "
                         f"| {t_j / t_p:.1f} | {per_stage:.1f} |")
+        cols = []
+        for model in ("paper", "joint"):
+            result, seconds = _timed_plan(cells, profiles, geometry, Settings(model=model))
+            out = simulate(cspace, [st.heading for st in result.steps], result.settings.sigma,
+                           result.point, 0.05, trials=TRIALS, seed=1)
+            cols.append(f"{len(result.steps)} | {result.probability:.4f} | "
+                        f"{out.success:.4f} | {seconds:.2f} s")
+            auto_ratios.append(seconds)
+        auto_rows.append(f"| {name} | {cols[0]} | {cols[1]} "
+                         f"| {auto_ratios[-1] / auto_ratios[-2]:.1f} |")
+    auto = [b / a for a, b in zip(auto_ratios[::2], auto_ratios[1::2], strict=True)]
     lines += [
         "## Planning time: joint model against paper model, search by search", "",
         "Each shipped map planned with the default settings (delta = 0.05), one worker, "
@@ -189,14 +206,24 @@ def bench_planning(lines: list[str]) -> None:
         "same search, so the ratio is the cost of the model. A search stops when its plan "
         "localizes in its own model, so the two can plan different numbers of stages: the "
         "paper model, which overpredicts, can stop early where the joint model keeps "
-        "searching. The last column divides that out. `auto` is the default planner: "
-        "greedy, then the other searches while the plan does not localize, so where the "
-        "joint model honestly predicts less it can run more searches than the paper model "
-        "does. Target: at most 5x.", "",
+        "searching. The last column divides that out. Target: at most 5x.", "",
         "| map | search | paper: stages | seconds | joint: stages | seconds | ratio "
         "| ratio per stage |",
         "|---|---|---:|---:|---:|---:|---:|---:|", *rows, "",
-        f"Median ratio {statistics.median(ratios):.1f}, largest {max(ratios):.1f}.", ""]
+        f"Median ratio {statistics.median(ratios):.1f}, largest {max(ratios):.1f}.", "",
+        "## The default planner with each model", "",
+        "`--search auto` (greedy, then the beam, rooms and wider greedy searches while the "
+        "plan does not localize), timed as above, and each plan run "
+        f"{TRIALS:,} times with one accumulated heading error (seed 1). auto stops at the "
+        "first plan that localizes in its own model, so the two models can run different "
+        "searches: where the paper model's prediction clears 1 - delta but its plan does not "
+        "in simulation, it stops there, and the joint model, which predicts that plan "
+        "honestly, goes on to a search that succeeds. The ratio then compares a plan that "
+        "works with one that does not.", "",
+        "| map | paper: stages | predicted | simulated | seconds | joint: stages | predicted "
+        "| simulated | seconds | ratio |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|", *auto_rows, "",
+        f"Median ratio {statistics.median(auto):.1f}, largest {max(auto):.1f}.", ""]
 
 
 def bench_simulate(lines: list[str]) -> None:

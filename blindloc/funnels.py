@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 from scipy.cluster.vq import ClusterError, kmeans2
-from scipy.sparse import csr_matrix, diags
+from scipy.sparse import csr_matrix, diags, vstack
 from scipy.sparse.linalg import ArpackNoConvergence, eigsh
 from scipy.special import ndtr
 
@@ -110,15 +110,20 @@ def expected_stages(matrices: list[csr_matrix], goal: NDArray[np.bool_],
     """
     # Solved for the self-loop: a heading that mostly fails to move the robot would otherwise
     # take thousands of sweeps to converge (V = 1 + s V + ... is V = (1 + ...) / (1 - s)).
-    stay = [t.diagonal() for t in matrices]
-    leave = [_off_diagonal(t) for t in matrices]
-    factor = [np.divide(1.0, 1.0 - d, out=np.full(len(d), np.inf), where=d < 1.0)[:, None]
-              for d in stay]
+    # All headings are stacked into one (H m, m) matrix with each row scaled by its
+    # 1 / (1 - s): one product per sweep. A row that cannot leave costs inf.
+    m = matrices[0].shape[0]
+    stay = np.concatenate([t.diagonal() for t in matrices])
+    moves = stay < 1.0
+    factor = np.divide(1.0, 1.0 - stay, out=np.zeros_like(stay), where=moves)
+    scaled = (diags(factor) @ vstack([_off_diagonal(t) for t in matrices])).tocsr()
+    base = np.where(moves, factor, np.inf)[:, None]
+    block = None if allow is None else np.where(allow, 0.0, np.inf)[:, None, :]
     v = np.where(goal, 0.0, CAP)
     for _ in range(iterations):
-        q = np.stack([(1 + t @ v) * f for t, f in zip(leave, factor, strict=True)])
-        if allow is not None:
-            q[~np.broadcast_to(allow[:, None, :], q.shape)] = np.inf
+        q = (base + scaled @ v).reshape(len(matrices), m, -1)
+        if block is not None:
+            q += block
         new = np.minimum(q.min(axis=0), CAP)
         new[goal] = 0.0
         done = float(np.abs(new - v).max()) < tol
