@@ -29,7 +29,7 @@ from blindloc.cspace import CSpace, configuration_space
 from blindloc.joint import joint_prior, joint_step
 from blindloc.maps import parse_map
 from blindloc.paths import Geometry, path_graph
-from blindloc.planner import Plan, Settings, plan
+from blindloc.planner import BEAM_DIRECTIONS, WIDER_ALPHAS, Plan, Settings, plan
 from blindloc.simulate import Simulator, simulate
 from blindloc.visibility import Profiles, visibility_profiles
 from tests.reference import visible_pieces
@@ -171,22 +171,33 @@ def _timed_plan(cells: Cells, profiles: Profiles, geometry: Geometry,
 
 def bench_planning(lines: list[str]) -> None:
     rows, auto_rows = [], []
-    ratios, auto_ratios = [], []
+    ratios: list[float] = []
+    auto_ratios: list[float] = []
+    same_ratios: list[float] = []
     for name in dict.fromkeys(row[0] for row in ROWS):
         world = read_map(str(ROOT / "maps" / f"{name}.yaml"), RADIUS.get(name))
         cspace = configuration_space(world, 0.05)
         cells = discretize(cspace)
         profiles = visibility_profiles(cspace, cells)
         geometry = Geometry(cspace, path_graph(cspace))
+        # The paper model's seconds for the searches the joint model's auto runs: greedy,
+        # then each next one while the joint plan so far does not localize.
+        same, running = 0.0, True
         for search in ("greedy", "beam", "rooms"):
             (p, t_p), (j, t_j) = (_timed_plan(cells, profiles, geometry,
                                               Settings(model=model, search=search))
                                   for model in ("paper", "joint"))
+            if running:
+                same += t_p
+                running = not j.localized
             n_p, n_j = len(p.steps), len(j.steps)
             ratios.append(t_j / t_p)
             per_stage = (t_j / max(n_j, 1)) / (t_p / max(n_p, 1))
             rows.append(f"| {name} | {search} | {n_p} | {t_p:.2f} s | {n_j} | {t_j:.2f} s "
                         f"| {t_j / t_p:.1f} | {per_stage:.1f} |")
+        if running:
+            same += _timed_plan(cells, profiles, geometry, Settings(
+                model="paper", alphas=WIDER_ALPHAS, directions=BEAM_DIRECTIONS))[1]
         cols = []
         for model in ("paper", "joint"):
             result, seconds = _timed_plan(cells, profiles, geometry, Settings(model=model))
@@ -196,7 +207,9 @@ def bench_planning(lines: list[str]) -> None:
                         f"{out.success:.4f} | {seconds:.2f} s")
             auto_ratios.append(seconds)
         auto_rows.append(f"| {name} | {cols[0]} | {cols[1]} "
-                         f"| {auto_ratios[-1] / auto_ratios[-2]:.1f} |")
+                         f"| {auto_ratios[-1] / auto_ratios[-2]:.1f} "
+                         f"| {auto_ratios[-1] / same:.1f} |")
+        same_ratios.append(auto_ratios[-1] / same)
     auto = [b / a for a, b in zip(auto_ratios[::2], auto_ratios[1::2], strict=True)]
     lines += [
         "## Planning time: joint model against paper model, search by search", "",
@@ -219,11 +232,15 @@ def bench_planning(lines: list[str]) -> None:
         "searches: where the paper model's prediction clears 1 - delta but its plan does not "
         "in simulation, it stops there, and the joint model, which predicts that plan "
         "honestly, goes on to a search that succeeds. The ratio then compares a plan that "
-        "works with one that does not.", "",
+        "works with one that does not. The last column compares the same work: the joint "
+        "model's auto against the paper model's seconds for the searches the joint model's "
+        "auto ran (from the table above).", "",
         "| map | paper: stages | predicted | simulated | seconds | joint: stages | predicted "
-        "| simulated | seconds | ratio |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|", *auto_rows, "",
-        f"Median ratio {statistics.median(auto):.1f}, largest {max(auto):.1f}.", ""]
+        "| simulated | seconds | ratio | ratio, same searches |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|", *auto_rows, "",
+        f"Median ratio {statistics.median(auto):.1f}, largest {max(auto):.1f}; for the same "
+        f"searches median {statistics.median(same_ratios):.1f}, largest "
+        f"{max(same_ratios):.1f}.", ""]
 
 
 def bench_simulate(lines: list[str]) -> None:
