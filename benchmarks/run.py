@@ -7,12 +7,14 @@ medians over repeats after a warm-up (numba compiles the step kernel once, outsi
 from __future__ import annotations
 
 import argparse
+import copy
 import platform
 import statistics
 import time
 import timeit
 import tracemalloc
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -29,7 +31,18 @@ from blindloc.cspace import CSpace, configuration_space
 from blindloc.joint import joint_prior, joint_step
 from blindloc.maps import parse_map
 from blindloc.paths import Geometry, path_graph
-from blindloc.planner import BEAM_DIRECTIONS, WIDER_ALPHAS, Plan, Settings, plan
+from blindloc.planner import (
+    BEAM_DIRECTIONS,
+    WIDER_ALPHAS,
+    Plan,
+    Settings,
+    _beam_search,
+    _greedy,
+    _outcome,
+    _Planner,
+    _rooms_search,
+    plan,
+)
 from blindloc.simulate import Simulator, simulate
 from blindloc.visibility import Profiles, visibility_profiles
 from tests.reference import visible_pieces
@@ -169,6 +182,33 @@ def _timed_plan(cells: Cells, profiles: Profiles, geometry: Geometry,
     return result, statistics.median(times)
 
 
+def _same_searches(cells: Cells, profiles: Profiles, geometry: Geometry,
+                   searches: list[str]) -> float:
+    """Seconds for the paper model to run ``searches`` as auto runs them, however they end.
+
+    As in :func:`blindloc.planner.plan`: the all-pairs distances once, then each search from
+    the prior and the replay of its plan. The median of three runs, or one over 5 s.
+    """
+    funcs = {"greedy": _greedy, "beam": _beam_search, "rooms": _rooms_search,
+             "wider": _greedy}
+    times = []
+    for _ in range(3):
+        t0 = time.perf_counter()
+        planner = _Planner(cells, profiles, geometry, Settings(model="paper"))
+        planner.prepare_beam()
+        p0 = uniform_prior(cells)
+        for search in searches:
+            who = planner
+            if search == "wider":
+                who = copy.copy(planner)
+                who.s = replace(planner.s, alphas=WIDER_ALPHAS, directions=BEAM_DIRECTIONS)
+            _outcome(planner, p0, funcs[search](who, who.start(p0), None, None))
+        times.append(time.perf_counter() - t0)
+        if times[-1] > 5:
+            break
+    return statistics.median(times)
+
+
 def bench_planning(lines: list[str]) -> None:
     rows, auto_rows = [], []
     ratios: list[float] = []
@@ -180,24 +220,23 @@ def bench_planning(lines: list[str]) -> None:
         cells = discretize(cspace)
         profiles = visibility_profiles(cspace, cells)
         geometry = Geometry(cspace, path_graph(cspace))
-        # The paper model's seconds for the searches the joint model's auto runs: greedy,
-        # then each next one while the joint plan so far does not localize.
-        same, running = 0.0, True
+        # The searches the joint model's auto runs: greedy, then each next one while the
+        # joint plan so far does not localize.
+        searches, running = [], True
         for search in ("greedy", "beam", "rooms"):
             (p, t_p), (j, t_j) = (_timed_plan(cells, profiles, geometry,
                                               Settings(model=model, search=search))
                                   for model in ("paper", "joint"))
             if running:
-                same += t_p
+                searches.append(search)
                 running = not j.localized
             n_p, n_j = len(p.steps), len(j.steps)
             ratios.append(t_j / t_p)
             per_stage = (t_j / max(n_j, 1)) / (t_p / max(n_p, 1))
             rows.append(f"| {name} | {search} | {n_p} | {t_p:.2f} s | {n_j} | {t_j:.2f} s "
                         f"| {t_j / t_p:.1f} | {per_stage:.1f} |")
-        if running:
-            same += _timed_plan(cells, profiles, geometry, Settings(
-                model="paper", alphas=WIDER_ALPHAS, directions=BEAM_DIRECTIONS))[1]
+        same = _same_searches(cells, profiles, geometry,
+                              searches + ["wider"] if running else searches)
         cols = []
         for model in ("paper", "joint"):
             result, seconds = _timed_plan(cells, profiles, geometry, Settings(model=model))
@@ -233,8 +272,8 @@ def bench_planning(lines: list[str]) -> None:
         "in simulation, it stops there, and the joint model, which predicts that plan "
         "honestly, goes on to a search that succeeds. The ratio then compares a plan that "
         "works with one that does not. The last column compares the same work: the joint "
-        "model's auto against the paper model's seconds for the searches the joint model's "
-        "auto ran (from the table above).", "",
+        "model's auto against the paper model running, as auto does, the searches the "
+        "joint model's auto ran.", "",
         "| map | paper: stages | predicted | simulated | seconds | joint: stages | predicted "
         "| simulated | seconds | ratio | ratio, same searches |",
         "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|", *auto_rows, "",

@@ -77,6 +77,9 @@ class JointBelief:
         if not (0 <= self.first and self.first + self.mass.shape[1] <= self.bins):
             raise InputError(f"bins {self.first}..{self.first + self.mass.shape[1]} "
                              f"outside a grid of {self.bins}")
+        if self.circular and (self.first != 0 or self.mass.shape[1] != self.bins):
+            raise InputError(f"a circular grid is stored whole: bins {self.first}.."
+                             f"{self.first + self.mass.shape[1]} of {self.bins}")
 
     def marginal(self) -> NDArray[np.float64]:
         """Return the position marginal P(cell i), shape (m,)."""

@@ -95,6 +95,16 @@ def test_joint_adjust_action_is_the_closed_form_for_a_fresh_error() -> None:
     assert biased == pytest.approx(adjust_action(1.55, 0.0, 1, 0.05, 0.1) - 0.3, abs=1e-6)
 
 
+def test_joint_belief_refuses_a_window_outside_its_grid() -> None:
+    # The compiled stage trusts these bounds (numba does not check indices).
+    with pytest.raises(InputError):
+        JointBelief(mass=np.ones((2, 3)) / 6, width=0.1, centre=1, circular=False, first=5,
+                    bins=7)
+    with pytest.raises(InputError):
+        JointBelief(mass=np.ones((2, 3)) / 6, width=0.1, centre=1, circular=True, first=0,
+                    bins=7)
+
+
 def test_joint_prior_refuses_bad_values() -> None:
     with pytest.raises(InputError):
         joint_prior(np.ones(3) / 3, 0.0, 5)
