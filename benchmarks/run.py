@@ -7,14 +7,12 @@ medians over repeats after a warm-up (numba compiles the step kernel once, outsi
 from __future__ import annotations
 
 import argparse
-import copy
 import platform
 import statistics
 import time
 import timeit
 import tracemalloc
 from collections.abc import Callable
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -31,18 +29,7 @@ from blindloc.cspace import CSpace, configuration_space
 from blindloc.joint import joint_prior, joint_step
 from blindloc.maps import parse_map
 from blindloc.paths import Geometry, path_graph
-from blindloc.planner import (
-    BEAM_DIRECTIONS,
-    WIDER_ALPHAS,
-    Plan,
-    Settings,
-    _beam_search,
-    _greedy,
-    _outcome,
-    _Planner,
-    _rooms_search,
-    plan,
-)
+from blindloc.planner import Plan, Settings, _outcome, _Planner, auto_searches, plan
 from blindloc.simulate import Simulator, simulate
 from blindloc.visibility import Profiles, visibility_profiles
 from tests.reference import visible_pieces
@@ -182,27 +169,20 @@ def _timed_plan(cells: Cells, profiles: Profiles, geometry: Geometry,
     return result, statistics.median(times)
 
 
-def _same_searches(cells: Cells, profiles: Profiles, geometry: Geometry,
-                   searches: list[str]) -> float:
-    """Seconds for the paper model to run ``searches`` as auto runs them, however they end.
+def _same_searches(cells: Cells, profiles: Profiles, geometry: Geometry, count: int) -> float:
+    """Seconds for the paper model to run auto's first ``count`` searches, however they end.
 
     As in :func:`blindloc.planner.plan`: the all-pairs distances once, then each search from
     the prior and the replay of its plan. The median of three runs, or one over 5 s.
     """
-    funcs = {"greedy": _greedy, "beam": _beam_search, "rooms": _rooms_search,
-             "wider": _greedy}
     times = []
     for _ in range(3):
         t0 = time.perf_counter()
         planner = _Planner(cells, profiles, geometry, Settings(model="paper"))
         planner.prepare_beam()
         p0 = uniform_prior(cells)
-        for search in searches:
-            who = planner
-            if search == "wider":
-                who = copy.copy(planner)
-                who.s = replace(planner.s, alphas=WIDER_ALPHAS, directions=BEAM_DIRECTIONS)
-            _outcome(planner, p0, funcs[search](who, who.start(p0), None, None))
+        for who, search in auto_searches(planner)[:count]:
+            _outcome(planner, p0, search(who, who.start(p0), None, None))
         times.append(time.perf_counter() - t0)
         if times[-1] > 5:
             break
@@ -222,21 +202,20 @@ def bench_planning(lines: list[str]) -> None:
         geometry = Geometry(cspace, path_graph(cspace))
         # The searches the joint model's auto runs: greedy, then each next one while the
         # joint plan so far does not localize.
-        searches, running = [], True
+        count, running = 0, True
         for search in ("greedy", "beam", "rooms"):
             (p, t_p), (j, t_j) = (_timed_plan(cells, profiles, geometry,
                                               Settings(model=model, search=search))
                                   for model in ("paper", "joint"))
             if running:
-                searches.append(search)
+                count += 1
                 running = not j.localized
             n_p, n_j = len(p.steps), len(j.steps)
             ratios.append(t_j / t_p)
             per_stage = (t_j / max(n_j, 1)) / (t_p / max(n_p, 1))
             rows.append(f"| {name} | {search} | {n_p} | {t_p:.2f} s | {n_j} | {t_j:.2f} s "
                         f"| {t_j / t_p:.1f} | {per_stage:.1f} |")
-        same = _same_searches(cells, profiles, geometry,
-                              searches + ["wider"] if running else searches)
+        same = _same_searches(cells, profiles, geometry, count + running)
         cols = []
         for model in ("paper", "joint"):
             result, seconds = _timed_plan(cells, profiles, geometry, Settings(model=model))

@@ -67,8 +67,8 @@ def transitions(profiles: Profiles, headings: list[float],
                                & (near - profiles.hi < REACH * spread))
         w = ndtr((profiles.hi[close] - near[close]) / spread) \
             - ndtr((profiles.lo[close] - near[close]) / spread)
-        keep = close[w > NEGLIGIBLE]
-        w = w[w > NEGLIGIBLE]
+        big = w > NEGLIGIBLE
+        keep, w = close[big], w[big]
         stay = np.clip(1 - np.bincount(src[keep], w, minlength=m), 0.0, 1.0)
         # One construction: duplicate (row, column) pairs are summed.
         out.append(csr_matrix((np.concatenate([w, stay]),

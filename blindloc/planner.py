@@ -299,8 +299,7 @@ def adjust_action_joint(u: float, normal: float, errors: NDArray[np.float64],
         The adjusted heading in (-pi, pi].
     """
     keep = weights > 0
-    e = np.ascontiguousarray(errors[keep], dtype=np.float64)
-    g = np.ascontiguousarray(weights[keep] / weights[keep].sum(), dtype=np.float64)
+    e, g = errors[keep], weights[keep] / weights[keep].sum()
 
     def fail(d: float) -> float:
         return float(wall_failure(d, e, g, sigma))
@@ -714,6 +713,22 @@ def _greedy(planner: _Planner, p: _Belief, pool: ProcessPoolExecutor | None,
     return headings
 
 
+def auto_searches(planner: _Planner) -> list[tuple[_Planner, Callable[..., list[float]]]]:
+    """Return the searches ``--search auto`` runs in turn, each with the planner it runs on.
+
+    Greedy, the beam search, the rooms search, and greedy with ``WIDER_ALPHAS`` and
+    ``BEAM_DIRECTIONS`` (unless the settings set alphas or directions).
+    """
+    s = planner.s
+    tries: list[tuple[_Planner, Callable[..., list[float]]]] = [
+        (planner, _greedy), (planner, _beam_search), (planner, _rooms_search)]
+    if not s.alphas and not s.directions:
+        wider = copy.copy(planner)
+        wider.s = replace(s, alphas=WIDER_ALPHAS, directions=BEAM_DIRECTIONS)
+        tries.append((wider, _greedy))
+    return tries
+
+
 def plan(cells: Cells, profiles: Profiles, geometry: Geometry, settings: Settings,
          prior: NDArray[np.float64] | None = None, jobs: int = 1,
          progress: Callable[[int, float, float], None] | None = None) -> Plan:
@@ -754,14 +769,9 @@ def plan(cells: Cells, profiles: Profiles, geometry: Geometry, settings: Setting
 
         if s.search == "auto":
             # Cheapest first; each next search only if the best plan so far falls short.
-            headings = run(_greedy)
+            first, *tries = auto_searches(planner)
+            headings = run(first[1])
             best = _outcome(planner, p0, headings)
-            tries: list[tuple[_Planner, Callable[..., list[float]]]] = [
-                (planner, _beam_search), (planner, _rooms_search)]
-            if not s.alphas and not s.directions:
-                wider = copy.copy(planner)
-                wider.s = replace(s, alphas=WIDER_ALPHAS, directions=BEAM_DIRECTIONS)
-                tries.append((wider, _greedy))
             for who, search in tries:
                 if best.probability >= 1 - s.delta:
                     break
