@@ -30,6 +30,7 @@ demo: $(STAMP)
 lint: $(STAMP)
 	$(BIN)/ruff check blindloc tests benchmarks
 	$(BIN)/mypy blindloc
+	$(BIN)/lint-imports
 
 test: lint
 	$(BIN)/python -m pytest

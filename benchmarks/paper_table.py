@@ -14,7 +14,7 @@ import re
 import time
 from pathlib import Path
 
-from blindloc.cli import read_map
+from blindloc.world import read_map
 from blindloc.planner import Settings, plan_map
 
 ROOT = Path(__file__).resolve().parent.parent

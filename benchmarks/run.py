@@ -24,7 +24,6 @@ from benchmarks.sim_table import TRIALS
 from blindloc import __version__
 from blindloc.belief import step, uniform_prior
 from blindloc.cells import Cells, discretize
-from blindloc.cli import read_map
 from blindloc.cspace import CSpace, configuration_space
 from blindloc.joint import joint_prior, joint_step
 from blindloc.maps import parse_map
@@ -32,6 +31,7 @@ from blindloc.paths import Geometry, path_graph
 from blindloc.planner import Plan, Settings, _outcome, _Planner, auto_searches, plan
 from blindloc.simulate import Simulator, simulate
 from blindloc.visibility import Profiles, visibility_profiles
+from blindloc.world import read_map
 from tests.reference import visible_pieces
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -19,7 +19,7 @@ from pathlib import Path
 
 from blindloc.belief import uniform_prior
 from blindloc.cells import Cells, discretize
-from blindloc.cli import read_map
+from blindloc.world import read_map
 from blindloc.cspace import CSpace, configuration_space
 from blindloc.joint import joint_prior, joint_step
 from blindloc.maps import Map

@@ -1,35 +1,52 @@
 """blindloc: probabilistic localization for a robot with only a bump switch and a clock.
 
-The core is pure: values in, values out. :mod:`blindloc.cli` does the I/O.
+Start from :func:`load`, which reads a map and serves everything computed from it::
+
+    import blindloc as bl
+
+    world = bl.load("maps/lab.yaml")
+    plan = world.plan()
+    report = world.simulate(plan, trials=10_000)
+
+The core is pure: values in, values out. :mod:`blindloc.world` reads files and keeps the
+caches; :mod:`blindloc.cli` is the command line on top of both.
 """
 
 from blindloc.belief import entropy, peak, point_prior, region_prior, step, uniform_prior
 from blindloc.cells import Cells, discretize
 from blindloc.cspace import CSpace, configuration_space
-from blindloc.errors import BlindlocError, MapError
+from blindloc.errors import BlindlocError, BlindlocWarning, MapError
 from blindloc.maps import Map, parse_map
-from blindloc.planner import Plan, Settings
-from blindloc.planner import plan_map as plan
+from blindloc.planner import Plan, Settings, plan_map
+from blindloc.simulate import Outcome
+from blindloc.track import track
 from blindloc.visibility import Profiles, visibility_profiles
+from blindloc.world import World, load, plan
 
 __all__ = [
     "BlindlocError",
+    "BlindlocWarning",
     "CSpace",
     "Cells",
     "Map",
-    "Plan",
     "MapError",
+    "Outcome",
+    "Plan",
     "Profiles",
     "Settings",
+    "World",
     "configuration_space",
     "discretize",
     "entropy",
+    "load",
     "parse_map",
     "peak",
     "plan",
+    "plan_map",
     "point_prior",
     "region_prior",
     "step",
+    "track",
     "uniform_prior",
     "visibility_profiles",
 ]

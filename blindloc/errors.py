@@ -38,3 +38,7 @@ class CacheError(BlindlocError):
 
 class InputError(BlindlocError):
     """A command-line value is out of range or malformed."""
+
+
+class BlindlocWarning(UserWarning):
+    """Something worth knowing that did not stop the work (a stale cache entry, say)."""

@@ -31,6 +31,7 @@ from blindloc.cells import Cells
 from blindloc.cspace import CSpace
 from blindloc.errors import InputError
 from blindloc.maps import Map
+from blindloc.rosmap import Underlay
 
 Format = Literal["png", "svg"]
 
@@ -87,25 +88,6 @@ def figure_pixels(panels: int, dpi: int, title: bool) -> tuple[int, int]:
     rows = math.ceil(panels / cols)
     width, height = _figsize(cols, rows, title)
     return math.floor(width * dpi), math.floor(height * dpi)
-
-
-@dataclass(frozen=True)
-class Underlay:
-    """An occupancy grid drawn under the polygons (a ROS map), to show the polygons' fit.
-
-    Attributes
-    ----------
-    grid : ndarray of shape (h, w)
-        0 free, 1 occupied, 2 unknown; row 0 is the image's top.
-    resolution : float
-        Metres per pixel.
-    origin : tuple of float
-        (x, y, yaw) of the lower-left pixel.
-    """
-
-    grid: NDArray[np.int8]
-    resolution: float
-    origin: tuple[float, float, float]
 
 
 def render(world: Map, cspace: CSpace, cells: Cells, frames: Sequence[Frame],

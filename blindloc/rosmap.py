@@ -50,6 +50,25 @@ class RosMeta:
     mode: str
 
 
+@dataclass(frozen=True)
+class Underlay:
+    """An occupancy grid drawn under the polygons (a ROS map), to show the polygons' fit.
+
+    Attributes
+    ----------
+    grid : ndarray of shape (h, w)
+        0 free, 1 occupied, 2 unknown; row 0 is the image's top.
+    resolution : float
+        Metres per pixel.
+    origin : tuple of float
+        (x, y, yaw) of the lower-left pixel.
+    """
+
+    grid: NDArray[np.int8]
+    resolution: float
+    origin: tuple[float, float, float]
+
+
 def is_ros_map(text: str) -> bool:
     """Whether a yaml file's text is a map_server map (``image`` and ``resolution``, no ring)."""
     try:

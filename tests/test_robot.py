@@ -330,7 +330,7 @@ def test_firmware_that_reports_mode_plus_one_still_shows_passive(
 
 def test_robot_command_errors_are_caught_before_moving(
         capsys: pytest.CaptureFixture[str], tmp_path: Path, small: tuple[Path, Path]) -> None:
-    from blindloc.robot.commands import _Stop
+    from blindloc.cli.robot import _Stop
 
     # SIGTERM must not look like a link error to the driver's except clauses.
     assert not issubclass(_Stop, Exception)

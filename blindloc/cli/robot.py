@@ -1,4 +1,4 @@
-"""The robot's commands: ``execute``, ``emulate`` and ``calibrate`` (registered on the CLI)."""
+"""Robot commands: ``execute`` a plan on a Roomba, ``emulate`` one, ``calibrate`` its spin."""
 
 from __future__ import annotations
 
@@ -16,26 +16,17 @@ import yaml
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from blindloc.cache import atomic_write
-from blindloc.cli import (
-    ExitCode,
-    app,
-    build,
-    emit,
-    err,
-    load_plan,
-    parse_floats,
-    read_text,
-    write_output,
-)
+from blindloc.cli.app import ExitCode, app, parse_floats
+from blindloc.cli.output import emit, err, write_output
 from blindloc.errors import InputError
 from blindloc.planio import parse_plan
 from blindloc.robot import oi
+from blindloc.robot.calibration import calibration, parse_calibration
 from blindloc.robot.driver import LinkError, Roomba, SafetyAbort, SystemClock, open_port
+from blindloc.world import load, load_plan, read_text
 
 #: Drive time (s) allowed without a bump when no map says how far a drive can go.
 MAX_DRIVE_S = 60.0
-
-CALIBRATION = "blindloc.calibration/1"
 
 PortOpt = Annotated[str, typer.Option(
     "--port", "-p", metavar="PORT", show_default=False,
@@ -78,19 +69,7 @@ def _baud(text: str, model: oi.Model) -> int | None:
 
 def read_calibration(path: Path) -> dict[str, Any]:
     """Read a calibration file written by ``blindloc calibrate``."""
-    text, source = read_text(str(path), "calibration")
-    try:
-        doc = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise InputError(f"{source}: not valid YAML: {exc}") from None
-    if not isinstance(doc, dict) or doc.get("format") != CALIBRATION:
-        raise InputError(f"{source}: not a blindloc calibration (format: {CALIBRATION})")
-    for key in ("angular_rate", "speed"):
-        value = doc.get(key)
-        if isinstance(value, bool) or not isinstance(value, (int, float)) \
-                or not (value > 0 and math.isfinite(value)):
-            raise InputError(f"{source}: {key} must be a finite number > 0, got {value!r}")
-    return doc
+    return parse_calibration(*read_text(str(path), "calibration"))
 
 
 class _Stop(BaseException):
@@ -300,7 +279,7 @@ def emulate(
         raise InputError("--heading must be finite and --rate-error a number > -1")
     if poses is not None and not poses.resolve().parent.is_dir():
         raise InputError(f"--poses {poses}: no such directory")
-    w = build(map_file, 0.05, None)
+    w = load(map_file, cache=False)
     if start is None:
         from blindloc.simulate import Simulator
 
@@ -406,22 +385,8 @@ def calibrate(
     if not values or any(not 0.5 * nominal_deg <= d <= 1.5 * nominal_deg for d in values):
         raise InputError(f"measured turns must be degrees within half of the nominal "
                          f"{nominal_deg} deg, got {values}")
-    mean = float(np.mean(values))
-    rate = math.radians(mean) / seconds
-    doc: dict[str, Any] = {
-        "format": CALIBRATION, "model": robot_model.name, "speed": speed,
-        "angular_rate": round(rate, 6), "nominal_rate": round(nominal, 6),
-        "rate_factor": round(rate / nominal, 6), "turns": turns, "seconds": round(seconds, 4),
-        "measured_deg": values,
-    }
-    if len(values) > 1:
-        # The spread of one full-length spin, scaled to a quarter turn: a typical stage.
-        per_radian = math.radians(float(np.std(values, ddof=1))) / (turns * 2 * math.pi)
-        doc["sigma"] = round(max(per_radian * math.pi / 2, 1e-4), 6)
-        doc["sigma_source"] = f"{len(values)} repeated spins"
-    else:
-        doc["sigma"] = 0.01
-        doc["sigma_source"] = "default (repeat the spin and give several --measured values)"
+    doc = calibration(robot_model.name, speed, nominal, turns, values)
+    rate = float(doc["angular_rate"])
     write_output(output, lambda: atomic_write(output, yaml.safe_dump(doc, sort_keys=False)
                                              .encode()))
     err.print(f"angular rate {rate:.4f} rad/s at {speed:g} m/s ({rate / nominal:.3f} x "

@@ -1,0 +1,14 @@
+"""The ``blindloc`` command line: each command parses, calls one core function, presents.
+
+Data goes to stdout, talk (summaries, progress, warnings, errors) to stderr. Every error on
+bad input is one red line naming the file and what is wrong, with exit code 1. The commands
+are grouped by what they do: :mod:`~blindloc.cli.maps` (maps and geometry),
+:mod:`~blindloc.cli.localize` (track, plan, simulate), :mod:`~blindloc.cli.draw` (render) and
+:mod:`~blindloc.cli.robot` (execute, emulate, calibrate); importing them registers them on the
+one Typer app of :mod:`~blindloc.cli.app`.
+"""
+
+from blindloc.cli import draw, localize, maps, robot
+from blindloc.cli.app import ExitCode, app, main
+
+__all__ = ["ExitCode", "app", "draw", "localize", "main", "maps", "robot"]

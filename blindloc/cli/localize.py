@@ -1,0 +1,366 @@
+"""Localization commands: ``track`` (passive), ``plan`` (active) and ``simulate`` (the check)."""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import numpy as np
+import typer
+from numpy.typing import NDArray
+from rich.table import Table
+from shapely.geometry import box
+
+from blindloc.belief import entropy, nearest_cell, peak, point_prior, region_prior, uniform_prior
+from blindloc.cli.app import (
+    CacheDirOpt,
+    EntropyOpt,
+    EpsilonOpt,
+    ExitCode,
+    MapArg,
+    ModelOpt,
+    NoCacheOpt,
+    QuietOpt,
+    RadiusOpt,
+    SigmaOpt,
+    app,
+    cache_choice,
+    check_entropy,
+    check_model,
+    check_search,
+    check_sigma,
+    open_world,
+    parse_floats,
+)
+from blindloc.cli.output import (
+    check_output,
+    emit,
+    err,
+    progress_bar,
+    put_text,
+    status_line,
+    warn,
+    write_bytes,
+)
+from blindloc.errors import InputError
+from blindloc.planio import dumps
+from blindloc.planner import Settings
+from blindloc.simulate import SLACK as SUCCESS_SLACK
+from blindloc.world import load_plan
+
+
+@app.command(epilog="Example: blindloc track maps/lab.yaml --headings 1.57,0,-1.57 --json")
+def track(
+    map_file: MapArg,
+    headings: Annotated[str, typer.Option(
+        "--headings", "-u", show_default=False, metavar="U1,U2,...",
+        help="Commanded absolute headings, radians, comma-separated, one per stage; "
+             "- reads them from stdin (commas or one per line).")],
+    sigma: SigmaOpt = 0.01,
+    epsilon: EpsilonOpt = 0.05,
+    robot_radius: RadiusOpt = None,
+    start: Annotated[str | None, typer.Option(
+        metavar="X,Y",
+        help="Known start point X,Y in metres: all mass on the nearest cell.")] = None,
+    start_region: Annotated[str | None, typer.Option(
+        metavar="X0,Y0,X1,Y1",
+        help="Start region box X0,Y0,X1,Y1 in metres: uniform along the boundary inside it "
+             "(default: uniform over the whole boundary).")] = None,
+    entropy_kind: EntropyOpt = "true",
+    model: ModelOpt = "joint",
+    as_json: Annotated[bool, typer.Option(
+        "--json", help="One JSON object per stage on stdout (JSON lines).")] = False,
+    cache_dir: CacheDirOpt = None,
+    no_cache: NoCacheOpt = False,
+    quiet: QuietOpt = False,
+) -> None:
+    """Passive localization: follow the belief over cells through given headings.
+
+    For an external decision maker: after each stage, print the entropy, the most probable
+    cell, its mass (peak) and its midpoint.
+    """
+    if headings == "-":
+        if map_file == "-":
+            raise InputError("the map and --headings cannot both come from stdin")
+        headings = sys.stdin.read().replace("\n", ",")
+    us = parse_floats(headings, "--headings")
+    check_sigma(sigma)
+    kind = check_entropy(entropy_kind)
+    w = open_world(map_file, epsilon, robot_radius, cache_dir, no_cache)
+    if start is not None and start_region is not None:
+        raise InputError("give --start or --start-region, not both")
+    if start is not None:
+        x, y = parse_floats(start, "--start", 2)
+        _, near = nearest_cell(w.cells, (x, y))
+        if near > 2 * epsilon + w.map.robot_radius:
+            raise InputError(f"--start {x:g},{y:g} is {near:.3g} m from the boundary of the "
+                             "configuration space; a robot starts against a wall")
+        prior = point_prior(w.cells, (x, y))
+    elif start_region is not None:
+        x0, y0, x1, y1 = parse_floats(start_region, "--start-region", 4)
+        prior = region_prior(w.cells, box(min(x0, x1), min(y0, y1), max(x0, x1), max(y0, y1)))
+    else:
+        prior = uniform_prior(w.cells)
+    with progress_bar("visibility", quiet) as update:
+        w.visibility(progress=update)
+    beliefs = w.track(us, sigma, check_model(model), prior)
+    rows: list[dict[str, Any]] = []
+    for k, (u, belief) in enumerate(zip(us, beliefs[1:], strict=True), start=1):
+        cell, mass = peak(belief)
+        row = {"stage": k, "heading": u,
+               "entropy": round(entropy(belief, w.cells, kind), 9),
+               "peak": round(mass, 12), "cell": cell,
+               "point": [round(float(v), 9) for v in w.cells.mid[cell]]}
+        rows.append(row)
+        if as_json:
+            emit(json.dumps(row))
+    if not as_json:
+        table = Table(title=f"{w.map.name}: belief after each stage (sigma {sigma:g} rad)")
+        for col in ("stage", "heading", "entropy", "peak", "cell", "point"):
+            table.add_column(col, justify="right")
+        for r in rows:
+            table.add_row(str(r["stage"]), f"{r['heading']:.4f}", f"{r['entropy']:.4f}",
+                          f"{r['peak']:.4f}", str(r["cell"]),
+                          f"({r['point'][0]:.3f}, {r['point'][1]:.3f})")
+        emit(table)
+
+
+@app.command(epilog="Example: blindloc plan maps/lab.yaml -o lab-plan.json; echo $?  "
+                    "(0 localized, 3 stopped short)")
+def plan(
+    map_file: MapArg,
+    output: Annotated[str, typer.Option(
+        "--output", "-o", metavar="FILE",
+        help="Where to write the plan (JSON, the plan format); - for stdout.")] = "-",
+    epsilon: EpsilonOpt = 0.05,
+    robot_radius: RadiusOpt = None,
+    sigma: Annotated[float, typer.Option(
+        metavar="RAD", help="Per-stage heading error std. dev., radians, 0..10.")] = 0.01,
+    alpha: Annotated[float, typer.Option(
+        metavar="P", help="Largest allowed chance, in (0, 0.5], that a drive fails to leave "
+                          "its wall (AdjustAction).")] = 0.1,
+    candidates: Annotated[int, typer.Option(
+        "--candidates", "-n", metavar="N",
+        help="Cell pairs (highest P_i P_j first) tried for each subplan.")] = 10,
+    delta: Annotated[float, typer.Option(
+        metavar="P", help="Stop once one cell holds at least 1 - delta of the mass.")] = 0.05,
+    max_steps: Annotated[int, typer.Option(
+        metavar="K", help="Most stages in the plan.")] = 200,
+    initial_heading: Annotated[float, typer.Option(
+        metavar="RAD", help="The heading the robot faces at the start, radians.")] = 0.0,
+    entropy_kind: EntropyOpt = "true",
+    alphas: Annotated[str | None, typer.Option(
+        metavar="P1,P2,...", help="Beyond the paper: also try these alphas for every "
+                                  "candidate pair.")] = None,
+    widen: Annotated[int, typer.Option(
+        metavar="W", help="Beyond the paper: when no top-N pair helps, try the top W*N "
+                          "pairs before stopping (1: the paper's rule).")] = 1,
+    directions: Annotated[int, typer.Option(
+        metavar="D", help="Beyond the paper: also try D evenly spaced headings as "
+                          "one-stage candidates (0: off).")] = 0,
+    settle: Annotated[int, typer.Option(
+        metavar="S", help="Beyond the paper: after a merge, repeat the last heading up to S "
+                          "stages (0: off).")] = 0,
+    rate: Annotated[bool, typer.Option(
+        "--rate", help="Beyond the paper: pick the candidate that lowers the entropy most "
+                       "per stage.")] = False,
+    search: Annotated[str, typer.Option(
+        metavar="auto|greedy|beam|rooms",
+        help="greedy: the paper's Algorithm 4. beam (beyond the paper): keep the "
+             "--beam-width beliefs whose mass is closest to one meeting place (shortest "
+             "paths, metres) over --directions headings (32 when 0) each stage; ignores "
+             "the pair options. rooms (beyond the paper): a beam search that gathers the "
+             "mass into one room, then into one corner of it, scored by the expected number "
+             "of noisy drives the mass needs to get there; one process. auto: greedy; while "
+             "the plan does not localize, then beam, rooms and greedy with wider options "
+             "(cheapest first); "
+             "the best plan wins.")] = "auto",
+    model: ModelOpt = "joint",
+    beam_width: Annotated[int, typer.Option(
+        metavar="B", help="Beliefs the beam search keeps per stage.")] = 10,
+    jobs: Annotated[int, typer.Option(
+        "--jobs", "-j", metavar="J", help="Worker processes for the candidates (the plan "
+                                          "does not depend on it).")] = 1,
+    cache_dir: CacheDirOpt = None,
+    no_cache: NoCacheOpt = False,
+    quiet: QuietOpt = False,
+) -> None:
+    """Active localization: plan the headings that gather the belief into one cell.
+
+    Algorithms 2-4 of the paper. The plan goes to -o (stdout by default) as JSON; a summary
+    and progress go to stderr. Exit 0 when the plan localizes (peak >= 1 - delta), 3 when the
+    planner stopped short (the plan is still written, with "localized": false).
+    """
+    check_sigma(sigma)
+    kind = check_entropy(entropy_kind)
+    extra = tuple(parse_floats(alphas, "--alphas")) if alphas else ()
+    if jobs < 1:
+        raise InputError(f"--jobs must be >= 1, got {jobs}")
+    settings = Settings(sigma=sigma, alpha=alpha, candidates=candidates, delta=delta,
+                        max_steps=max_steps, initial_heading=initial_heading, entropy=kind,
+                        alphas=extra, widen=widen, directions=directions, rate=rate,
+                        settle=settle, search=check_search(search),
+                        beam_width=beam_width, model=check_model(model))
+    if output != "-":
+        check_output(Path(output))
+    t0 = time.perf_counter()
+    w = open_world(map_file, epsilon, robot_radius, cache_dir, no_cache)
+    with progress_bar("visibility", quiet) as update:
+        w.visibility(progress=update)
+    with status_line("planning", quiet) as show:
+        def update_plan(stages: int, h: float, mass: float) -> None:
+            show(f"planning: stage {stages}, entropy {h:.3f}, peak {mass:.4f}")
+
+        result = w.plan(settings, jobs=jobs, progress=update_plan)
+    put_text(output, dumps(result, w.map, epsilon))
+    if not quiet:
+        x, y = result.point
+        err.print(f"{w.map.name}: {len(result.steps)} stages, peak {result.probability:.4f} "
+                  f"on the cell at ({x:.3f}, {y:.3f}), "
+                  f"{'localized' if result.localized else 'NOT localized'}, "
+                  f"{time.perf_counter() - t0:.1f} s"
+                  + ("" if output == "-" else f"; wrote {output}"))
+    if not result.localized:
+        raise typer.Exit(ExitCode.NOT_REACHED)
+
+
+@app.command(epilog="Example: blindloc simulate lab-plan.json --map maps/lab.yaml --json | "
+                    "jq .success")
+def simulate(
+    plan_file: Annotated[str, typer.Argument(
+        metavar="PLAN", help="Plan file (JSON, the plan format), or - for stdin.",
+        show_default=False)],
+    map_file: Annotated[str, typer.Option(
+        "--map", "-m", metavar="MAP", show_default=False,
+        help="The map the plan was made for (its SHA-256 must match the plan's).")],
+    trials: Annotated[int, typer.Option(metavar="N", help="Simulated robots.")] = 10_000,
+    seed: Annotated[int, typer.Option(
+        metavar="S", help="Random seed: the same seed gives the same numbers.")] = 1,
+    sigma: Annotated[float | None, typer.Option(
+        metavar="RAD", show_default="the plan's",
+        help="Per-stage heading error std. dev., radians.")] = None,
+    noise_scale: Annotated[float, typer.Option(
+        metavar="X", help="Multiply the heading error's std. dev. by X (robustness).")] = 1.0,
+    start: Annotated[str | None, typer.Option(
+        metavar="X,Y", help="Start every robot here, metres (default: uniformly along the "
+                            "boundary of the configuration space).")] = None,
+    independent: Annotated[bool, typer.Option(
+        "--independent-errors",
+        help="Draw each stage's error afresh from N(0, k sigma^2), as the seed's model "
+             "assumes, instead of accumulating one error.")] = False,
+    as_json: Annotated[bool, typer.Option(
+        "--json", help="Print one JSON object on stdout instead of a table.")] = False,
+    plot: Annotated[str | None, typer.Option(
+        metavar="FILE", help="Also draw predicted vs observed final distances (PNG or SVG).")
+    ] = None,
+    model: Annotated[str | None, typer.Option(
+        "--model", metavar="joint|paper", show_default="the plan's",
+        help="Recompute the prediction with this belief model at the simulated sigma "
+             "(also done when --sigma or --noise-scale is given).")] = None,
+    cache_dir: CacheDirOpt = None,
+    no_cache: NoCacheOpt = False,
+    quiet: QuietOpt = False,
+) -> None:
+    """Check a plan by Monte Carlo simulation of the robot's physics.
+
+    Each stage adds r_k ~ N(0, sigma^2) to the robot's accumulated heading error, turns to
+    the planned heading plus that error and drives to the first wall (a heading into its own
+    wall leaves it where it is). A trial succeeds when it ends within epsilon of the plan's
+    result point. Exit 0 when the observed success is >= 1 - delta (the plan's delta), 3
+    when it is not.
+    """
+    if not (math.isfinite(noise_scale) and noise_scale >= 0):
+        raise InputError(f"--noise-scale must be a number >= 0, got {noise_scale:g}")
+    if plot is not None:
+        if Path(plot).suffix.lower() not in (".png", ".svg"):
+            raise InputError(f"--plot {plot}: the file name must end in .png or .svg")
+        check_output(Path(plot))
+        if not Path(plot).resolve().parent.is_dir():
+            raise InputError(f"--plot {plot}: no such directory")
+    chosen = None if model is None else check_model(model)
+    run = load_plan(plan_file, map_file, cache_choice(cache_dir, no_cache), warn)
+    base = run.sigma if sigma is None else sigma
+    check_sigma(base)
+    noise = base * noise_scale
+    if not noise <= 10:
+        raise InputError(f"sigma x --noise-scale must be at most 10 radians, got {noise:g}")
+    point = None if start is None else tuple(parse_floats(start, "--start", 2))
+    target = run.target
+    with progress_bar("simulating", quiet) as update:
+        out = run.world.simulate(run.doc, trials, seed, sigma=noise,
+                                 start=None if point is None else (point[0], point[1]),
+                                 independent=independent, progress=update)
+    # The plan's own claim, unless asked to predict for other conditions.
+    recompute = chosen is not None or sigma is not None or noise_scale != 1.0
+    predictor = chosen or run.model
+    predicted = float(run.doc["result"]["probability"])
+    belief = None
+    if recompute or plot is not None:
+        belief = run.predicted(noise if recompute else run.sigma, predictor)[-1]
+        if recompute:
+            predicted = float(belief[nearest_cell(run.world.cells, target)[0]])
+    delta = float(run.doc["planner"]["delta"])
+    passed = out.success >= 1 - delta
+    q = np.quantile(out.distance, [0.5, 0.9, 0.99])
+    report = {
+        "trials": out.trials, "seed": seed, "stages": len(run.headings),
+        "success": out.success, "ci95": out.half_width,
+        "ci95_interval": [round(v, 12) for v in out.ci95],
+        "predicted": predicted, "difference": out.success - predicted,
+        "stuck": [round(float(v), 6) for v in out.stuck],
+        "sigma": noise, "noise_scale": noise_scale, "independent_errors": independent,
+        "start": None if point is None else list(point), "radius": run.epsilon,
+        "delta": delta, "passed": passed,
+        "prediction": {"model": predictor, "recomputed": recompute},
+        "distance": {"p50": float(q[0]), "p90": float(q[1]), "p99": float(q[2]),
+                     "max": float(out.distance.max()), "mean": float(out.distance.mean())},
+    }
+    if plot is not None and belief is not None:
+        from blindloc.render import distance_plot
+
+        cells_d = np.hypot(*(run.world.cells.mid - np.asarray(target)).T)
+        fmt: Literal["png", "svg"] = "svg" if plot.lower().endswith(".svg") else "png"
+        # The legend counts successes as the report does, the corner at epsilon included.
+        image = distance_plot(cells_d, belief, out.distance, run.epsilon + SUCCESS_SLACK,
+                              fmt=fmt, title=f"{run.world.map.name}: final distance")
+        write_bytes(plot, image)
+    if as_json:
+        emit(json.dumps(report))
+    else:
+        emit(_report_table(report, run.world.map.name, out.ci95, out.stuck, recompute))
+    if plot is not None and not quiet:
+        err.print(f"wrote {plot}")
+    if not passed:
+        raise typer.Exit(ExitCode.NOT_REACHED)
+
+
+def _report_table(report: dict[str, Any], name: str, ci95: tuple[float, float],
+                  stuck: NDArray[np.float64], recompute: bool) -> Table:
+    r = report
+    table = Table(title=f"{name}: {r['trials']} simulated runs of {r['stages']} stages "
+                        f"(sigma {r['sigma']:g} rad, "
+                        f"{'independent' if r['independent_errors'] else 'accumulated'} errors)")
+    table.add_column("quantity")
+    table.add_column("value", justify="right")
+    lo, hi = ci95
+    table.add_row("success (within epsilon of the target)",
+                  f"{r['success']:.4f}  (95%: {lo:.4f} .. {hi:.4f})")
+    table.add_row("predicted by the plan" if not recompute else
+                  f"predicted ({r['prediction']['model']} model, sigma {r['sigma']:g})",
+                  f"{r['predicted']:.4f}")
+    table.add_row("difference", f"{r['difference']:+.4f}")
+    d = r["distance"]
+    table.add_row("final distance p50 / p90 / p99 / max (m)",
+                  " / ".join(f"{v:.3f}" for v in (d["p50"], d["p90"], d["p99"], d["max"])))
+    if len(stuck):
+        worst = int(np.argmax(stuck))
+        table.add_row("drives that failed to leave the wall",
+                      f"mean {stuck.mean():.3f}, most {stuck[worst]:.3f} (stage {worst + 1})")
+        table.add_row("  per stage", " ".join(f"{v:.2f}" for v in stuck))
+    table.add_row("result", "PASS" if r["passed"] else
+                  f"FAIL (below 1 - delta = {1 - r['delta']:g})")
+    return table

@@ -1,0 +1,141 @@
+"""Maps and geometry commands: ``discretize``, ``visibility`` and ``convert``."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Annotated
+
+import numpy as np
+import typer
+
+from blindloc.cache import cache_key, save_cells, save_profiles
+from blindloc.cli.app import (
+    CacheDirOpt,
+    EpsilonOpt,
+    MapArg,
+    NoCacheOpt,
+    QuietOpt,
+    RadiusOpt,
+    app,
+    open_world,
+    parse_floats,
+)
+from blindloc.cli.output import emit, err, progress_bar, put_text, rounded, write_output
+from blindloc.cspace import configuration_space
+from blindloc.world import convert_ros_map
+
+
+@app.command("discretize",
+             epilog="Example: blindloc discretize maps/lab.yaml --epsilon 0.05 --json > cells.json")
+def discretize_cmd(
+    map_file: MapArg,
+    epsilon: EpsilonOpt = 0.05,
+    robot_radius: RadiusOpt = None,
+    output: Annotated[Path | None, typer.Option(
+        "--output", "-o", metavar="FILE", help="Write the cells to this .npz file.")] = None,
+    as_json: Annotated[bool, typer.Option(
+        "--json", help="Print the cells as one JSON object on stdout.")] = False,
+    quiet: QuietOpt = False,
+) -> None:
+    """Build the configuration space and cut its boundary into cells.
+
+    A summary (cells, perimeter, edges, shortest and longest cell) goes to stderr; the cells
+    go to the -o file and, with --json, to stdout.
+    """
+    w = open_world(map_file, epsilon, robot_radius)
+    c = w.cells
+    summary = {
+        "map": {"name": w.map.name, "sha256": w.map.sha256},
+        "epsilon": epsilon, "robot_radius": w.map.robot_radius,
+        "cells": len(c), "edges": len(c.edge_first) - 1, "rings": len(w.cspace.rings),
+        "perimeter": round(c.perimeter, 9), "shortest": round(float(c.length.min()), 9),
+        "longest": round(float(c.length.max()), 9),
+    }
+    if not quiet:
+        err.print(f"{w.map.name}: {len(c)} cells on {summary['edges']} edges "
+                  f"({summary['rings']} rings), perimeter {c.perimeter:.3f} m, "
+                  f"cells {c.length.min():.4f}..{c.length.max():.4f} m")
+    if output is not None:
+        meta = {"map_sha256": w.map.sha256, "epsilon": epsilon,
+                "robot_radius": w.map.robot_radius}
+        write_output(output, lambda: save_cells(output, c, meta))
+        if not quiet:
+            err.print(f"wrote {output}")
+    if as_json:
+        data = {**summary, "cell_data": {
+            "start": rounded(c.start), "end": rounded(c.end), "mid": rounded(c.mid),
+            "length": rounded(c.length), "edge": c.edge.tolist(), "ring": c.ring.tolist(),
+            "normal": rounded(c.normal)}}
+        emit(json.dumps(data))
+
+
+@app.command(epilog="Example: blindloc visibility maps/office.yaml -o office-vis.npz")
+def visibility(
+    map_file: MapArg,
+    epsilon: EpsilonOpt = 0.05,
+    robot_radius: RadiusOpt = None,
+    output: Annotated[Path | None, typer.Option(
+        "--output", "-o", metavar="FILE",
+        help="Also write the profiles and cells to this .npz file.")] = None,
+    cache_dir: CacheDirOpt = None,
+    no_cache: NoCacheOpt = False,
+    quiet: QuietOpt = False,
+) -> None:
+    """Compute each cell's visibility profile: which cell a drive reaches at each heading.
+
+    Profiles are cached (see --cache-dir); a summary goes to stderr.
+    """
+    t0 = time.perf_counter()
+    w = open_world(map_file, epsilon, robot_radius, cache_dir, no_cache)
+    with progress_bar("visibility", quiet) as update:
+        profiles = w.visibility(progress=update)
+    seconds = time.perf_counter() - t0
+    if output is not None:
+        key = cache_key(w.map.sha256, epsilon, w.map.robot_radius, w.cells)
+        write_output(output, lambda: save_profiles(output, profiles, key, cells=w.cells))
+    if not quiet:
+        per = np.diff(profiles.offsets)
+        err.print(f"{w.map.name}: {len(w.cells)} cells, {len(profiles.lo)} intervals "
+                  f"({per.mean():.1f} per cell, at most {per.max()}), {seconds:.2f} s "
+                  f"({w.profiles_origin})")
+        if output is not None:
+            err.print(f"wrote {output}")
+
+
+@app.command(epilog="Example: blindloc convert maps/turtlebot3-world/map.yaml -o arena.yaml")
+def convert(
+    ros_map: Annotated[str, typer.Argument(
+        metavar="ROS_MAP_YAML", show_default=False,
+        help="A ROS map_server map.yaml (its image path is relative to it).")],
+    output: Annotated[str, typer.Option(
+        "--output", "-o", metavar="FILE", help="Where to write the polygon map (YAML); - for "
+                                               "stdout.")] = "-",
+    simplify: Annotated[float | None, typer.Option(
+        metavar="M", show_default="one pixel",
+        help="Simplify the outline with this tolerance, metres.")] = None,
+    min_hole_area: Annotated[float | None, typer.Option(
+        metavar="M2", show_default="4 pixels",
+        help="Drop obstacles (holes) smaller than this, square metres: SLAM specks.")] = None,
+    region: Annotated[str | None, typer.Option(
+        metavar="X,Y", help="Keep the free region containing this point, metres (default: "
+                            "the largest).")] = None,
+    unknown_free: Annotated[bool, typer.Option(
+        "--unknown-free", help="Treat unknown cells as free (default: as obstacles).")
+    ] = False,
+    robot_radius: RadiusOpt = None,
+    quiet: QuietOpt = False,
+) -> None:
+    """Convert a ROS occupancy-grid map into a blindloc polygon map, to inspect and edit."""
+    point = None if region is None else parse_floats(region, "--region", 2)
+    world, text = convert_ros_map(ros_map, robot_radius, simplify, min_hole_area,
+                                  None if point is None else (point[0], point[1]),
+                                  unknown_free)
+    cspace = configuration_space(world, 0.05)
+    put_text(output, text)
+    if not quiet:
+        err.print(f"{ros_map}: {len(world.outer)} outer vertices, {len(world.holes)} holes, "
+                  f"free area {world.polygon().area:.2f} m^2; configuration space for "
+                  f"radius {world.robot_radius:g} m: {cspace.polygon().area:.2f} m^2"
+                  + ("" if output == "-" else f"; wrote {output}"))
