@@ -14,8 +14,8 @@ import re
 import time
 from pathlib import Path
 
-from blindloc.world import read_map
 from blindloc.planner import Settings, plan_map
+from blindloc.world import read_map
 
 ROOT = Path(__file__).resolve().parent.parent
 WIDE = {"alphas": (0.02, 0.05, 0.2, 0.3, 0.5), "directions": 32}

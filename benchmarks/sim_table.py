@@ -19,7 +19,6 @@ from pathlib import Path
 
 from blindloc.belief import uniform_prior
 from blindloc.cells import Cells, discretize
-from blindloc.world import read_map
 from blindloc.cspace import CSpace, configuration_space
 from blindloc.joint import joint_prior, joint_step
 from blindloc.maps import Map
@@ -28,6 +27,7 @@ from blindloc.planner import Model, Plan, Settings, plan
 from blindloc.render import Frame, render
 from blindloc.simulate import simulate
 from blindloc.visibility import Profiles, visibility_profiles
+from blindloc.world import read_map
 
 ROOT = Path(__file__).resolve().parent.parent
 MAPS = ["square", "lab", "two-holes", "jagged", "arms", "office", "turtlebot3-world/map"]

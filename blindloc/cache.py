@@ -1,8 +1,9 @@
 """Reading and writing ``.npz`` files of cells and visibility profiles, and the profile cache.
 
-This is I/O, used by :mod:`blindloc.world` (caches) and the CLI (-o files) only. A cache file is keyed by the map's SHA-256, epsilon, the
-robot radius and :data:`FORMAT_VERSION`; its metadata repeats the key and a SHA-256 of the
-arrays, so a stale, truncated or corrupted file is detected and never trusted.
+This is I/O, used only by :mod:`blindloc.world` (the caches) and the CLI (``-o`` files). A cache
+file is keyed by the map's SHA-256, epsilon, the robot radius and :data:`FORMAT_VERSION`; its
+metadata repeats the key and a SHA-256 of the arrays, so a stale, truncated or corrupted file
+is detected and never trusted.
 """
 
 from __future__ import annotations
