@@ -1,0 +1,17 @@
+"""The one way from a map file to everything blindloc computes: map, C-space, cells, caches.
+
+:func:`load` reads a polygon map (YAML, JSON), a GeoJSON polygon or a ROS map_server
+``map.yaml`` (``-`` is standard input), builds the configuration space of the disk robot
+and its cells, and returns a :class:`World` that serves the visibility profiles and the path
+geometry lazily, from the cache when a sound entry exists. Every command, the benchmarks and
+the Python API get them from here; with the CLI, this is the only part of blindloc that
+touches files (:mod:`~blindloc.world.files` reads them, :mod:`~blindloc.world.world` keeps
+the caches, :mod:`~blindloc.world.plans` pairs a plan file with its map).
+"""
+
+from blindloc.world.files import convert_ros_map, read_map, read_ros_map, read_text
+from blindloc.world.plans import PlanRun, load_plan, plan
+from blindloc.world.world import World, load, plan_terms
+
+__all__ = ["PlanRun", "World", "convert_ros_map", "load", "load_plan", "plan", "plan_terms",
+           "read_map", "read_ros_map", "read_text"]

@@ -1,0 +1,104 @@
+"""Plans with the world they were made for: reading a plan file and rebuilding its map."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from blindloc.errors import InputError
+from blindloc.planio import parse_plan
+from blindloc.planner import Model, Plan, Settings
+from blindloc.world.files import read_text
+from blindloc.world.world import World, load
+
+
+def plan(world: World, settings: Settings | None = None, **kwargs: Any) -> Plan:
+    """Plan the localization of a robot in a loaded world: ``world.plan(...)``.
+
+    Parameters
+    ----------
+    world : World
+        From :func:`load`.
+    settings : Settings, optional
+        Planner parameters; further keywords as for :meth:`World.plan`.
+
+    Returns
+    -------
+    Plan
+        The plan.
+    """
+    return world.plan(settings, **kwargs)
+
+
+@dataclass(frozen=True)
+class PlanRun:
+    """A plan file with the world it was made for, rebuilt at the plan's epsilon and radius.
+
+    Attributes
+    ----------
+    doc : dict
+        The plan document (the plan format).
+    world : World
+        The plan's map, at the plan's epsilon and robot radius.
+    headings : list of float
+        The commanded headings, radians.
+    """
+
+    doc: dict[str, Any]
+    world: World
+    headings: list[float]
+
+    @property
+    def epsilon(self) -> float:
+        """The plan's cell half-length, metres (also the success radius)."""
+        return float(self.doc["model"]["epsilon"])
+
+    @property
+    def sigma(self) -> float:
+        """The per-stage heading error the plan was made for, radians."""
+        return float(self.doc["model"]["sigma"])
+
+    @property
+    def model(self) -> Model:
+        """The belief model the plan was made with (older plans: the paper's)."""
+        return "joint" if self.doc["model"].get("belief") == "joint" else "paper"
+
+    @property
+    def target(self) -> tuple[float, float]:
+        """The plan's result point, metres."""
+        x, y = self.doc["result"]["point"]
+        return float(x), float(y)
+
+    def predicted(self, sigma: float | None = None, model: Model | None = None
+                  ) -> list[NDArray[np.float64]]:
+        """Return the predicted belief before the first stage and after every stage."""
+        return self.world.track(self.headings, self.sigma if sigma is None else sigma,
+                                model or self.model)
+
+
+def load_plan(plan_file: str, map_file: str, cache: bool | str | Path | None = True,
+              warn: Callable[[str], None] | None = None) -> PlanRun:
+    """Read a plan and its map; refuse a map other than the one the plan was made for.
+
+    Raises
+    ------
+    InputError
+        The plan is malformed, both come from stdin, or the map's SHA-256 is not the plan's.
+    """
+    if plan_file == "-" and map_file == "-":
+        raise InputError("the plan and the map cannot both come from stdin")
+    text, source = read_text(plan_file, "plan")
+    doc = parse_plan(text, source)
+    model = doc["model"]
+    w = load(map_file, float(model["epsilon"]), float(model["robot_radius"]), cache, warn)
+    want = doc["map"]["sha256"]
+    if w.map.sha256 != want:
+        raise InputError(f"{source} was made for the map {doc['map']['name']!r} "
+                         f"(sha256 {str(want)[:12]}...), not for {map_file} "
+                         f"(sha256 {w.map.sha256[:12]}...)")
+    return PlanRun(doc, w, [float(st["heading"]) for st in doc["steps"]])
