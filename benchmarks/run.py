@@ -23,15 +23,14 @@ from benchmarks.paper_table import RADIUS, ROWS
 from benchmarks.sim_table import TRIALS
 from blindloc import __version__
 from blindloc.belief import step, uniform_prior
-from blindloc.cells import Cells, discretize
-from blindloc.cspace import CSpace, configuration_space
+from blindloc.cells import Cells
+from blindloc.cspace import CSpace
 from blindloc.joint import joint_prior, joint_step
-from blindloc.maps import parse_map
 from blindloc.paths import Geometry, path_graph
 from blindloc.planner import Plan, Settings, _outcome, _Planner, auto_searches, plan
 from blindloc.simulate import Simulator, simulate
 from blindloc.visibility import Profiles, visibility_profiles
-from blindloc.world import read_map
+from blindloc.world import load
 from tests.reference import visible_pieces
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -45,8 +44,8 @@ def median_time(fn: Callable[[], object], repeat: int, number: int = 1) -> float
 
 
 def build(epsilon: float) -> tuple[CSpace, Cells]:
-    cspace = configuration_space(parse_map(OFFICE.read_bytes(), str(OFFICE)), epsilon)
-    return cspace, discretize(cspace)
+    w = load(OFFICE, epsilon, cache=False)
+    return w.cspace, w.cells
 
 
 def machine() -> str:
@@ -195,11 +194,8 @@ def bench_planning(lines: list[str]) -> None:
     auto_ratios: list[float] = []
     same_ratios: list[float] = []
     for name in dict.fromkeys(row[0] for row in ROWS):
-        world = read_map(str(ROOT / "maps" / f"{name}.yaml"), RADIUS.get(name))
-        cspace = configuration_space(world, 0.05)
-        cells = discretize(cspace)
-        profiles = visibility_profiles(cspace, cells)
-        geometry = Geometry(cspace, path_graph(cspace))
+        w = load(ROOT / "maps" / f"{name}.yaml", 0.05, RADIUS.get(name), cache=False)
+        cells, profiles, geometry = w.cells, w.profiles, w.geometry
         # The searches the joint model's auto runs: greedy, then each next one while the
         # joint plan so far does not localize.
         count, running = 0, True
@@ -219,7 +215,7 @@ def bench_planning(lines: list[str]) -> None:
         cols = []
         for model in ("paper", "joint"):
             result, seconds = _timed_plan(cells, profiles, geometry, Settings(model=model))
-            out = simulate(cspace, [st.heading for st in result.steps], result.settings.sigma,
+            out = simulate(w.cspace, [st.heading for st in result.steps], result.settings.sigma,
                            result.point, 0.05, trials=TRIALS, seed=1)
             cols.append(f"{len(result.steps)} | {result.probability:.4f} | "
                         f"{out.success:.4f} | {seconds:.2f} s")
