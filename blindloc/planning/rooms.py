@@ -1,10 +1,10 @@
-"""Funnels: how many noisy drives a robot needs to reach a place, and the rooms of a map.
+"""The rooms search and its funnels: expected noisy drives to a place, and the rooms of a map.
 
 One drive at heading u with a heading error of spread s moves a robot on cell i to the target
 of each profile interval with the chance the error puts the heading in it, or leaves it where
 it is: the paper model's one-stage transition, a sparse matrix ``T_u``. If every robot could
 choose its own heading, the fewest expected stages from cell i to a goal set of cells would
-solve ``V(i) = 1 + min_u sum_j T_u[i, j] V(j)`` (value iteration). The planner's rooms search
+solve ``V(i) = 1 + min_u sum_j T_u[i, j] V(j)`` (value iteration). The rooms search
 scores a belief by the expected V of its mass: unlike a straight-line distance, V knows that a
 doorway seen at a grazing angle is hard to pass and that a corner seen head-on is easy.
 
@@ -14,6 +14,10 @@ heading drives (spectral clustering of its symmetrized flux between cells).
 
 from __future__ import annotations
 
+import math
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+
 import numpy as np
 from numpy.typing import NDArray
 from scipy.cluster.vq import ClusterError, kmeans2
@@ -21,8 +25,30 @@ from scipy.sparse import csr_matrix, diags, vstack
 from scipy.sparse.linalg import ArpackNoConvergence, eigsh
 from scipy.special import ndtr
 
+from blindloc.belief import peak
 from blindloc.cells import Cells
+from blindloc.planning.beam import _beam
+from blindloc.planning.state import _Belief, _Planner
 from blindloc.visibility import Profiles
+
+#: The rooms search: headings of its transition matrices, and their heading-error spreads
+#: (radians) for finding rooms and counting stages to a room, and for counting stages to a
+#: corner. Wider than sigma: plans run for tens of stages, and the error grows.
+ROOM_HEADINGS = 64
+ROOM_SPREAD = 0.05
+CORNER_SPREAD = 0.08
+#: Its first phase ends once one room holds this much mass, or after ROOM_STAGES stages.
+ROOM_FULL = 0.99
+ROOM_STAGES = 80
+#: Its patience (stages without a better score) in the first and the second phase.
+ROOM_PATIENCE = 30
+CORNER_PATIENCE = 40
+#: In the second phase a score (expected stages) that creeps down by less than this per
+#: stage is not progress: mass trickling into the corner would keep a stuck beam going.
+CORNER_GAIN = 1e-3
+#: A corner counted with "stay" is reached only through headings that keep at least this
+#: much of its own mass in place (then it can hold what it gathered).
+STAY = 0.99
 
 #: Expected stages are capped here (a plan has at most 200 stages by default): a goal out of
 #: reach is "far", not infinite, and values near the cap need not creep to convergence.
@@ -233,3 +259,94 @@ def corner_cells(cells: Cells, turn: float = 0.2) -> NDArray[np.bool_]:
     out = left.copy()
     out[nxt[left]] = True
     return np.asarray(out, dtype=bool)
+
+
+def rooms_search(planner: _Planner, p0: _Belief,
+                 progress: Callable[[int, float, float], None] | None = None) -> list[float]:
+    """Gather the mass into one room, then into one corner of it (beyond the paper).
+
+    Greedy pair merging and the gathering cost both stall where the mass sits in several
+    rooms: carrying it through a doorway first spreads it. This search scores a belief by
+    the expected number of noisy drives its mass needs (:func:`expected_stages`), which
+    knows how hard each doorway is to pass from where the mass is.
+
+    1. Rooms are found from the map's transitions (:func:`rooms`). With more than one, a
+       beam search minimizes ``min_r E_p[V_r]``, V_r the expected stages to room r, until
+       one room holds ``ROOM_FULL`` of the mass.
+    2. From there a beam search minimizes ``min_c E_p[V_c]`` over the corners c of that
+       room: first with V_c counted only through headings that keep a robot on c (so c can
+       hold what it gathers), then through any heading, then by the gathering cost.
+    Both phases run with beam widths w, 2w and 3w (w = ``beam_width``) until a plan
+    localizes; the highest peak wins (ties: fewer stages).
+
+    Parameters
+    ----------
+    planner : _Planner
+        The planning run (its settings and scores).
+    p0 : _Belief
+        The belief before the first stage.
+    progress : callable, optional
+        As for :func:`blindloc.planning.auto.plan`.
+
+    Returns
+    -------
+    list of float
+        The plan's headings.
+    """
+    s, cells = planner.s, planner.cells
+    circle = [2 * math.pi * h / ROOM_HEADINGS for h in range(ROOM_HEADINGS)]
+    moves = transitions(planner.profiles, circle, ROOM_SPREAD)
+    label = rooms(cells, moves)
+    count = int(label.max()) + 1
+    if count > 1:
+        planner.scores["room"] = (expected_stages(moves, label[:, None] == np.arange(count)),
+                                  False)
+
+    def room_mass(p: NDArray[np.float64]) -> float:
+        return float(np.bincount(label, p, minlength=count).max())
+
+    corner_moves = transitions(planner.profiles, circle, CORNER_SPREAD)
+    corners = corner_cells(cells)
+    best: tuple[float, int, list[float]] | None = None
+    for width in (s.beam_width, 2 * s.beam_width, 3 * s.beam_width):
+        start: tuple[float, ...] = ()
+        b = p0
+        if count > 1:
+            start, b = _beam(planner, p0, None, progress, key="room", width=width,
+                             stages=ROOM_STAGES, pick=room_mass, goal=ROOM_FULL,
+                             patience=ROOM_PATIENCE)
+        room = int(np.argmax(np.bincount(label, b.p, minlength=count)))
+        targets = np.flatnonzero(corners & (label == room))
+        for kind in ("stay", "any", "gather"):
+            key = f"{kind}:{room}"
+            if kind == "gather":
+                planner.prepare_beam()
+                key = "gather"
+            elif len(targets) == 0:
+                continue
+            elif key not in planner.scores:
+                goal = np.zeros((len(cells), len(targets)), dtype=bool)
+                goal[targets, np.arange(len(targets))] = True
+                allow = np.stack([m.diagonal()[targets] for m in corner_moves]) >= STAY \
+                    if kind == "stay" else None
+                planner.scores[key] = (expected_stages(corner_moves, goal, allow), False)
+            # Aim past 1 - delta: the cell model's prediction is a little optimistic (robots
+            # stand anywhere on a cell, not on its midpoint), so a plan that stops at the
+            # first belief over the line can fall short of it in the real physics.
+            headings, q = _beam(planner, b, None, progress, key=key, start=start, width=width,
+                                goal=1 - s.delta / 2, patience=CORNER_PATIENCE,
+                                gain=CORNER_GAIN)
+            mass = peak(q.p)[1]
+            if best is None or (mass, -len(headings)) > (best[0], best[1]):
+                best = (mass, -len(headings), list(headings))
+            if best[0] >= 1 - s.delta:
+                return best[2]
+    assert best is not None
+    return best[2]
+
+
+def _rooms_search(planner: _Planner, p0: _Belief, pool: ProcessPoolExecutor | None,
+                  progress: Callable[[int, float, float], None] | None) -> list[float]:
+    # The scores of the second phase depend on where the first ends: one process.
+    return rooms_search(planner, p0, progress)
+

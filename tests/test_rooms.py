@@ -14,10 +14,10 @@ from scipy.sparse import csr_matrix
 from blindloc.belief import step, uniform_prior
 from blindloc.cells import discretize
 from blindloc.cspace import configuration_space
-from blindloc.funnels import CAP, corner_cells, expected_stages, rooms, transitions
 from blindloc.maps import parse_map
 from blindloc.paths import Geometry, path_graph
-from blindloc.planner import Settings, plan
+from blindloc.planning import Settings, plan
+from blindloc.planning.rooms import CAP, corner_cells, expected_stages, rooms, transitions
 from blindloc.simulate import simulate
 from blindloc.visibility import visibility_profiles
 from tests.strategies import worlds

@@ -1,0 +1,150 @@
+"""The planner's entry points: ``plan`` runs one search, or ``auto``'s portfolio of them.
+
+``auto`` runs the paper's greedy planner (:mod:`blindloc.planning.greedy`) and, while the best
+plan so far does not localize, the beam search (:mod:`blindloc.planning.beam`), the rooms
+search (:mod:`blindloc.planning.rooms`) and greedy with wider options; the plan with the
+highest peak wins.
+"""
+
+from __future__ import annotations
+
+import copy
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import replace
+
+import numpy as np
+from numpy.typing import NDArray
+
+from blindloc.belief import uniform_prior
+from blindloc.cells import Cells
+from blindloc.errors import InputError
+from blindloc.maps import Map
+from blindloc.paths import Geometry
+from blindloc.planning.beam import BEAM_DIRECTIONS, _beam_search
+from blindloc.planning.greedy import _greedy
+from blindloc.planning.rooms import _rooms_search
+from blindloc.planning.settings import Plan, Settings
+from blindloc.planning.state import _init_worker, _outcome, _Planner
+from blindloc.visibility import Profiles
+
+#: The extra alphas the last resort of ``--search auto`` tries for every candidate pair.
+WIDER_ALPHAS = (0.02, 0.05, 0.2, 0.3, 0.5)
+
+
+def auto_searches(planner: _Planner) -> list[tuple[_Planner, Callable[..., list[float]]]]:
+    """Return the searches ``--search auto`` runs in turn, each with the planner it runs on.
+
+    Greedy, the beam search, the rooms search, and greedy with ``WIDER_ALPHAS`` and
+    ``BEAM_DIRECTIONS`` (unless the settings set alphas or directions).
+    """
+    s = planner.s
+    tries: list[tuple[_Planner, Callable[..., list[float]]]] = [
+        (planner, _greedy), (planner, _beam_search), (planner, _rooms_search)]
+    if not s.alphas and not s.directions:
+        wider = copy.copy(planner)
+        wider.s = replace(s, alphas=WIDER_ALPHAS, directions=BEAM_DIRECTIONS)
+        tries.append((wider, _greedy))
+    return tries
+
+
+def plan(cells: Cells, profiles: Profiles, geometry: Geometry, settings: Settings,
+         prior: NDArray[np.float64] | None = None, jobs: int = 1,
+         progress: Callable[[int, float, float], None] | None = None) -> Plan:
+    """Plan the headings that gather the belief into one cell (Algorithm 4, or a beam search).
+
+    Parameters
+    ----------
+    cells, profiles, geometry
+        The map's cells, visibility profiles and path geometry.
+    settings : Settings
+        Planner parameters.
+    prior : ndarray of shape (m,), optional
+        Initial belief; uniform over the boundary (eq. 2) by default.
+    jobs : int
+        Worker processes for evaluating candidates; the plan does not depend on it.
+    progress : callable, optional
+        Called as ``progress(stages, entropy, peak)`` after each appended subplan (greedy) or
+        each stage (beam; the values of the beam's best belief).
+
+    Returns
+    -------
+    Plan
+        The headings with predicted entropy and peak after each stage.
+    """
+    s = settings
+    p0 = uniform_prior(cells) if prior is None else np.asarray(prior, dtype=np.float64)
+    if p0.shape != (len(cells),) or not np.all(p0 >= 0) or abs(p0.sum() - 1) > 1e-9:
+        raise InputError(f"the prior must be {len(cells)} probabilities summing to 1")
+    planner = _Planner(cells, profiles, geometry, s)
+    if s.search in ("beam", "auto"):
+        # Before the workers start, so that their copies have the distances.
+        planner.prepare_beam()
+    pool = ProcessPoolExecutor(jobs, initializer=_init_worker, initargs=(planner,)) \
+        if jobs > 1 else None
+    try:
+        def run(search: Callable[..., list[float]]) -> list[float]:
+            return search(planner, planner.start(p0), pool, progress)
+
+        if s.search == "auto":
+            # Cheapest first; each next search only if the best plan so far falls short.
+            first, *tries = auto_searches(planner)
+            headings = run(first[1])
+            best = _outcome(planner, p0, headings)
+            for who, search in tries:
+                if best.probability >= 1 - s.delta:
+                    break
+                other = search(who, who.start(p0), pool, progress)
+                plan_b = _outcome(planner, p0, other)
+                if (plan_b.probability, -len(other)) > (best.probability, -len(headings)):
+                    headings, best = other, plan_b
+        else:
+            headings = run({"beam": _beam_search, "rooms": _rooms_search,
+                            "greedy": _greedy}[s.search])
+    finally:
+        if pool is not None:
+            pool.shutdown()
+    return _outcome(planner, p0, headings)
+
+
+def plan_map(world: Map, epsilon: float = 0.05, settings: Settings | None = None,
+             jobs: int = 1, progress: Callable[[int, float, float], None] | None = None
+             ) -> Plan:
+    """Plan the localization of a robot in a map, from the map alone (for notebooks).
+
+    Parameters
+    ----------
+    world : Map
+        The map (see :func:`blindloc.maps.parse_map`).
+    epsilon : float
+        Cell half-length, metres.
+    settings : Settings, optional
+        Planner parameters; the paper's defaults when omitted.
+    jobs : int
+        Worker processes for the candidates.
+    progress : callable, optional
+        As for :func:`plan`.
+
+    Returns
+    -------
+    Plan
+        The plan.
+
+    Examples
+    --------
+    >>> from blindloc.maps import parse_map
+    >>> room = parse_map("outer: [[0, 0], [4, 0], [4, 4], [0, 4]]", "square.yaml")
+    >>> result = plan_map(room, epsilon=0.05)
+    >>> len(result.steps), result.localized
+    (6, True)
+    """
+    from blindloc.cells import discretize
+    from blindloc.cspace import configuration_space
+    from blindloc.paths import path_graph
+    from blindloc.visibility import visibility_profiles
+
+    cspace = configuration_space(world, epsilon)
+    cells = discretize(cspace)
+    profiles = visibility_profiles(cspace, cells)
+    geometry = Geometry(cspace, path_graph(cspace))
+    return plan(cells, profiles, geometry, settings or Settings(), jobs=jobs, progress=progress)

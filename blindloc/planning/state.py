@@ -1,0 +1,123 @@
+"""The state one planning run shares across its searches and worker processes, and its replay.
+
+Every search steps beliefs through a :class:`_Planner`: the map's cells, profiles and path
+geometry, the settings, and the beam searches' score matrices. With ``jobs > 1`` each worker
+process holds its own copy in :data:`_WORKER`, set once when the pool starts.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from blindloc.belief import entropy, peak, step
+from blindloc.cells import Cells
+from blindloc.joint import JointBelief, joint_prior, joint_step
+from blindloc.paths import Geometry
+from blindloc.planning.adjust import adjust_action, adjust_action_joint, wrap
+from blindloc.planning.settings import Plan, Settings, Step
+from blindloc.visibility import Profiles
+
+
+@dataclass(frozen=True)
+class _Belief:
+    """A belief in either model: the position marginal, and the joint belief if it is one."""
+
+    p: NDArray[np.float64]
+    joint: JointBelief | None
+
+
+class _Planner:
+    """The state one planning run shares across candidates (and worker processes)."""
+
+    def __init__(self, cells: Cells, profiles: Profiles, geometry: Geometry,
+                 settings: Settings) -> None:
+        self.cells = cells
+        self.profiles = profiles
+        self.geometry = geometry
+        self.s = settings
+        self.normals = cells.normal_angle
+        #: The beam searches' scores: name -> (matrix D, with entropy); a belief p scores
+        #: ``min(p @ D)``, or its gathering cost when "with entropy"
+        #: (:func:`blindloc.planning.beam._score`).
+        self.scores: dict[str, tuple[NDArray[np.float64], bool]] = {}
+
+    def prepare_beam(self) -> None:
+        """Compute what the beam search needs: shortest paths between all cell midpoints."""
+        if "gather" in self.scores:
+            return
+        d = self.geometry.distances(self.cells.mid)
+        finite = d[np.isfinite(d)]
+        # No path (a numerical miss between two points of one connected C): far, not inf.
+        self.scores["gather"] = (np.where(np.isfinite(d), d, 2 * float(finite.max(initial=1.0))),
+                                 True)
+
+    def entropy(self, p: NDArray[np.float64]) -> float:
+        return entropy(p, self.cells, self.s.entropy)
+
+    def adjust(self, u: float, cell: int, b: _Belief, stage: int, alpha: float) -> float:
+        """AdjustAction for a drive from ``cell``, in the belief's own model.
+
+        The joint belief knows the error of the robots on the cell (a robot whose heading was
+        off stays off); the marginal formula assumes N(0, stage sigma^2) for it.
+        """
+        normal = float(self.normals[cell])
+        if b.joint is not None:
+            weights = b.joint.mass[cell]
+            if weights.sum() > 1e-12:
+                return adjust_action_joint(u, normal, b.joint.errors(), weights, self.s.sigma,
+                                           alpha)
+        return adjust_action(u, normal, stage, self.s.sigma, alpha)
+
+    def start(self, p0: NDArray[np.float64]) -> _Belief:
+        """Return the belief before the first stage, in the settings' model."""
+        if self.s.model == "joint":
+            return _Belief(p0, joint_prior(p0, self.s.sigma, self.s.max_steps,
+                                           self.s.bins_per_sigma))
+        return _Belief(p0, None)
+
+    def advance(self, b: _Belief, u: float, k: int) -> _Belief:
+        """Return the belief after stage k at heading u."""
+        if b.joint is not None:
+            j = joint_step(b.joint, self.profiles, u, k, self.s.sigma)
+            return _Belief(j.marginal(), j)
+        return _Belief(step(b.p, self.profiles, u, k, self.s.sigma), None)
+
+
+# One module owns the worker's planner, so that the greedy and the beam searches' worker
+# functions see the copy the pool's initializer set.
+_WORKER: _Planner | None = None
+
+
+def _init_worker(planner: _Planner) -> None:
+    global _WORKER
+    _WORKER = planner
+
+
+def _worker() -> _Planner:
+    """Return this worker process's planner (set by :func:`_init_worker`)."""
+    assert _WORKER is not None
+    return _WORKER
+
+
+def _outcome(planner: _Planner, p0: NDArray[np.float64], headings: list[float]) -> Plan:
+    """Replay the headings to record the belief after every stage."""
+    s, cells = planner.s, planner.cells
+    b = planner.start(p0)
+    steps: list[Step] = []
+    prev = s.initial_heading
+    for k, u in enumerate(headings, start=1):
+        b = planner.advance(b, u, k)
+        c, mass = peak(b.p)
+        steps.append(Step(heading=u, turn=wrap(u - prev), entropy=planner.entropy(b.p),
+                          peak=mass, cell=c))
+        prev = u
+    p = b.p
+    c, mass = peak(p)
+    point = (float(cells.mid[c, 0]), float(cells.mid[c, 1]))
+    segment = ((float(cells.start[c, 0]), float(cells.start[c, 1])),
+               (float(cells.end[c, 0]), float(cells.end[c, 1])))
+    return Plan(settings=s, steps=tuple(steps), belief=p, cell=c, point=point, segment=segment,
+                probability=mass, entropy=planner.entropy(p), localized=mass >= 1 - s.delta)
