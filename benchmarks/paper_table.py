@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 
 from blindloc.cli import read_map
-from blindloc.planner import Settings, plan_map
+from blindloc.planning import Settings, plan_map
 
 ROOT = Path(__file__).resolve().parent.parent
 WIDE = {"alphas": (0.02, 0.05, 0.2, 0.3, 0.5), "directions": 32}

@@ -29,7 +29,8 @@ from blindloc.cspace import CSpace, configuration_space
 from blindloc.joint import joint_prior, joint_step
 from blindloc.maps import parse_map
 from blindloc.paths import Geometry, path_graph
-from blindloc.planner import Plan, Settings, _outcome, _Planner, auto_searches, plan
+from blindloc.planning import Plan, Settings, auto_searches, plan
+from blindloc.planning.state import _outcome, _Planner
 from blindloc.simulate import Simulator, simulate
 from blindloc.visibility import Profiles, visibility_profiles
 from tests.reference import visible_pieces

@@ -24,7 +24,7 @@ from blindloc.cspace import CSpace, configuration_space
 from blindloc.joint import joint_prior, joint_step
 from blindloc.maps import Map
 from blindloc.paths import Geometry, path_graph
-from blindloc.planner import Model, Plan, Settings, plan
+from blindloc.planning import Model, Plan, Settings, plan
 from blindloc.render import Frame, render
 from blindloc.simulate import simulate
 from blindloc.visibility import Profiles, visibility_profiles

@@ -8,8 +8,8 @@ from blindloc.cells import Cells, discretize
 from blindloc.cspace import CSpace, configuration_space
 from blindloc.errors import BlindlocError, MapError
 from blindloc.maps import Map, parse_map
-from blindloc.planner import Plan, Settings
-from blindloc.planner import plan_map as plan
+from blindloc.planning import Plan, Settings
+from blindloc.planning import plan_map as plan
 from blindloc.visibility import Profiles, visibility_profiles
 
 __all__ = [

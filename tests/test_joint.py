@@ -17,7 +17,7 @@ from blindloc.cspace import configuration_space
 from blindloc.errors import InputError
 from blindloc.joint import JointBelief, joint_prior, joint_step
 from blindloc.maps import parse_map
-from blindloc.planner import Settings, adjust_action, adjust_action_joint, plan_map
+from blindloc.planning import Settings, adjust_action, adjust_action_joint, plan_map
 from blindloc.simulate import simulate
 from blindloc.visibility import visibility_profiles
 from tests.reference import literal_joint_step, particle_joint

@@ -15,7 +15,7 @@ from scipy.special import ndtr
 from blindloc.cspace import configuration_space
 from blindloc.maps import parse_map
 from blindloc.paths import Geometry, path_graph
-from blindloc.planner import adjust_action
+from blindloc.planning import adjust_action
 from tests.strategies import worlds
 
 

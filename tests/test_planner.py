@@ -16,7 +16,7 @@ from blindloc.joint import joint_prior, joint_step
 from blindloc.maps import parse_map
 from blindloc.paths import Geometry, path_graph
 from blindloc.planio import dumps, missing_fields
-from blindloc.planner import Settings, gathering_cost, plan, top_pairs
+from blindloc.planning import Settings, gathering_cost, plan, top_pairs
 from blindloc.visibility import visibility_profiles
 
 MAPS = Path(__file__).resolve().parent.parent / "maps"
@@ -131,7 +131,7 @@ def test_settings_reject_bad_values(bad):
 
 
 def test_wrap_stays_in_the_half_open_interval():
-    from blindloc.planner import wrap
+    from blindloc.planning import wrap
 
     for a in (np.pi, -np.pi, np.nextafter(np.pi, 4), np.nextafter(-np.pi, -4), 3 * np.pi, 0.0):
         w = wrap(float(a))
@@ -146,7 +146,7 @@ def test_adjust_action_fails_at_most_alpha(normal, sigma, stage):
     # wrapped normal, stays within alpha for headings from all around.
     from scipy.special import ndtr
 
-    from blindloc.planner import adjust_action, wrap
+    from blindloc.planning import adjust_action, wrap
 
     s = sigma * np.sqrt(stage)
     turns = 2 * np.pi * np.arange(-3, 4)
@@ -190,3 +190,16 @@ def test_a_known_start_needs_no_plan_and_a_bad_prior_is_refused():
     assert result.steps == () and result.localized and result.cell == 7
     with pytest.raises(InputError, match="prior"):
         plan(cells, profiles, geo, Settings(), prior=np.ones(len(cells)))
+
+
+def test_the_old_planner_module_still_exports_the_public_names():
+    # Users' `from blindloc.planner import ...` must keep working, with the very same objects.
+    import blindloc.planner
+    import blindloc.planning
+
+    names = {"Settings", "Step", "Plan", "Search", "Model", "plan", "plan_map", "adjust_action",
+             "adjust_action_joint", "wrap", "top_pairs", "gathering_cost", "rooms_search",
+             "auto_searches"}
+    assert set(blindloc.planner.__all__) == set(blindloc.planning.__all__) == names
+    for name in names:
+        assert getattr(blindloc.planner, name) is getattr(blindloc.planning, name)

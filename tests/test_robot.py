@@ -15,7 +15,7 @@ from blindloc.cli import main
 from blindloc.cspace import configuration_space
 from blindloc.maps import parse_map
 from blindloc.planio import dumps
-from blindloc.planner import Settings, plan_map
+from blindloc.planning import Settings, plan_map
 from blindloc.robot import oi
 from blindloc.robot.driver import LinkError, Roomba, SafetyAbort, open_port, run_plan
 from blindloc.robot.emulator import Emulator, Pose, PtyServer
