@@ -58,8 +58,8 @@ from blindloc.joint import joint_prior, joint_step
 from blindloc.maps import ROOMBA_RADIUS, Map, parse_map
 from blindloc.paths import Geometry, path_graph
 from blindloc.planio import dumps, parse_plan
-from blindloc.planner import Model, Search, Settings
-from blindloc.planner import plan as make_plan
+from blindloc.planning import Model, Search, Settings
+from blindloc.planning import plan as make_plan
 from blindloc.rosmap import (
     free_region,
     is_ros_map,

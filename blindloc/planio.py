@@ -11,7 +11,7 @@ from typing import Any
 
 from blindloc.errors import InputError
 from blindloc.maps import Map
-from blindloc.planner import Plan
+from blindloc.planning import Plan
 
 FORMAT = "blindloc.plan/1"
 REQUIRED = {

@@ -19,7 +19,7 @@ from blindloc.errors import InputError
 from blindloc.maps import parse_map
 from blindloc.paths import Geometry, path_graph
 from blindloc.planio import dumps
-from blindloc.planner import Settings, plan_map
+from blindloc.planning import Settings, plan_map
 from blindloc.simulate import Simulator, simulate, wilson
 from tests.strategies import worlds
 
