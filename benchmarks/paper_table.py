@@ -14,7 +14,7 @@ import re
 import time
 from pathlib import Path
 
-from blindloc.planner import Settings, plan_map
+from blindloc.planning import Settings, plan_map
 from blindloc.world import read_map
 
 ROOT = Path(__file__).resolve().parent.parent

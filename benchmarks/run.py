@@ -27,7 +27,8 @@ from blindloc.cells import Cells
 from blindloc.cspace import CSpace
 from blindloc.joint import joint_prior, joint_step
 from blindloc.paths import Geometry, path_graph
-from blindloc.planner import Plan, Settings, _outcome, _Planner, auto_searches, plan
+from blindloc.planning import Plan, Settings, auto_searches, plan
+from blindloc.planning.state import _outcome, _Planner
 from blindloc.simulate import Simulator, simulate
 from blindloc.visibility import Profiles, visibility_profiles
 from blindloc.world import load
@@ -171,7 +172,7 @@ def _timed_plan(cells: Cells, profiles: Profiles, geometry: Geometry,
 def _same_searches(cells: Cells, profiles: Profiles, geometry: Geometry, count: int) -> float:
     """Seconds for the paper model to run auto's first ``count`` searches, however they end.
 
-    As in :func:`blindloc.planner.plan`: the all-pairs distances once, then each search from
+    As in :func:`blindloc.planning.plan`: the all-pairs distances once, then each search from
     the prior and the replay of its plan. The median of three runs, or one over 5 s.
     """
     times = []

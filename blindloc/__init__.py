@@ -17,7 +17,7 @@ from blindloc.cells import Cells, discretize
 from blindloc.cspace import CSpace, configuration_space
 from blindloc.errors import BlindlocError, BlindlocWarning, MapError
 from blindloc.maps import Map, parse_map
-from blindloc.planner import Plan, Settings, plan_map
+from blindloc.planning import Plan, Settings, plan_map
 from blindloc.simulate import Outcome
 from blindloc.track import track
 from blindloc.visibility import Profiles, visibility_profiles

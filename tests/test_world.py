@@ -19,8 +19,8 @@ from blindloc.joint import joint_prior, joint_step
 from blindloc.maps import parse_map
 from blindloc.paths import Geometry, path_graph
 from blindloc.planio import dumps
-from blindloc.planner import Settings
-from blindloc.planner import plan as core_plan
+from blindloc.planning import Settings
+from blindloc.planning import plan as core_plan
 from blindloc.simulate import simulate as core_simulate
 from blindloc.visibility import visibility_profiles
 from blindloc.world import load, load_plan, read_map

@@ -18,7 +18,7 @@ from blindloc import __version__
 from blindloc.belief import EntropyKind
 from blindloc.cli.output import PipeClosed, err, warn
 from blindloc.errors import BlindlocError, InputError
-from blindloc.planner import Model, Search
+from blindloc.planning import Model, Search
 from blindloc.world import World, load
 
 

@@ -48,7 +48,7 @@ from blindloc.cli.output import (
 )
 from blindloc.errors import InputError
 from blindloc.planio import dumps
-from blindloc.planner import Settings
+from blindloc.planning import Settings
 from blindloc.simulate import SLACK as SUCCESS_SLACK
 from blindloc.world import load_plan
 

@@ -12,7 +12,7 @@ from numpy.typing import NDArray
 
 from blindloc.errors import InputError
 from blindloc.planio import parse_plan
-from blindloc.planner import Model, Plan, Settings
+from blindloc.planning import Model, Plan, Settings
 from blindloc.world.files import read_text
 from blindloc.world.world import World, load
 

@@ -36,8 +36,8 @@ from blindloc.cspace import CSpace, configuration_space
 from blindloc.errors import BlindlocWarning, CacheError, InputError
 from blindloc.maps import Map
 from blindloc.paths import Geometry, path_graph
-from blindloc.planner import Model, Plan, Settings
-from blindloc.planner import plan as make_plan
+from blindloc.planning import Model, Plan, Settings
+from blindloc.planning import plan as make_plan
 from blindloc.rosmap import Underlay
 from blindloc.simulate import Outcome
 from blindloc.simulate import simulate as run_simulation
