@@ -3,19 +3,19 @@
 For every shipped map at the paper's settings (sigma^2 = 0.0001, alpha = 0.1, N = 10,
 epsilon = 0.05 m), and with the search widened beyond the paper, it plans and reports the
 stages, the predicted peak mass and the planning time, with the paper's result beside them.
-The table is written to docs/results.md and into README.md between the results markers.
+The table is written into docs/results.md, between its ``results`` markers.
 """
 
 from __future__ import annotations
 
 import argparse
 import math
-import re
 import time
 from pathlib import Path
 
-from blindloc.cli import read_map
+from benchmarks.markers import fill
 from blindloc.planner import Settings, plan_map
+from blindloc.world import read_map
 
 ROOT = Path(__file__).resolve().parent.parent
 WIDE = {"alphas": (0.02, 0.05, 0.2, 0.3, 0.5), "directions": 32}
@@ -87,13 +87,7 @@ def main() -> None:
              "Seconds: from map to plan (configuration space, visibility, paths, planning; no "
              "cache) on this 2-core "
              f"machine with --jobs {args.jobs}.")
-    text = intro + "\n\n" + "\n".join(table) + "\n"
-    (ROOT / "docs" / "results.md").write_text("# Planner results\n\n" + text)
-    readme = ROOT / "README.md"
-    body = readme.read_text()
-    new = re.sub(r"(<!-- results -->\n).*?(<!-- /results -->)",
-                 lambda m: m[1] + text + m[2], body, flags=re.S)
-    readme.write_text(new)
+    fill(ROOT / "docs" / "results.md", "results", intro + "\n\n" + "\n".join(table) + "\n")
 
 
 if __name__ == "__main__":

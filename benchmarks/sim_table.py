@@ -4,22 +4,24 @@ For every shipped map it plans with the paper's search, the beam and the rooms s
 predicting with the seed's belief model (paper settings: sigma = 0.01 rad, alpha = 0.1,
 N = 10, epsilon = 0.05 m, delta = 0.05), and runs each plan 20,000 times: with one
 accumulated heading error (the real physics), with independent errors (the seed model's
-assumption) and with the error doubled. A second table compares the default planner with
-the paper model and with the joint model. ``--figures`` instead draws the best of the three
-joint-model plans of each map into docs/figures/.
+assumption) and with the error doubled: docs/results.md, between its ``simulation`` markers.
+A second table compares the default planner with the paper model and with the joint model
+(docs/models.md, ``models`` markers); its joint-model columns, the default planner's, are also
+README.md's summary (``summary`` markers). ``--figures`` instead draws the best of the three
+joint-model plans of each map into docs/figures/ and lists them in docs/results.md
+(``figures`` markers).
 """
 
 from __future__ import annotations
 
 import argparse
-import re
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from benchmarks.markers import fill
 from blindloc.belief import uniform_prior
 from blindloc.cells import Cells, discretize
-from blindloc.cli import read_map
 from blindloc.cspace import CSpace, configuration_space
 from blindloc.joint import joint_prior, joint_step
 from blindloc.maps import Map
@@ -28,6 +30,7 @@ from blindloc.planner import Model, Plan, Settings, plan
 from blindloc.render import Frame, render
 from blindloc.simulate import simulate
 from blindloc.visibility import Profiles, visibility_profiles
+from blindloc.world import read_map
 
 ROOT = Path(__file__).resolve().parent.parent
 MAPS = ["square", "lab", "two-holes", "jagged", "arms", "office", "turtlebot3-world/map"]
@@ -87,8 +90,13 @@ def table(jobs: int) -> str:
     return intro + "\n\n" + "\n".join(lines) + "\n"
 
 
-def models(jobs: int) -> str:
-    """The paper model's plans against the joint model's, each checked by simulation."""
+def models(jobs: int) -> tuple[str, str]:
+    """The paper model's plans against the joint model's, each checked by simulation.
+
+    Returns the comparison, and the README's summary: the joint model's columns alone, which
+    are what the default planner (``blindloc plan MAP``) does.
+    """
+    summary = ["| map | stages | predicted | simulated | seconds |", "|---|---:|---:|---:|---:|"]
     lines = ["| map | paper: stages | predicted | simulated | seconds "
              "| joint: stages | predicted | simulated | seconds |",
              "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
@@ -109,6 +117,7 @@ def models(jobs: int) -> str:
             row += [str(len(result.steps)), f"{result.probability:.4f}",
                     f"{out.success:.4f} ± {out.half_width:.4f}", f"{seconds:.1f}"]
         lines.append("| " + " | ".join(row) + " |")
+        summary.append("| " + " | ".join([name, *row[5:]]) + " |")
         print(lines[-1], flush=True)
     intro = ("The default planner (`--search auto`: greedy; then the beam search, the rooms "
              "search and the wider greedy search, while the plan does not localize; delta = "
@@ -116,7 +125,12 @@ def models(jobs: int) -> str:
              "predicting with each model, and each plan run "
              f"{TRIALS:,} times with one accumulated heading error (seed 1). Seconds: planning "
              f"only (profiles and paths built beforehand), --jobs {jobs}, this 2-core machine.")
-    return intro + "\n\n" + "\n".join(lines) + "\n"
+    short = ("The default planner (`blindloc plan MAP`: the joint model, `--search auto`, delta "
+             f"= 0.05) on every shipped map; *simulated*: {TRIALS:,} robots with one "
+             "accumulated heading error (± half the 95% interval); seconds: planning only, "
+             f"--jobs {jobs}, a 2-core machine.")
+    return (intro + "\n\n" + "\n".join(lines) + "\n",
+            short + "\n\n" + "\n".join(summary) + "\n")
 
 
 def figures(jobs: int) -> list[str]:
@@ -158,24 +172,16 @@ def main() -> None:
     parser.add_argument("--jobs", type=int, default=2, help="worker processes per plan")
     parser.add_argument("--figures", action="store_true", help="draw docs/figures/ instead")
     args = parser.parse_args()
-    readme = ROOT / "README.md"
+    docs = ROOT / "docs"
     if args.figures:
         names = figures(args.jobs)
-        text = "\n".join(f"![{n}](docs/figures/{n}.png)" for n in names) + "\n"
-        # Read README only now: it may have been edited while the figures were drawn.
-        readme.write_text(_fill(readme.read_text(), "figures", text))
+        fill(docs / "results.md", "figures",
+             "\n".join(f"![{n}](figures/{n}.png)" for n in names) + "\n")
     else:
-        text = table(args.jobs)
-        both = models(args.jobs)
-        (ROOT / "docs" / "simulation.md").write_text(
-            "# Predicted vs simulated\n\n" + text + "\n## Paper model vs joint model\n\n"
-            + both)
-        readme.write_text(_fill(_fill(readme.read_text(), "simulation", text), "models", both))
-
-
-def _fill(body: str, marker: str, text: str) -> str:
-    return re.sub(rf"(<!-- {marker} -->\n).*?(<!-- /{marker} -->)",
-                  lambda m: m[1] + text + m[2], body, flags=re.S)
+        fill(docs / "results.md", "simulation", table(args.jobs))
+        both, summary = models(args.jobs)
+        fill(docs / "models.md", "models", both)
+        fill(ROOT / "README.md", "summary", summary)
 
 
 if __name__ == "__main__":
