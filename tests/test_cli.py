@@ -733,10 +733,6 @@ def test_plan_unreadable_map(capsys: pytest.CaptureFixture[str], tmp_path: Path)
 
 def test_readme_python_example_prints_what_it_says(capsys: pytest.CaptureFixture[str],
                                                    monkeypatch: pytest.MonkeyPatch) -> None:
-    import blindloc
-
-    if not hasattr(blindloc, "load"):  # README shows the World API before it lands here
-        pytest.skip("blindloc.load (the World API) is not in this checkout yet")
     readme = (MAPS.parent / "README.md").read_text()
     code = readme.split("## Python API", 1)[1].split("```python\n", 1)[1].split("```", 1)[0]
     monkeypatch.chdir(MAPS.parent)

@@ -34,7 +34,7 @@ def setup(name: str):  # type: ignore[no-untyped-def]
 
 @pytest.mark.parametrize(("name", "extra", "stages", "floor"), [
     ("square", PAPER, 6, 0.99),                 # the paper: a 5-stage plan
-    ("lab", {**PAPER, **WIDE}, 14, 0.99),       # the paper: 10 stages (see README)
+    ("lab", {**PAPER, **WIDE}, 14, 0.99),       # the paper: 10 stages (see docs/results.md)
     ("two-holes", {**PAPER, **WIDE}, 200, 0.95),  # the paper: 34 stages, ~95%
     ("square", BEAM, 5, 0.99),
     ("lab", BEAM, 10, 0.99),

@@ -126,7 +126,7 @@ def test_rooms_are_deterministic() -> None:
 
 @pytest.mark.parametrize("name", ["two-holes", "office"])
 def test_rooms_search_localizes_and_the_simulation_agrees(name: str) -> None:
-    # The office is where greedy pair merging and the gathering beam stall (README).
+    # The office is where greedy pair merging and the gathering beam stall (docs/results.md).
     cspace, cells, profiles, geo = setup(name)
     result = plan(cells, profiles, geo, Settings(search="rooms"))
     assert result.localized and len(result.steps) <= 60
