@@ -35,3 +35,15 @@ def test_only_the_cli_imports_the_cli() -> None:
                 assert not node.module.startswith("blindloc.cli"), path
             elif isinstance(node, ast.Import):
                 assert all(not a.name.startswith("blindloc.cli") for a in node.names), path
+
+
+def test_help_lists_the_commands_in_the_order_of_the_pipeline(
+        capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> None:
+    from blindloc.cli import main
+
+    monkeypatch.setenv("COLUMNS", "200")
+    assert main(["--help"]) == 0
+    listed = [line.split()[0] for line in capsys.readouterr().out.split("Commands:")[1]
+              .splitlines() if line.startswith("  ") and line.split()]
+    assert listed[:10] == ["discretize", "visibility", "convert", "track", "plan", "simulate",
+                           "render", "execute", "emulate", "calibrate"]

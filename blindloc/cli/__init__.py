@@ -8,7 +8,10 @@ are grouped by what they do: :mod:`~blindloc.cli.maps` (maps and geometry),
 one Typer app of :mod:`~blindloc.cli.app`.
 """
 
-from blindloc.cli import draw, localize, maps, robot
+# isort: off
+# The order of registration is the order in which --help lists the commands.
+from blindloc.cli import maps, localize, draw, robot
+# isort: on
 from blindloc.cli.app import ExitCode, app, main
 
 __all__ = ["ExitCode", "app", "draw", "localize", "main", "maps", "robot"]
