@@ -3,6 +3,11 @@
 Erosion is shapely's negative buffer. Its round joins are circular arcs around vertices of W;
 we re-cut each arc into equal segments between epsilon/2 and epsilon long, so that a rounded
 corner gives a few cells, not a fan of sub-millimetre slivers.
+
+When the erosion splits the free space into pieces the robot cannot travel between, one is
+kept: the piece holding the ``region`` point, or else the largest; the others are listed in
+:attr:`CSpace.dropped`. Without a region the choice must be clear: a second piece of at
+least :data:`ABOUT_AS_LARGE` of the largest one's area is an error that names the pieces.
 """
 
 from __future__ import annotations
@@ -13,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 import shapely
 from numpy.typing import NDArray
-from shapely.geometry import MultiPolygon, Polygon
+from shapely.geometry import Point, Polygon
 from shapely.geometry.polygon import orient
 
 from blindloc.errors import MapError
@@ -21,6 +26,29 @@ from blindloc.maps import Map
 
 #: Grid, metres, that C's vertices are snapped to (removes slits and pinches thinner than it).
 SNAP = 1e-9
+
+#: Without a region, a second piece of at least this fraction of the largest piece's area
+#: makes the choice of piece a real one (an error); smaller pieces are pockets, dropped.
+ABOUT_AS_LARGE = 1 / 3
+
+#: A region point this close (metres) to a piece counts as in it (a point on its wall).
+REGION_SLACK = 1e-6
+
+
+@dataclass(frozen=True)
+class Piece:
+    """A piece of free space, for messages: its area (m^2) and a point inside it (metres)."""
+
+    area: float
+    point: tuple[float, float]
+
+    def __str__(self) -> str:
+        return f"area {self.area:.3g} m^2 near ({self.point[0]:.2f}, {self.point[1]:.2f})"
+
+
+def _piece(g: Polygon) -> Piece:
+    p = g.representative_point()
+    return Piece(float(g.area), (round(float(p.x), 2), round(float(p.y), 2)))
 
 
 @dataclass(frozen=True)
@@ -36,11 +64,14 @@ class CSpace:
         Radius in metres the map was eroded by.
     epsilon : float
         Half the largest cell length, metres; arcs were cut into segments no longer than it.
+    dropped : tuple of Piece
+        The pieces of free space the robot could not reach from this one, largest first.
     """
 
     rings: tuple[NDArray[np.float64], ...]
     robot_radius: float
     epsilon: float
+    dropped: tuple[Piece, ...] = ()
 
     def polygon(self) -> Polygon:
         """Return C as a shapely polygon."""
@@ -68,8 +99,9 @@ class CSpace:
         return np.concatenate(self.rings)
 
 
-def configuration_space(world: Map, epsilon: float) -> CSpace:
-    """Erode a map by its robot radius and normalize the rings.
+def configuration_space(world: Map, epsilon: float,
+                        region: tuple[float, float] | None = None) -> CSpace:
+    """Erode a map by its robot radius, keep one piece, and normalize the rings.
 
     Parameters
     ----------
@@ -77,6 +109,9 @@ def configuration_space(world: Map, epsilon: float) -> CSpace:
         The workspace W.
     epsilon : float
         Cell half-length in metres; arcs become segments between epsilon/2 and epsilon long.
+    region : tuple of float, optional
+        A point (metres) in the piece of free space to keep when the erosion splits it;
+        by default the largest piece, unless another is about as large.
 
     Returns
     -------
@@ -86,7 +121,9 @@ def configuration_space(world: Map, epsilon: float) -> CSpace:
     Raises
     ------
     MapError
-        When the erosion leaves no free space or splits it into several pieces.
+        When the erosion leaves no free space, when ``region`` is in no piece, or when it
+        splits the free space into pieces of which more than one is large and no
+        ``region`` chooses.
     """
     if not (epsilon > 0 and math.isfinite(epsilon)):
         raise MapError(world.source, f"epsilon must be a positive number of metres, got {epsilon}")
@@ -107,15 +144,7 @@ def configuration_space(world: Map, epsilon: float) -> CSpace:
         free = shapely.set_precision(free, SNAP)
     if free.is_empty or free.area <= 0:
         raise MapError(world.source, f"a robot of radius {r:g} m leaves no free space in this map")
-    if isinstance(free, MultiPolygon):
-        parts = sorted(free.geoms, key=lambda g: -g.area)
-        desc = "; ".join(
-            f"#{i} area {g.area:.3g} m^2 near ({p.x:.2f}, {p.y:.2f})"
-            for i, g in enumerate(parts) for p in [g.representative_point()])
-        raise MapError(world.source, f"a robot of radius {r:g} m splits the free space into "
-                                     f"{len(parts)} pieces it cannot travel between: {desc}")
-    if not isinstance(free, Polygon):
-        raise MapError(world.source, f"a robot of radius {r:g} m leaves no area of free space")
+    free, dropped = _choose(free, region, world, r)
     free = orient(free, sign=1.0)
     centres = np.concatenate([world.outer, *world.holes]) if r > 0 else np.empty((0, 2))
     for mitre in (True, False):
@@ -130,7 +159,32 @@ def configuration_space(world: Map, epsilon: float) -> CSpace:
                                      f"(robot radius {r:g} m, epsilon {epsilon:g} m)")
     for ring in rings:
         ring.setflags(write=False)
-    return CSpace(rings=rings, robot_radius=r, epsilon=epsilon)
+    return CSpace(rings=rings, robot_radius=r, epsilon=epsilon, dropped=dropped)
+
+
+def _choose(free: shapely.Geometry, region: tuple[float, float] | None, world: Map,
+            r: float) -> tuple[Polygon, tuple[Piece, ...]]:
+    """Return the piece of free space to keep and the pieces dropped, largest first."""
+    parts = sorted((g for g in shapely.get_parts(free) if isinstance(g, Polygon)
+                    and g.area > 0), key=lambda g: -g.area)
+    if not parts:
+        raise MapError(world.source, f"a robot of radius {r:g} m leaves no area of free space")
+    if region is not None:
+        at = Point(region)
+        near = [g.distance(at) for g in parts]
+        best = int(np.argmin(near))
+        if near[best] > REGION_SLACK:
+            raise MapError(world.source, f"--region {region[0]:g},{region[1]:g} is not in the "
+                                         f"free space of a robot of radius {r:g} m (the "
+                                         f"nearest piece, {_piece(parts[best])}, is "
+                                         f"{near[best]:.3g} m away)")
+        keep = parts[best]
+    else:
+        large = [g for g in parts if g.area >= ABOUT_AS_LARGE * parts[0].area]
+        if len(large) > 1:
+            raise ambiguous(world.source, r, len(parts), [_piece(g) for g in large])
+        keep = parts[0]
+    return keep, tuple(_piece(g) for g in parts if g is not keep)
 
 
 def _recut_arcs(ring: NDArray[np.float64], centres: NDArray[np.float64], r: float,
@@ -233,3 +287,12 @@ def _clean(ring: NDArray[np.float64]) -> NDArray[np.float64]:
         drop = first if len(first) else np.flatnonzero(bad)[:1]
         pts = np.delete(pts, drop, axis=0)
     return np.ascontiguousarray(pts)
+
+
+def ambiguous(source: str, r: float, count: int, large: list[Piece]) -> MapError:
+    """Return the error for free space in several large pieces and no region to choose."""
+    desc = "; ".join(f"#{i} {g} (--region {g.point[0]:g},{g.point[1]:g})"
+                     for i, g in enumerate(large))
+    return MapError(source, f"a robot of radius {r:g} m splits the free space into {count} "
+                            f"pieces it cannot travel between, {len(large)} of them large: "
+                            f"{desc}; choose one with --region X,Y")

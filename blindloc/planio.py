@@ -24,12 +24,20 @@ REQUIRED = {
 }
 
 
-def plan_document(plan: Plan, world: Map, epsilon: float) -> dict[str, Any]:
-    """Return the plan as the JSON object of the plan format."""
+def plan_document(plan: Plan, world: Map, epsilon: float,
+                  options: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Return the plan as the JSON object of the plan format.
+
+    ``options`` are the map options the C-space was built with (``map.options``: the region
+    kept and how a ROS map was traced), so that the plan's users rebuild the same C-space.
+    """
     s = plan.settings
+    where: dict[str, Any] = {"name": world.name, "sha256": world.sha256}
+    if options is not None:
+        where["options"] = options
     return {
         "format": FORMAT,
-        "map": {"name": world.name, "sha256": world.sha256},
+        "map": where,
         "model": {"epsilon": epsilon, "sigma": s.sigma, "robot_radius": world.robot_radius,
                   "entropy": s.entropy, "belief": s.model, "bins_per_sigma": s.bins_per_sigma},
         "planner": {"alpha": s.alpha, "candidates": s.candidates, "delta": s.delta,
@@ -46,9 +54,9 @@ def plan_document(plan: Plan, world: Map, epsilon: float) -> dict[str, Any]:
     }
 
 
-def dumps(plan: Plan, world: Map, epsilon: float) -> str:
+def dumps(plan: Plan, world: Map, epsilon: float, options: dict[str, Any] | None = None) -> str:
     """Serialize a plan; the same plan always gives the same bytes."""
-    return json.dumps(plan_document(plan, world, epsilon), indent=1) + "\n"
+    return json.dumps(plan_document(plan, world, epsilon, options), indent=1) + "\n"
 
 
 def missing_fields(doc: Any) -> list[str]:

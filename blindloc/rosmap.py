@@ -28,6 +28,7 @@ from scipy import ndimage
 from shapely import affinity
 from shapely.geometry import Polygon, box
 
+from blindloc.cspace import ABOUT_AS_LARGE, Piece, ambiguous
 from blindloc.errors import MapError
 
 FREE, OCCUPIED, UNKNOWN = 0, 1, 2
@@ -156,33 +157,77 @@ def occupancy(meta: RosMeta, image: bytes, source: str) -> NDArray[np.int8]:
 
 
 def free_region(grid: NDArray[np.int8], meta: RosMeta, source: str,
-                region: tuple[float, float] | None = None,
-                unknown_free: bool = False) -> NDArray[np.bool_]:
-    """Return the free pixels of one 4-connected region: around ``region``, or the largest.
+                region: tuple[float, float] | None = None, unknown_free: bool = False,
+                robot_radius: float = 0.0) -> tuple[NDArray[np.bool_], tuple[Piece, ...]]:
+    """Return the free pixels of one 4-connected region, and the regions dropped.
 
-    Pixels touching only at a corner are not connected: a disk cannot pass there.
+    Pixels touching only at a corner are not connected: a disk cannot pass there. A region
+    counts as a piece when it can hold the robot (a free pixel at least ``robot_radius`` from
+    every other pixel); smaller specks are dropped silently. The region kept is the one around
+    ``region``, or else the largest piece; without ``region``, a second piece of at least
+    :data:`~blindloc.cspace.ABOUT_AS_LARGE` of its area is an error naming the pieces.
+
+    Returns
+    -------
+    mask : ndarray of bool, shape (h, w)
+        The pixels of the region kept.
+    dropped : tuple of Piece
+        The other pieces, largest first (area in m^2, the point farthest from their walls).
     """
     free = (grid == FREE) | (unknown_free & (grid == UNKNOWN))
     labels, count = ndimage.label(free)
     if count == 0:
         raise MapError(source, "the map has no free cells")
-    if region is None:
-        sizes = np.bincount(labels.ravel())[1:]
-        return np.asarray(labels == 1 + int(np.argmax(sizes)), dtype=bool)
-    h = grid.shape[0]
+    ids = np.arange(1, count + 1)
+    area = np.bincount(labels.ravel(), minlength=count + 1)[1:] * meta.resolution ** 2
+    # Distance (pixels) from each free pixel to the nearest non-free one, and where each
+    # region's largest is: the region's most open point.
+    depth = ndimage.distance_transform_edt(free)
+    deepest = np.asarray(ndimage.maximum(depth, labels, ids), dtype=np.float64)
+    where = ndimage.maximum_position(depth, labels, ids)
+    holds = deepest * meta.resolution >= max(robot_radius, meta.resolution)
+    pieces = [i for i in np.argsort(-area, kind="stable") if holds[i]]
+    if region is not None:
+        keep = _region_label(labels, meta, region, source) - 1
+    elif not pieces:
+        keep = int(np.argmax(area))
+    else:
+        keep = pieces[0]
+        large = [i for i in pieces if area[i] >= ABOUT_AS_LARGE * area[keep]]
+        if len(large) > 1:
+            raise ambiguous(source, robot_radius, len(pieces),
+                            [_pixel_piece(area[i], where[i], grid.shape[0], meta)
+                             for i in large])
+    dropped = tuple(_pixel_piece(area[i], where[i], grid.shape[0], meta)
+                    for i in pieces if i != keep)
+    return np.asarray(labels == keep + 1, dtype=bool), dropped
+
+
+def _pixel_piece(area: float, rc: tuple[int, int], h: int, meta: RosMeta) -> Piece:
+    """Return a region of pixels as a Piece: its area and the map point of pixel (row, col)."""
+    ox, oy, yaw = meta.origin
+    px, py = (rc[1] + 0.5) * meta.resolution, (h - 1 - rc[0] + 0.5) * meta.resolution
+    c, s = math.cos(yaw), math.sin(yaw)
+    return Piece(float(area), (round(ox + c * px - s * py, 2), round(oy + s * px + c * py, 2)))
+
+
+def _region_label(labels: NDArray[np.int32], meta: RosMeta, region: tuple[float, float],
+                  source: str) -> int:
+    """Return the label of the free region at the map point ``region``."""
+    h = labels.shape[0]
     # Back from the map frame to pixel indices: undo the origin's translation and yaw.
     ox, oy, yaw = meta.origin
     dx, dy = region[0] - ox, region[1] - oy
     c, s = math.cos(-yaw), math.sin(-yaw)
     px, py = c * dx - s * dy, s * dx + c * dy
     fx, fy = px / meta.resolution, py / meta.resolution
-    inside = math.isfinite(fx) and math.isfinite(fy) and 0 <= fx < grid.shape[1] \
+    inside = math.isfinite(fx) and math.isfinite(fy) and 0 <= fx < labels.shape[1] \
         and 0 <= fy < h
     row, col = (h - 1 - int(fy), int(fx)) if inside else (0, 0)
     if not inside or labels[row, col] == 0:
         raise MapError(source, f"--region {region[0]:g},{region[1]:g} is not on a free cell "
                                "of the map")
-    return np.asarray(labels == labels[row, col], dtype=bool)
+    return int(labels[row, col])
 
 
 def polygonize(mask: NDArray[np.bool_], meta: RosMeta, simplify: float,

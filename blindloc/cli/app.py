@@ -19,7 +19,7 @@ from blindloc.belief import EntropyKind
 from blindloc.cli.output import PipeClosed, err, warn
 from blindloc.errors import BlindlocError, InputError
 from blindloc.planning import Model, Search
-from blindloc.world import World, load
+from blindloc.world import MapOptions, PlanRun, World, load, load_plan
 
 
 class ExitCode(IntEnum):
@@ -81,6 +81,19 @@ ModelOpt = Annotated[str, typer.Option(
     "--model", metavar="joint|paper",
     help="joint: a belief over (cell, accumulated heading error), as the robot's physics "
          "is; paper: the seed's update (a fresh N(0, k sigma^2) error each stage).")]
+RegionOpt = Annotated[str | None, typer.Option(
+    "--region", metavar="X,Y", show_default="the largest piece",
+    help="A point (metres) in the piece of free space to keep, when the robot's radius "
+         "splits the map into pieces it cannot travel between; the others are dropped "
+         "with a warning.")]
+UnknownFreeOpt = Annotated[bool, typer.Option(
+    "--unknown-free", help="ROS maps: treat unknown pixels as free (default: as obstacles).")]
+SimplifyOpt = Annotated[float | None, typer.Option(
+    "--simplify", metavar="M", show_default="one pixel",
+    help="ROS maps: simplify the traced outline with this tolerance, metres.")]
+MinHoleOpt = Annotated[float | None, typer.Option(
+    "--min-hole-area", metavar="M2", show_default="4 pixels",
+    help="ROS maps: drop obstacles (holes) smaller than this, square metres: SLAM specks.")]
 SigmaOpt = Annotated[float, typer.Option(
     metavar="RAD",
     help="Per-stage heading error std. dev., radians, 0..10 (it accumulates: "
@@ -115,11 +128,57 @@ def cache_choice(cache_dir: Path | None, no_cache: bool) -> Path | bool:
     return True if cache_dir is None else cache_dir
 
 
+def map_options(region: str | None, unknown_free: bool = False, simplify: float | None = None,
+                min_hole_area: float | None = None) -> MapOptions:
+    """Return the map options of --region, --unknown-free, --simplify and --min-hole-area."""
+    point = None if region is None else parse_floats(region, "--region", 2)
+    return MapOptions(None if point is None else (point[0], point[1]), unknown_free, simplify,
+                      min_hole_area)
+
+
+#: Most dropped pieces named one per line; the rest are counted on one more line.
+SHOWN_PIECES = 10
+
+
+def say_dropped(w: World, quiet: bool) -> None:
+    """Warn on stderr about each piece of free space the robot cannot reach (unless quiet)."""
+    pieces = w.dropped
+    if quiet or not pieces:
+        return
+    for p in pieces[:SHOWN_PIECES]:
+        warn(f"{w.source}: dropped a piece of free space the robot cannot reach: {p}")
+    rest = pieces[SHOWN_PIECES:]
+    if rest:
+        warn(f"{w.source}: dropped {len(rest)} more such pieces, "
+             f"{sum(p.area for p in rest):.3g} m^2 in all")
+
+
 def open_world(map_file: str, epsilon: float, robot_radius: float | None,
-               cache_dir: Path | None = None, no_cache: bool = True) -> World:
-    """Load a map for a command; cache problems are warnings on stderr."""
-    return load(map_file, epsilon, robot_radius, cache=cache_choice(cache_dir, no_cache),
-                warn=warn)
+               cache_dir: Path | None = None, no_cache: bool = True,
+               options: MapOptions | None = None, quiet: bool = False) -> World:
+    """Load a map for a command; dropped pieces and cache problems are warnings on stderr."""
+    w = load(map_file, epsilon, robot_radius, cache=cache_choice(cache_dir, no_cache),
+             warn=warn, options=options)
+    say_dropped(w, quiet)
+    return w
+
+
+def open_plan(plan_file: str, map_file: str, cache_dir: Path | None, no_cache: bool,
+              given: MapOptions, quiet: bool) -> PlanRun:
+    """Load a plan and its map, rebuilt with the map options the plan records.
+
+    Options given on the command line must agree with the plan's (a plan is only valid on
+    the C-space it was made for).
+    """
+    run = load_plan(plan_file, map_file, cache_choice(cache_dir, no_cache), warn)
+    made = run.world.options
+    for name, value in vars(given).items():
+        if value not in (None, False) and value != getattr(made, name):
+            flag = "--" + name.replace("_", "-")
+            raise InputError(f"{flag} {value} differs from the plan's ({getattr(made, name)}): "
+                             "a plan runs on the C-space it was made for; leave it out")
+    say_dropped(run.world, quiet)
+    return run
 
 
 def check_sigma(sigma: float) -> None:

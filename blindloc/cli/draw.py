@@ -8,10 +8,23 @@ from typing import Annotated, Literal
 import typer
 
 from blindloc.belief import uniform_prior
-from blindloc.cli.app import CacheDirOpt, MapArg, NoCacheOpt, QuietOpt, RadiusOpt, app, cache_choice
-from blindloc.cli.output import err, progress_bar, warn, write_bytes
+from blindloc.cli.app import (
+    CacheDirOpt,
+    MapArg,
+    MinHoleOpt,
+    NoCacheOpt,
+    QuietOpt,
+    RadiusOpt,
+    RegionOpt,
+    SimplifyOpt,
+    UnknownFreeOpt,
+    app,
+    map_options,
+    open_plan,
+    open_world,
+)
+from blindloc.cli.output import err, progress_bar, write_bytes
 from blindloc.errors import InputError
-from blindloc.world import load, load_plan
 
 #: Most panels in one figure (an animation shows every stage).
 MAX_PANELS = 48
@@ -72,6 +85,10 @@ def render(
         "--epsilon", "-e", metavar="M", show_default="0.05, or the plan's",
         help="Cell half-length in metres (a plan brings its own).")] = None,
     robot_radius: RadiusOpt = None,
+    region: RegionOpt = None,
+    unknown_free: UnknownFreeOpt = False,
+    simplify: SimplifyOpt = None,
+    min_hole_area: MinHoleOpt = None,
     cache_dir: CacheDirOpt = None,
     no_cache: NoCacheOpt = False,
     quiet: QuietOpt = False,
@@ -96,16 +113,17 @@ def render(
     if plan_file is not None and (epsilon is not None or robot_radius is not None):
         raise InputError("--epsilon and --robot-radius come from the plan when --plan is "
                          "given")
-    cache = cache_choice(cache_dir, no_cache)
+    options = map_options(region, unknown_free, simplify, min_hole_area)
     run = None
     if plan_file is not None:
-        run = load_plan(plan_file, map_file, cache, warn)
+        run = open_plan(plan_file, map_file, cache_dir, no_cache, options, quiet)
         w, headings = run.world, run.headings
         title = f"{w.map.name}: plan of {len(headings)} stages"
     else:
         if trajectories:
             raise InputError("--trajectories needs --plan")
-        w = load(map_file, 0.05 if epsilon is None else epsilon, robot_radius, cache, warn)
+        w = open_world(map_file, 0.05 if epsilon is None else epsilon, robot_radius, cache_dir,
+                       no_cache, options, quiet)
         headings, title = [], w.map.name
     with progress_bar("rendering", quiet):
         beliefs = run.predicted() if run is not None else [uniform_prior(w.cells)]

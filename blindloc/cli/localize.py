@@ -22,17 +22,22 @@ from blindloc.cli.app import (
     EpsilonOpt,
     ExitCode,
     MapArg,
+    MinHoleOpt,
     ModelOpt,
     NoCacheOpt,
     QuietOpt,
     RadiusOpt,
+    RegionOpt,
     SigmaOpt,
+    SimplifyOpt,
+    UnknownFreeOpt,
     app,
-    cache_choice,
     check_entropy,
     check_model,
     check_search,
     check_sigma,
+    map_options,
+    open_plan,
     open_world,
     parse_floats,
 )
@@ -43,14 +48,11 @@ from blindloc.cli.output import (
     progress_bar,
     put_text,
     status_line,
-    warn,
     write_bytes,
 )
 from blindloc.errors import InputError
-from blindloc.planio import dumps
 from blindloc.planning import Settings
 from blindloc.simulate import SLACK as SUCCESS_SLACK
-from blindloc.world import load_plan
 
 
 @app.command(epilog="Example: blindloc track maps/lab.yaml --headings 1.57,0,-1.57 --json")
@@ -72,6 +74,10 @@ def track(
              "(default: uniform over the whole boundary).")] = None,
     entropy_kind: EntropyOpt = "true",
     model: ModelOpt = "joint",
+    region: RegionOpt = None,
+    unknown_free: UnknownFreeOpt = False,
+    simplify: SimplifyOpt = None,
+    min_hole_area: MinHoleOpt = None,
     as_json: Annotated[bool, typer.Option(
         "--json", help="One JSON object per stage on stdout (JSON lines).")] = False,
     cache_dir: CacheDirOpt = None,
@@ -90,7 +96,8 @@ def track(
     us = parse_floats(headings, "--headings")
     check_sigma(sigma)
     kind = check_entropy(entropy_kind)
-    w = open_world(map_file, epsilon, robot_radius, cache_dir, no_cache)
+    w = open_world(map_file, epsilon, robot_radius, cache_dir, no_cache,
+                   map_options(region, unknown_free, simplify, min_hole_area), quiet)
     if start is not None and start_region is not None:
         raise InputError("give --start or --start-region, not both")
     if start is not None:
@@ -185,6 +192,11 @@ def plan(
     jobs: Annotated[int, typer.Option(
         "--jobs", "-j", metavar="J", help="Worker processes for the candidates (the plan "
                                           "does not depend on it).")] = 1,
+    region: RegionOpt = None,
+    unknown_free: UnknownFreeOpt = False,
+    simplify: SimplifyOpt = None,
+    min_hole_area: MinHoleOpt = None,
+
     cache_dir: CacheDirOpt = None,
     no_cache: NoCacheOpt = False,
     quiet: QuietOpt = False,
@@ -208,7 +220,8 @@ def plan(
     if output != "-":
         check_output(Path(output))
     t0 = time.perf_counter()
-    w = open_world(map_file, epsilon, robot_radius, cache_dir, no_cache)
+    w = open_world(map_file, epsilon, robot_radius, cache_dir, no_cache,
+                   map_options(region, unknown_free, simplify, min_hole_area), quiet)
     with progress_bar("visibility", quiet) as update:
         w.visibility(progress=update)
     with status_line("planning", quiet) as show:
@@ -216,7 +229,7 @@ def plan(
             show(f"planning: stage {stages}, entropy {h:.3f}, peak {mass:.4f}")
 
         result = w.plan(settings, jobs=jobs, progress=update_plan)
-    put_text(output, dumps(result, w.map, epsilon))
+    put_text(output, w.plan_json(result))
     if not quiet:
         x, y = result.point
         err.print(f"{w.map.name}: {len(result.steps)} stages, peak {result.probability:.4f} "
@@ -261,6 +274,11 @@ def simulate(
         "--model", metavar="joint|paper", show_default="the plan's",
         help="Recompute the prediction with this belief model at the simulated sigma "
              "(also done when --sigma or --noise-scale is given).")] = None,
+    region: RegionOpt = None,
+    unknown_free: UnknownFreeOpt = False,
+    simplify: SimplifyOpt = None,
+    min_hole_area: MinHoleOpt = None,
+
     cache_dir: CacheDirOpt = None,
     no_cache: NoCacheOpt = False,
     quiet: QuietOpt = False,
@@ -282,7 +300,8 @@ def simulate(
         if not Path(plot).resolve().parent.is_dir():
             raise InputError(f"--plot {plot}: no such directory")
     chosen = None if model is None else check_model(model)
-    run = load_plan(plan_file, map_file, cache_choice(cache_dir, no_cache), warn)
+    run = open_plan(plan_file, map_file, cache_dir, no_cache,
+                    map_options(region, unknown_free, simplify, min_hole_area), quiet)
     base = run.sigma if sigma is None else sigma
     check_sigma(base)
     noise = base * noise_scale

@@ -15,12 +15,16 @@ from blindloc.cli.app import (
     CacheDirOpt,
     EpsilonOpt,
     MapArg,
+    MinHoleOpt,
     NoCacheOpt,
     QuietOpt,
     RadiusOpt,
+    RegionOpt,
+    SimplifyOpt,
+    UnknownFreeOpt,
     app,
+    map_options,
     open_world,
-    parse_floats,
 )
 from blindloc.cli.output import emit, err, progress_bar, put_text, rounded, write_output
 from blindloc.cspace import configuration_space
@@ -33,6 +37,10 @@ def discretize_cmd(
     map_file: MapArg,
     epsilon: EpsilonOpt = 0.05,
     robot_radius: RadiusOpt = None,
+    region: RegionOpt = None,
+    unknown_free: UnknownFreeOpt = False,
+    simplify: SimplifyOpt = None,
+    min_hole_area: MinHoleOpt = None,
     output: Annotated[Path | None, typer.Option(
         "--output", "-o", metavar="FILE", help="Write the cells to this .npz file.")] = None,
     as_json: Annotated[bool, typer.Option(
@@ -44,19 +52,21 @@ def discretize_cmd(
     A summary (cells, perimeter, edges, shortest and longest cell) goes to stderr; the cells
     go to the -o file and, with --json, to stdout.
     """
-    w = open_world(map_file, epsilon, robot_radius)
+    options = map_options(region, unknown_free, simplify, min_hole_area)
+    w = open_world(map_file, epsilon, robot_radius, options=options, quiet=quiet)
     c = w.cells
     summary = {
         "map": {"name": w.map.name, "sha256": w.map.sha256},
         "epsilon": epsilon, "robot_radius": w.map.robot_radius,
         "cells": len(c), "edges": len(c.edge_first) - 1, "rings": len(w.cspace.rings),
         "perimeter": round(c.perimeter, 9), "shortest": round(float(c.length.min()), 9),
-        "longest": round(float(c.length.max()), 9),
+        "longest": round(float(c.length.max()), 9), "pieces_dropped": len(w.dropped),
     }
     if not quiet:
         err.print(f"{w.map.name}: {len(c)} cells on {summary['edges']} edges "
                   f"({summary['rings']} rings), perimeter {c.perimeter:.3f} m, "
-                  f"cells {c.length.min():.4f}..{c.length.max():.4f} m")
+                  f"cells {c.length.min():.4f}..{c.length.max():.4f} m"
+                  + (f", {len(w.dropped)} unreachable pieces dropped" if w.dropped else ""))
     if output is not None:
         meta = {"map_sha256": w.map.sha256, "epsilon": epsilon,
                 "robot_radius": w.map.robot_radius}
@@ -76,6 +86,10 @@ def visibility(
     map_file: MapArg,
     epsilon: EpsilonOpt = 0.05,
     robot_radius: RadiusOpt = None,
+    region: RegionOpt = None,
+    unknown_free: UnknownFreeOpt = False,
+    simplify: SimplifyOpt = None,
+    min_hole_area: MinHoleOpt = None,
     output: Annotated[Path | None, typer.Option(
         "--output", "-o", metavar="FILE",
         help="Also write the profiles and cells to this .npz file.")] = None,
@@ -88,7 +102,8 @@ def visibility(
     Profiles are cached (see --cache-dir); a summary goes to stderr.
     """
     t0 = time.perf_counter()
-    w = open_world(map_file, epsilon, robot_radius, cache_dir, no_cache)
+    w = open_world(map_file, epsilon, robot_radius, cache_dir, no_cache,
+                   map_options(region, unknown_free, simplify, min_hole_area), quiet)
     with progress_bar("visibility", quiet) as update:
         profiles = w.visibility(progress=update)
     seconds = time.perf_counter() - t0
@@ -112,26 +127,16 @@ def convert(
     output: Annotated[str, typer.Option(
         "--output", "-o", metavar="FILE", help="Where to write the polygon map (YAML); - for "
                                                "stdout.")] = "-",
-    simplify: Annotated[float | None, typer.Option(
-        metavar="M", show_default="one pixel",
-        help="Simplify the outline with this tolerance, metres.")] = None,
-    min_hole_area: Annotated[float | None, typer.Option(
-        metavar="M2", show_default="4 pixels",
-        help="Drop obstacles (holes) smaller than this, square metres: SLAM specks.")] = None,
-    region: Annotated[str | None, typer.Option(
-        metavar="X,Y", help="Keep the free region containing this point, metres (default: "
-                            "the largest).")] = None,
-    unknown_free: Annotated[bool, typer.Option(
-        "--unknown-free", help="Treat unknown cells as free (default: as obstacles).")
-    ] = False,
+    region: RegionOpt = None,
+    unknown_free: UnknownFreeOpt = False,
+    simplify: SimplifyOpt = None,
+    min_hole_area: MinHoleOpt = None,
     robot_radius: RadiusOpt = None,
     quiet: QuietOpt = False,
 ) -> None:
     """Convert a ROS occupancy-grid map into a blindloc polygon map, to inspect and edit."""
-    point = None if region is None else parse_floats(region, "--region", 2)
-    world, text = convert_ros_map(ros_map, robot_radius, simplify, min_hole_area,
-                                  None if point is None else (point[0], point[1]),
-                                  unknown_free)
+    options = map_options(region, unknown_free, simplify, min_hole_area)
+    world, text = convert_ros_map(ros_map, robot_radius, options)
     cspace = configuration_space(world, 0.05)
     put_text(output, text)
     if not quiet:

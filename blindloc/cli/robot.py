@@ -16,14 +16,25 @@ import yaml
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from blindloc.cache import atomic_write
-from blindloc.cli.app import ExitCode, app, parse_floats
+from blindloc.cli.app import (
+    ExitCode,
+    MinHoleOpt,
+    RegionOpt,
+    SimplifyOpt,
+    UnknownFreeOpt,
+    app,
+    map_options,
+    open_plan,
+    open_world,
+    parse_floats,
+)
 from blindloc.cli.output import emit, err, write_output
 from blindloc.errors import InputError
 from blindloc.planio import parse_plan
 from blindloc.robot import oi
 from blindloc.robot.calibration import calibration, parse_calibration
 from blindloc.robot.driver import LinkError, Roomba, SafetyAbort, SystemClock, open_port
-from blindloc.world import load, load_plan, read_text
+from blindloc.world import read_text
 
 #: Drive time (s) allowed without a bump when no map says how far a drive can go.
 MAX_DRIVE_S = 60.0
@@ -149,6 +160,10 @@ def execute(
                        "reflexes are off (blindloc still aborts on them).")] = False,
     yes: Annotated[bool, typer.Option(
         "--yes", "-y", help="Do not ask before moving the robot.")] = False,
+    region: RegionOpt = None,
+    unknown_free: UnknownFreeOpt = False,
+    simplify: SimplifyOpt = None,
+    min_hole_area: MinHoleOpt = None,
 ) -> None:
     """Replay a plan on a Roomba: per stage, spin by the turn, drive until the bump."""
     robot_model = _model(model)
@@ -159,7 +174,8 @@ def execute(
         # The calibrated rate scales with wheel speed.
         rate = float(cal["angular_rate"]) * speed / float(cal["speed"])
     if map_file is not None:
-        run = load_plan(plan_file, map_file)
+        run = open_plan(plan_file, map_file, None, False,
+                        map_options(region, unknown_free, simplify, min_hole_area), quiet=False)
         doc, turns = run.doc, [float(s["turn"]) for s in run.doc["steps"]]
         lo, hi = np.min(run.world.cspace.rings[0], axis=0), np.max(run.world.cspace.rings[0],
                                                                    axis=0)
@@ -266,6 +282,10 @@ def emulate(
                           "the abort).")] = None,
     cliff_after: Annotated[float | None, typer.Option(
         metavar="S", help="Show a cliff this many seconds after start.")] = None,
+    region: RegionOpt = None,
+    unknown_free: UnknownFreeOpt = False,
+    simplify: SimplifyOpt = None,
+    min_hole_area: MinHoleOpt = None,
 ) -> None:
     """Run a virtual Roomba on a pseudo-terminal; print the port path, serve until Ctrl-C."""
     from blindloc.robot.emulator import Emulator, Pose, PtyServer
@@ -279,7 +299,8 @@ def emulate(
         raise InputError("--heading must be finite and --rate-error a number > -1")
     if poses is not None and not poses.resolve().parent.is_dir():
         raise InputError(f"--poses {poses}: no such directory")
-    w = load(map_file, cache=False)
+    w = open_world(map_file, 0.05, None,
+                   options=map_options(region, unknown_free, simplify, min_hole_area))
     if start is None:
         from blindloc.simulate import Simulator
 

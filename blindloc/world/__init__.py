@@ -9,9 +9,9 @@ touches files (:mod:`~blindloc.world.files` reads them, :mod:`~blindloc.world.wo
 the caches, :mod:`~blindloc.world.plans` pairs a plan file with its map).
 """
 
-from blindloc.world.files import convert_ros_map, read_map, read_ros_map, read_text
+from blindloc.world.files import MapOptions, convert_ros_map, read_map, read_ros_map, read_text
 from blindloc.world.plans import PlanRun, load_plan, plan
 from blindloc.world.world import World, load, plan_terms
 
-__all__ = ["PlanRun", "World", "convert_ros_map", "load", "load_plan", "plan", "plan_terms",
-           "read_map", "read_ros_map", "read_text"]
+__all__ = ["MapOptions", "PlanRun", "World", "convert_ros_map", "load", "load_plan", "plan",
+           "plan_terms", "read_map", "read_ros_map", "read_text"]

@@ -5,10 +5,13 @@ This and :mod:`blindloc.world.world` are the only modules of the package that re
 
 from __future__ import annotations
 
+import math
 import sys
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Any
 
+from blindloc.cspace import Piece
 from blindloc.errors import InputError, MapError
 from blindloc.maps import ROOMBA_RADIUS, Map, parse_map
 from blindloc.rosmap import (
@@ -40,7 +43,69 @@ def read_text(path: str, what: str) -> tuple[str, str]:
         raise InputError(f"{path}: cannot read the {what}: {reason}") from None
 
 
-def read_map(path: str, robot_radius: float | None = None) -> Map:
+@dataclass(frozen=True)
+class MapOptions:
+    """How a map file becomes C: the piece of free space to keep, how a ROS grid is traced.
+
+    Attributes
+    ----------
+    region : tuple of float, optional
+        A point (metres) in the piece of free space to keep (default: the largest piece).
+    unknown_free : bool
+        ROS maps: treat unknown pixels as free.
+    simplify : float, optional
+        ROS maps: outline simplification tolerance, metres (default: one pixel).
+    min_hole_area : float, optional
+        ROS maps: drop obstacles smaller than this, square metres (default: 4 pixels).
+    """
+
+    region: tuple[float, float] | None = None
+    unknown_free: bool = False
+    simplify: float | None = None
+    min_hole_area: float | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("simplify", "min_hole_area"):
+            value = getattr(self, name)
+            if value is not None and not (math.isfinite(value) and value >= 0):
+                raise InputError(f"--{name.replace('_', '-')} must be a number >= 0, "
+                                 f"got {value:g}")
+        if self.region is not None and not all(math.isfinite(v) for v in self.region):
+            raise InputError(f"--region must be two finite numbers, got {self.region}")
+
+    @property
+    def traces(self) -> bool:
+        """Whether any option for tracing a ROS grid is set."""
+        return self.unknown_free or self.simplify is not None or self.min_hole_area is not None
+
+    def record(self) -> dict[str, Any]:
+        """Return the options as a JSON object (for plans and cache keys; None: default)."""
+        return {"region": None if self.region is None else list(self.region),
+                "unknown_free": self.unknown_free, "simplify": self.simplify,
+                "min_hole_area": self.min_hole_area}
+
+    @classmethod
+    def from_record(cls, doc: Any, source: str) -> MapOptions:
+        """Read options written by :meth:`record` (a plan's ``map.options``; absent: none)."""
+        if doc is None:
+            return cls()
+        try:
+            region = doc.get("region")
+            return cls(region=None if region is None else (float(region[0]), float(region[1])),
+                       unknown_free=bool(doc.get("unknown_free", False)),
+                       simplify=_maybe(doc.get("simplify")),
+                       min_hole_area=_maybe(doc.get("min_hole_area")))
+        except (AttributeError, TypeError, ValueError, IndexError, KeyError):
+            raise InputError(f"{source}: map.options must be an object like "
+                             f"{cls().record()}, got {doc!r}") from None
+
+
+def _maybe(value: Any) -> float | None:
+    return None if value is None else float(value)
+
+
+def read_map(path: str, robot_radius: float | None = None,
+             options: MapOptions | None = None) -> Map:
     """Read and parse a map file, ``-`` for stdin; a ROS map_server yaml is converted.
 
     Parameters
@@ -49,6 +114,8 @@ def read_map(path: str, robot_radius: float | None = None) -> Map:
         A polygon map (YAML or JSON), a GeoJSON polygon, a ROS ``map.yaml``, or ``-``.
     robot_radius : float, optional
         Metres; overrides the map's own radius.
+    options : MapOptions, optional
+        The region to keep and, for a ROS map, how to trace it.
 
     Returns
     -------
@@ -56,28 +123,34 @@ def read_map(path: str, robot_radius: float | None = None) -> Map:
         The map, its ``sha256`` that of the file's bytes (for a ROS map: the yaml's and the
         image's).
     """
-    return read_map_file(path, robot_radius)[0]
+    return read_map_file(path, robot_radius, options)[0]
 
 
-def read_map_file(path: str, robot_radius: float | None) -> tuple[Map, Underlay | None]:
-    """Return the map and, for a ROS map, the occupancy grid it was traced from."""
+def read_map_file(path: str, robot_radius: float | None, options: MapOptions | None = None
+                  ) -> tuple[Map, Underlay | None, tuple[Piece, ...]]:
+    """Return the map, a ROS map's occupancy grid, and the free regions its tracing dropped."""
+    o = options or MapOptions()
     if path == "-":
-        return parse_map(sys.stdin.buffer.read(), "<stdin>", robot_radius), None
-    try:
-        data = Path(path).read_bytes()
-    except OSError as exc:
-        raise MapError(path, f"cannot read the map: {exc.strerror or exc}") from None
-    if Path(path).suffix.lower() in (".yaml", ".yml") and is_ros_map(data.decode("utf-8",
-                                                                                  "replace")):
-        world, _, grid = read_ros_map(path, data, robot_radius)
-        return world, grid
-    return parse_map(data, path, robot_radius), None
+        data, source = sys.stdin.buffer.read(), "<stdin>"
+    else:
+        source = path
+        try:
+            data = Path(path).read_bytes()
+        except OSError as exc:
+            raise MapError(path, f"cannot read the map: {exc.strerror or exc}") from None
+        if Path(path).suffix.lower() in (".yaml", ".yml") and is_ros_map(
+                data.decode("utf-8", "replace")):
+            world, _, grid, dropped = read_ros_map(path, data, robot_radius, o)
+            return world, grid, dropped
+    if o.traces:
+        raise InputError(f"{source}: --unknown-free, --simplify and --min-hole-area are for "
+                         "ROS occupancy-grid maps; this is a polygon map")
+    return parse_map(data, source, robot_radius), None, ()
 
 
 def read_ros_map(path: str, data: bytes, robot_radius: float | None,
-                 simplify: float | None = None, min_hole_area: float | None = None,
-                 region: tuple[float, float] | None = None, unknown_free: bool = False
-                 ) -> tuple[Map, str, Underlay]:
+                 options: MapOptions | None = None
+                 ) -> tuple[Map, str, Underlay, tuple[Piece, ...]]:
     """Convert a ROS map (yaml + image) to a polygon map.
 
     Parameters
@@ -88,20 +161,17 @@ def read_ros_map(path: str, data: bytes, robot_radius: float | None,
         The yaml's bytes.
     robot_radius : float, optional
         Metres (default: 0.17, a Roomba).
-    simplify : float, optional
-        Outline simplification tolerance, metres (default: one pixel).
-    min_hole_area : float, optional
-        Obstacles smaller than this (square metres) are dropped (default: 4 pixels).
-    region : tuple of float, optional
-        Keep the free region around this point, metres (default: the largest).
-    unknown_free : bool
-        Treat unknown pixels as free.
+    options : MapOptions, optional
+        The region to keep and how to trace the grid.
 
     Returns
     -------
-    tuple of (Map, str, Underlay)
-        The map, its polygon-map YAML text, and the occupancy grid it was traced from.
+    tuple of (Map, str, Underlay, tuple of Piece)
+        The map, its polygon-map YAML text, the occupancy grid it was traced from, and the
+        free regions that could hold the robot but were dropped (not connected to the one
+        kept), largest first.
     """
+    o = options or MapOptions()
     meta = parse_meta(data.decode("utf-8", "replace"), path)
     image_path = Path(path).parent / meta.image
     try:
@@ -110,14 +180,12 @@ def read_ros_map(path: str, data: bytes, robot_radius: float | None,
         raise MapError(path, f"cannot read the image {image_path}: "
                              f"{exc.strerror or exc}") from None
     grid = occupancy(meta, image, path)
-    mask = free_region(grid, meta, path, region, unknown_free)
-    tolerance = meta.resolution if simplify is None else simplify
-    speck = 4 * meta.resolution ** 2 if min_hole_area is None else min_hole_area
-    if tolerance < 0 or speck < 0:
-        raise InputError("--simplify and --min-hole-area must be >= 0")
+    radius = ROOMBA_RADIUS if robot_radius is None else robot_radius
+    mask, dropped = free_region(grid, meta, path, o.region, o.unknown_free, radius)
+    tolerance = meta.resolution if o.simplify is None else o.simplify
+    speck = 4 * meta.resolution ** 2 if o.min_hole_area is None else o.min_hole_area
     poly = polygonize(mask, meta, tolerance, speck)
     name = Path(path).parent.name if Path(path).stem == "map" else Path(path).stem
-    radius = ROOMBA_RADIUS if robot_radius is None else robot_radius
     text = map_text(poly, meta, name or "ros-map", radius)
     try:
         world = parse_map(text, path, robot_radius)
@@ -127,13 +195,11 @@ def read_ros_map(path: str, data: bytes, robot_radius: float | None,
                              f"({exc.detail}); try other --simplify or --min-hole-area "
                              "values with blindloc convert") from None
     under = Underlay(grid=grid, resolution=meta.resolution, origin=meta.origin)
-    return replace(world, sha256=ros_sha256(data, image)), text, under
+    return replace(world, sha256=ros_sha256(data, image)), text, under, dropped
 
 
-def convert_ros_map(path: str, robot_radius: float | None = None, simplify: float | None = None,
-                    min_hole_area: float | None = None,
-                    region: tuple[float, float] | None = None, unknown_free: bool = False
-                    ) -> tuple[Map, str]:
+def convert_ros_map(path: str, robot_radius: float | None = None,
+                    options: MapOptions | None = None) -> tuple[Map, str]:
     """Read a ROS map_server yaml and return it as a polygon map and that map's YAML text.
 
     The options are those of :func:`read_ros_map`.
@@ -149,6 +215,5 @@ def convert_ros_map(path: str, robot_radius: float | None = None, simplify: floa
         raise MapError(path, f"cannot read the map: {exc.strerror or exc}") from None
     if not is_ros_map(data.decode("utf-8", "replace")):
         raise MapError(path, "not a ROS map_server yaml (it needs 'image' and 'resolution')")
-    world, text, _ = read_ros_map(path, data, robot_radius, simplify, min_hole_area, region,
-                                  unknown_free)
+    world, text, _, _ = read_ros_map(path, data, robot_radius, options)
     return world, text

@@ -13,7 +13,7 @@ from numpy.typing import NDArray
 from blindloc.errors import InputError
 from blindloc.planio import parse_plan
 from blindloc.planning import Model, Plan, Settings
-from blindloc.world.files import read_text
+from blindloc.world.files import MapOptions, read_text
 from blindloc.world.world import World, load
 
 
@@ -85,6 +85,9 @@ def load_plan(plan_file: str, map_file: str, cache: bool | str | Path | None = T
               warn: Callable[[str], None] | None = None) -> PlanRun:
     """Read a plan and its map; refuse a map other than the one the plan was made for.
 
+    The map is rebuilt with the plan's epsilon, robot radius and map options (the region
+    kept and how a ROS map was traced), so it has the cells the plan was made on.
+
     Raises
     ------
     InputError
@@ -95,7 +98,9 @@ def load_plan(plan_file: str, map_file: str, cache: bool | str | Path | None = T
     text, source = read_text(plan_file, "plan")
     doc = parse_plan(text, source)
     model = doc["model"]
-    w = load(map_file, float(model["epsilon"]), float(model["robot_radius"]), cache, warn)
+    options = MapOptions.from_record(doc["map"].get("options"), source)
+    w = load(map_file, float(model["epsilon"]), float(model["robot_radius"]), cache, warn,
+             options)
     want = doc["map"]["sha256"]
     if w.map.sha256 != want:
         raise InputError(f"{source} was made for the map {doc['map']['name']!r} "

@@ -32,10 +32,11 @@ from blindloc.cache import (
     save_profiles,
 )
 from blindloc.cells import Cells, discretize
-from blindloc.cspace import CSpace, configuration_space
+from blindloc.cspace import CSpace, Piece, configuration_space
 from blindloc.errors import BlindlocWarning, CacheError, InputError
 from blindloc.maps import Map
 from blindloc.paths import Geometry, path_graph
+from blindloc.planio import dumps
 from blindloc.planning import Model, Plan, Settings
 from blindloc.planning import plan as make_plan
 from blindloc.rosmap import Underlay
@@ -43,7 +44,7 @@ from blindloc.simulate import Outcome
 from blindloc.simulate import simulate as run_simulation
 from blindloc.track import track as track_beliefs
 from blindloc.visibility import Profiles, visibility_profiles
-from blindloc.world.files import read_map_file
+from blindloc.world.files import MapOptions, read_map_file
 
 #: ``progress(done, total)``, called as long work advances.
 Progress = Callable[[int, int], None]
@@ -74,6 +75,11 @@ class World:
         Where profiles and path graphs are cached; None: no cache.
     underlay : Underlay or None
         For a ROS map, the occupancy grid the polygons were traced from.
+    options : MapOptions
+        The region kept and, for a ROS map, how it was traced.
+    traced_out : tuple of Piece
+        For a ROS map, the free regions of the grid that could hold the robot but are not
+        connected to the one kept (``cspace.dropped`` has the pieces the erosion split off).
     """
 
     map: Map
@@ -82,6 +88,8 @@ class World:
     source: str = "<memory>"
     cache_dir: Path | None = None
     underlay: Underlay | None = field(default=None, repr=False)
+    options: MapOptions = field(default_factory=MapOptions)
+    traced_out: tuple[Piece, ...] = ()
     warn: Callable[[str], None] = field(default=_warn, repr=False, compare=False)
     _memo: dict[str, Any] = field(default_factory=dict, init=False, repr=False, compare=False)
 
@@ -90,8 +98,16 @@ class World:
         """Cell half-length, metres (also the success radius of a plan)."""
         return float(self.cells.epsilon)
 
+    @property
+    def dropped(self) -> tuple[Piece, ...]:
+        """Every piece of free space the robot cannot reach from C, largest first."""
+        return tuple(sorted(self.traced_out + self.cspace.dropped, key=lambda p: -p.area))
+
     def _key(self) -> dict[str, Any]:
-        return cache_key(self.map.sha256, self.cells.epsilon, self.map.robot_radius, self.cells)
+        key = cache_key(self.map.sha256, self.cells.epsilon, self.map.robot_radius, self.cells)
+        if self.options != MapOptions():
+            key["map_options"] = self.options.record()
+        return key
 
     def visibility(self, progress: Progress | None = None) -> Profiles:
         """Return the visibility profiles, from the cache when a sound entry exists.
@@ -220,6 +236,10 @@ class World:
         return make_plan(self.cells, self.profiles, self.geometry, s, prior=prior, jobs=jobs,
                          progress=progress)
 
+    def plan_json(self, plan: Plan) -> str:
+        """Return a plan made on this world as plan-format JSON, with the map options."""
+        return dumps(plan, self.map, self.epsilon, self.options.record())
+
     def simulate(self, plan: Plan | Mapping[str, Any], trials: int = 10_000, seed: int = 1, *,
                  sigma: float | None = None, start: tuple[float, float] | None = None,
                  independent: bool = False, keep: int = 0,
@@ -274,8 +294,8 @@ def _cache_dir(cache: bool | str | Path | None) -> Path | None:
 
 
 def load(path: str | Path, epsilon: float = 0.05, robot_radius: float | None = None,
-         cache: bool | str | Path | None = True,
-         warn: Callable[[str], None] | None = None) -> World:
+         cache: bool | str | Path | None = True, warn: Callable[[str], None] | None = None,
+         options: MapOptions | None = None) -> World:
     """Read a map and build its configuration space and cells.
 
     Parameters
@@ -292,6 +312,9 @@ def load(path: str | Path, epsilon: float = 0.05, robot_radius: float | None = N
         cache there; False: no cache.
     warn : callable, optional
         Receives one line per cache problem (default: a :class:`BlindlocWarning`).
+    options : MapOptions, optional
+        The piece of free space to keep (``region``) and, for a ROS map, how to trace it.
+        Pieces the robot cannot reach are dropped and listed in :attr:`World.dropped`.
 
     Returns
     -------
@@ -310,7 +333,8 @@ def load(path: str | Path, epsilon: float = 0.05, robot_radius: float | None = N
     if robot_radius is not None and not (math.isfinite(robot_radius) and robot_radius >= 0):
         raise InputError(f"--robot-radius must be a number of metres >= 0, got {robot_radius:g}")
     source = str(path)
-    world, under = read_map_file(source, robot_radius)
-    cspace = configuration_space(world, epsilon)
+    o = options or MapOptions()
+    world, under, traced_out = read_map_file(source, robot_radius, o)
+    cspace = configuration_space(world, epsilon, o.region)
     return World(world, cspace, discretize(cspace), source=source, cache_dir=_cache_dir(cache),
-                 underlay=under, warn=warn or _warn)
+                 underlay=under, options=o, traced_out=traced_out, warn=warn or _warn)
