@@ -44,6 +44,7 @@ results: $(STAMP)
 
 figures: $(STAMP)
 	$(BIN)/python -m benchmarks.sim_table --figures
+	$(BIN)/blindloc render maps/willow-garage/map.yaml --dpi 250 -q -o docs/figures/willow-garage.png
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache .hypothesis

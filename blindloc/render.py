@@ -35,6 +35,10 @@ from blindloc.rosmap import Underlay
 
 Format = Literal["png", "svg"]
 
+#: Maps up to this size (metres, the larger side) get the full band width of 4 points;
+#: larger ones proportionally thinner bands.
+BAND_EXTENT = 15.0
+
 #: Panel side and colorbar strip width, inches; the suptitle gets TITLE inches more height.
 #: Binary fractions, so ``inches * dpi`` is exact and the pixel size is a plain floor.
 PANEL = 3.0
@@ -301,13 +305,15 @@ def _panel(ax: Axes, world: Map, cspace: CSpace, cells: Cells, frame: Frame,
     colors[density < floor] = to_rgba(EMPTY)
     order = np.argsort(density, kind="stable")  # heavy cells last, on top at shared corners
     segments = np.stack([cells.start, cells.end], axis=1)[order]
-    ax.add_collection(LineCollection(list(segments), colors=colors[order], linewidths=4.0,
+    lo, hi = world.outer.min(axis=0), world.outer.max(axis=0)
+    # A panel is a few inches whatever the map: on a building, 4-point bands would merge.
+    width = float(np.clip(4.0 * BAND_EXTENT / max(float((hi - lo).max()), 1e-9), 0.6, 4.0))
+    ax.add_collection(LineCollection(list(segments), colors=colors[order], linewidths=width,
                                      capstyle="butt", zorder=3))
     if trajectories is not None:
         for path in np.asarray(trajectories)[:, : frame.stage + 1]:
             ax.plot(path[:, 0], path[:, 1], color=PATH, alpha=0.4, linewidth=0.8, zorder=4)
             ax.plot(path[-1, 0], path[-1, 1], "o", color=PATH, markersize=3, zorder=5)
-    lo, hi = world.outer.min(axis=0), world.outer.max(axis=0)
     pad = 0.04 * float((hi - lo).max())
     ax.set_xlim(lo[0] - pad, hi[0] + pad)
     ax.set_ylim(lo[1] - pad, hi[1] + pad)

@@ -145,3 +145,31 @@ def test_rendering_never_imports_pyplot():
         "assert 'matplotlib.pyplot' not in sys.modules\n"
     )
     subprocess.run([sys.executable, "-c", code], env=env, check=True, timeout=60)
+
+
+def test_cli_dpi_sets_the_image_size_and_is_range_checked(tmp_path, monkeypatch, capsys):
+    from blindloc.cli import main
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    lab_map = Path(__file__).resolve().parent.parent / "maps" / "lab.yaml"
+    out = tmp_path / "lab.png"
+    assert main(["render", str(lab_map), "--dpi", "50", "-o", str(out), "-q"]) == 0
+    with Image.open(out) as image:
+        assert image.size == figure_pixels(1, 50, True)
+    assert main(["render", str(lab_map), "--dpi", "5", "-o", str(out)]) == 1
+    assert "--dpi must lie in 20..600" in capsys.readouterr().err
+
+
+def test_bands_thin_out_on_a_large_map():
+    def dark_pixels(side: float) -> int:
+        room = parse_map(f"outer: [[0, 0], [{side}, 0], [{side}, {side}], [0, {side}]]", "r")
+        c = configuration_space(room, side / 100)
+        cells = discretize(c)
+        data = render(room, c, cells, [Frame(0, uniform_prior(cells), None)], dpi=100)
+        with Image.open(io.BytesIO(data)) as image:
+            rgb = np.asarray(image.convert("RGB")).astype(int)
+        return int((rgb.sum(axis=2) < 150).sum())
+
+    # Both rooms fill the panel alike; the building-sized one's band is a fraction as wide.
+    small, large = dark_pixels(6.0), dark_pixels(60.0)
+    assert 0 < large < 0.6 * small

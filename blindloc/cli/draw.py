@@ -81,6 +81,10 @@ def render(
     trajectories: Annotated[int, typer.Option(
         metavar="N", help="Also draw N simulated robot paths (accumulated errors).")] = 0,
     seed: Annotated[int, typer.Option(metavar="S", help="Seed for the paths.")] = 1,
+    dpi: Annotated[int | None, typer.Option(
+        metavar="DPI", show_default="100; 80 for a .gif",
+        help="Dots per inch: the image's size in pixels (a large map wants 200 or more).")
+    ] = None,
     epsilon: Annotated[float | None, typer.Option(
         "--epsilon", "-e", metavar="M", show_default="0.05, or the plan's",
         help="Cell half-length in metres (a plan brings its own).")] = None,
@@ -108,6 +112,8 @@ def render(
     gif = animate or suffix == ".gif"
     if gif and suffix != ".gif":
         raise InputError(f"--animate writes a GIF: name the output *.gif, not {output}")
+    if dpi is not None and not 20 <= dpi <= 600:
+        raise InputError(f"--dpi must lie in 20..600, got {dpi}")
     if not 0 <= trajectories <= MAX_PATHS:
         raise InputError(f"--trajectories must lie in 0..{MAX_PATHS}, got {trajectories}")
     if plan_file is not None and (epsilon is not None or robot_radius is not None):
@@ -135,11 +141,11 @@ def render(
             paths = w.simulate(run.doc, trajectories, seed, keep=trajectories).paths
         if gif:
             data = make_gif(w.map, w.cspace, w.cells, frames, trajectories=paths, title=title,
-                            underlay=w.underlay)
+                            underlay=w.underlay, dpi=dpi or 80)
         else:
             fmt: Literal["png", "svg"] = "svg" if suffix == ".svg" else "png"
             data = make_figure(w.map, w.cspace, w.cells, frames, trajectories=paths, fmt=fmt,
-                               title=title, underlay=w.underlay)
+                               title=title, underlay=w.underlay, dpi=dpi or 100)
     write_bytes(output, data)
     if not quiet and output != "-":
         err.print(f"wrote {output} ({len(frames)} {'frames' if gif else 'panels'})")
