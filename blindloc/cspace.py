@@ -3,10 +3,17 @@
 Erosion is shapely's negative buffer. Its round joins are circular arcs around vertices of W;
 we re-cut each arc into equal segments between epsilon/2 and epsilon long, so that a rounded
 corner gives a few cells, not a fan of sub-millimetre slivers.
+
+Outlines traced from pixels (ROS maps) still leave edges of a fraction of a millimetre, and
+cells as short. So the two ends of every edge shorter than ``MERGE_FRACTION * epsilon``
+(epsilon / 20: 2.5 mm at epsilon 0.05) become one vertex, shortest edge first, unless that
+would make C invalid or change its topology (then the edge stays): C's boundary moves by less
+than the tolerance, and no edge, hence no cell, is shorter than it.
 """
 
 from __future__ import annotations
 
+import heapq
 import math
 from dataclasses import dataclass
 
@@ -21,6 +28,9 @@ from blindloc.maps import Map
 
 #: Grid, metres, that C's vertices are snapped to (removes slits and pinches thinner than it).
 SNAP = 1e-9
+#: C's vertices closer than this fraction of epsilon along an edge are merged into one, so
+#: that no edge, hence no cell, is shorter than epsilon / 20 (2.5 mm at epsilon 0.05).
+MERGE_FRACTION = 1 / 20
 
 
 @dataclass(frozen=True)
@@ -128,6 +138,7 @@ def configuration_space(world: Map, epsilon: float) -> CSpace:
     else:
         raise MapError(world.source, "could not build a valid configuration space "
                                      f"(robot radius {r:g} m, epsilon {epsilon:g} m)")
+    rings = _merge_short_edges(rings, MERGE_FRACTION * epsilon)
     for ring in rings:
         ring.setflags(write=False)
     return CSpace(rings=rings, robot_radius=r, epsilon=epsilon)
@@ -233,3 +244,164 @@ def _clean(ring: NDArray[np.float64]) -> NDArray[np.float64]:
         drop = first if len(first) else np.flatnonzero(bad)[:1]
         pts = np.delete(pts, drop, axis=0)
     return np.ascontiguousarray(pts)
+
+
+def _merge_short_edges(rings: tuple[NDArray[np.float64], ...],
+                       tol: float) -> tuple[NDArray[np.float64], ...]:
+    """Merge the two ends of every edge shorter than ``tol``, keeping C valid and its topology.
+
+    Shortest edge first, its ends become one point: whichever of its midpoint and its two
+    ends moves the boundary least (sweeps the least area). A choice is refused when a new
+    edge would cross or touch another edge or fold back onto its neighbour, when it would
+    sweep over another vertex (a hole could jump out of C that way), or when it would leave
+    a ring with no area; rings keep 3 vertices at least. An edge whose every choice is
+    refused stays. Should the result not be a valid polygon after all, ``rings`` is returned.
+    """
+    sizes = [len(r) for r in rings]
+    pts = np.concatenate(rings)
+    n = len(pts)
+    first = np.concatenate([[0], np.cumsum(sizes)])
+    after = np.arange(1, n + 1)
+    after[first[1:] - 1] = first[:-1]
+    length = np.hypot(*(pts[after] - pts).T)
+    if not (length < tol).any():
+        return rings   # the usual case costs one pass over the edges
+    # Each ring is a linked list; edge v runs from vertex v to nxt[v].
+    nxt = after.tolist()
+    prv = [0] * n
+    for v, w in enumerate(nxt):
+        prv[w] = v
+    ring_of = np.repeat(np.arange(len(rings)), sizes).tolist()
+    count = list(sizes)
+    alive = np.ones(n, dtype=bool)
+    # The tree holds the edges as they were when it was built; edges changed since then
+    # (``moved``) are checked as well, and once there are many the tree is rebuilt.
+    index = _EdgeIndex(pts, nxt, alive)
+    heap = [(float(length[v]), v, nxt[v]) for v in np.flatnonzero(length < tol).tolist()]
+    heapq.heapify(heap)
+    while heap:
+        d, i, j = heapq.heappop(heap)
+        if not (alive[i] and alive[j] and nxt[i] == j) or count[ring_of[i]] <= 3 \
+                or d != float(np.hypot(*(pts[j] - pts[i]))):
+            continue   # gone, too small a ring, or a stale entry of an edge queued again
+        quad = (prv[i], i, j, nxt[j])
+        for q in _merge_choices(pts, quad):
+            if _merge_fits(pts, nxt, prv, index, quad, q, count[ring_of[i]] - 1):
+                break
+        else:
+            continue
+        p, _, _, nn = quad
+        pts[i] = q
+        alive[j] = False
+        nxt[i], prv[nn] = nn, i
+        count[ring_of[i]] -= 1
+        index.moved(p, i)
+        for a, b in ((p, i), (i, nn)):
+            e = float(np.hypot(*(pts[b] - pts[a])))
+            if e < tol:
+                heapq.heappush(heap, (e, a, b))
+    out = []
+    for r in range(len(rings)):
+        v = int(first[r]) + int(np.argmax(alive[first[r]:first[r + 1]]))
+        walk = [v]
+        while nxt[walk[-1]] != v:
+            walk.append(nxt[walk[-1]])
+        out.append(_clean(pts[walk]))
+    merged = tuple(out)
+    if all(len(x) >= 3 and _area(x) * _area(y) > 0 for x, y in zip(merged, rings, strict=True)) \
+            and Polygon(merged[0], list(merged[1:])).is_valid:
+        return merged
+    return rings
+
+
+class _EdgeIndex:
+    """An STRtree of ring edges that tolerates edits: changed edges are kept on the side."""
+
+    def __init__(self, pts: NDArray[np.float64], nxt: list[int], alive: NDArray[np.bool_]):
+        self.pts, self.nxt, self.alive = pts, nxt, alive
+        self._build()
+
+    def _build(self) -> None:
+        self.ids = np.flatnonzero(self.alive)
+        ends = np.asarray(self.nxt, dtype=np.int64)[self.ids]
+        self.tree = shapely.STRtree(shapely.linestrings(
+            np.stack([self.pts[self.ids], self.pts[ends]], axis=1)))
+        self.changed: set[int] = set()
+
+    def moved(self, *edges: int) -> None:
+        """Note edges whose geometry changed."""
+        self.changed.update(edges)
+        # A rebuild costs about as much as scanning this many changed edges a few hundred times.
+        if len(self.changed) > 64 + len(self.ids) // 32:
+            self._build()
+
+    def near(self, lo: NDArray[np.float64], hi: NDArray[np.float64]) -> NDArray[np.int64]:
+        """Live edges whose bounding box may meet the box (lo, hi)."""
+        found = self.ids[self.tree.query(shapely.box(*lo, *hi))]
+        extra = np.fromiter(self.changed, dtype=np.int64, count=len(self.changed))
+        a, b = self.pts[extra], self.pts[[self.nxt[v] for v in extra.tolist()]]
+        meets = np.all((np.minimum(a, b) <= hi) & (np.maximum(a, b) >= lo), axis=1)
+        both = np.union1d(found, extra[meets])
+        return np.asarray(both[self.alive[both]], dtype=np.int64)
+
+
+def _merge_choices(pts: NDArray[np.float64],
+                   quad: tuple[int, int, int, int]) -> list[NDArray[np.float64]]:
+    """Return the points that may replace edge (i, j) of the path p, i, j, nn, best first."""
+    path = pts[list(quad)]
+    choices = [(path[1] + path[2]) / 2, path[1].copy(), path[2].copy()]
+    return sorted(choices, key=lambda q: float(np.abs(_cross(path[:-1] - q, path[1:] - q)).sum()))
+
+
+def _merge_fits(pts: NDArray[np.float64], nxt: list[int], prv: list[int], index: _EdgeIndex,
+                quad: tuple[int, int, int, int], q: NDArray[np.float64], left: int) -> bool:
+    """Whether the path p, i, j, nn may become p, q, nn (``left`` vertices in the ring)."""
+    p, i, j, nn = quad
+    path = pts[list(quad)]
+    u, w = path[0] - q, path[3] - q
+    if min(np.hypot(*u), np.hypot(*w)) <= SNAP or _folds(u, w):
+        return False
+    if left == 3 and abs(float(_cross(u, w))) <= SNAP * max(np.hypot(*u), np.hypot(*w)):
+        return False   # a triangle with (next to) no area
+    near = index.near(np.min([*path, q], axis=0), np.max([*path, q], axis=0))
+    near = near[(near != p) & (near != i) & (near != j)]
+    pp, nnn = prv[p], nxt[nn]
+    # A neighbouring edge meets a new one at their shared vertex only: no folding back.
+    if _folds(pts[pp] - path[0], q - path[0]) or _folds(pts[nnn] - path[3], q - path[3]):
+        return False
+    ends = np.array([nxt[e] for e in near.tolist()], dtype=np.int64)
+    # No vertex may lie in the area swept between the old path and the new (the fan from q):
+    # a vertex there would change sides, and a hole wholly inside would leave C.
+    verts = np.concatenate([near, ends])
+    c = pts[verts[(verts != p) & (verts != i) & (verts != j) & (verts != nn)]]
+    for s, t in zip(path[:-1], path[1:], strict=True):
+        area = float(_cross(s - q, t - q))
+        if area != 0:
+            g = np.sign(area)
+            inside = (g * _cross(s - q, c - q) >= 0) & (g * _cross(t - s, c - s) >= 0) \
+                & (g * _cross(q - t, c - t) >= 0)
+            if inside.any():
+                return False
+    # Then no edge can cross a new one without an end in that area; shapely's exact test
+    # also catches what rounding let through above. A neighbour meets its new edge at their
+    # shared vertex (checked above): it is left out.
+    lines = shapely.linestrings(np.concatenate([
+        [[path[0], q], [q, path[3]]], np.stack([pts[near], pts[ends]], axis=1)]))
+    hit = shapely.intersects(lines[:2, None], lines[None, 2:])
+    return not (np.any(hit[0] & (near != pp)) or np.any(hit[1] & (near != nn)))
+
+
+def _cross(u: NDArray[np.float64], w: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Return the cross products u x w, row by row."""
+    return np.asarray(u[..., 0] * w[..., 1] - u[..., 1] * w[..., 0])
+
+
+def _folds(u: NDArray[np.float64], w: NDArray[np.float64]) -> bool:
+    """Whether two edges leaving one vertex along u and w overlap (point the same way)."""
+    return bool(np.dot(u, w) > 0 and abs(float(_cross(u, w)))
+                <= 4 * SNAP * max(np.hypot(*u), np.hypot(*w)))
+
+
+def _area(ring: NDArray[np.float64]) -> float:
+    """Signed area of a ring (positive when counter-clockwise)."""
+    return float(_cross(ring, np.roll(ring, -1, axis=0)).sum() / 2)

@@ -12,9 +12,9 @@ from shapely.geometry import Polygon, box
 from shapely.geometry.polygon import orient
 
 from blindloc.cells import Cells, discretize
-from blindloc.cspace import CSpace, configuration_space
+from blindloc.cspace import MERGE_FRACTION, CSpace, configuration_space
 from blindloc.errors import MapError
-from blindloc.maps import parse_map
+from blindloc.maps import Map, parse_map
 
 
 def map_text(poly: Polygon, radius: float = 0.0) -> str:
@@ -98,3 +98,39 @@ def worlds(draw: st.DrawFn, max_cells: int = 70) -> tuple[CSpace, Cells]:
     cells = discretize(cspace)
     assume(len(cells) <= max_cells * 1.5)
     return cspace, cells
+
+
+@st.composite
+def near_duplicate_maps(draw: st.DrawFn) -> tuple[Map, float]:
+    """A random map and epsilon, its vertices jittered and doubled by less than epsilon / 20.
+
+    Each vertex moves by up to half the tolerance, and some get a twin inserted within the
+    tolerance of them: the near-duplicates of an outline traced from pixels.
+    """
+    grid = draw(st.booleans())
+    poly = draw(grid_rooms() if grid else star_rooms())
+    # Erosion rounds most near-duplicates away: a point robot keeps them all for the merge.
+    radius = draw(st.sampled_from([0.0, 0.0, 0.05, 0.12]))
+    epsilon = draw(st.sampled_from([0.05, 0.1, 0.2]))
+    tol = MERGE_FRACTION * epsilon
+    rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
+    twin = draw(st.floats(0.3, 0.8))
+
+    def shake(coords: object) -> list[list[float]]:
+        out: list[list[float]] = []
+        for x, y in np.asarray(coords)[:-1].tolist():
+            a, d = rng.uniform(0, 2 * math.pi), rng.uniform(0, 0.5 * tol)
+            out.append([x + d * math.cos(a), y + d * math.sin(a)])
+            if rng.random() < twin:
+                a, d = rng.uniform(0, 2 * math.pi), rng.uniform(0.05, 0.95) * tol
+                out.append([out[-1][0] + d * math.cos(a), out[-1][1] + d * math.sin(a)])
+        return out
+
+    shaken = Polygon(shake(poly.exterior.coords), [shake(h.coords) for h in poly.interiors])
+    assume(shaken.is_valid)
+    try:
+        world = parse_map(map_text(orient(shaken), radius), "near-duplicates.yaml")
+    except MapError:
+        assume(False)
+        raise
+    return world, epsilon

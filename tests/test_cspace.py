@@ -3,16 +3,20 @@
 from __future__ import annotations
 
 from pathlib import Path
+from unittest.mock import patch
 
 import numpy as np
 import pytest
 import shapely
-from shapely.geometry import LinearRing, Point
+from hypothesis import assume, event, given, settings
+from shapely.geometry import LinearRing, Point, Polygon
 
+import blindloc.cspace as cspace_module
 from blindloc.cells import discretize
-from blindloc.cspace import configuration_space
+from blindloc.cspace import MERGE_FRACTION, configuration_space
 from blindloc.errors import MapError
 from blindloc.maps import parse_map
+from tests.strategies import near_duplicate_maps
 
 MAPS = sorted(Path(__file__).parent.parent.glob("maps/*.yaml"))
 PILLAR = """
@@ -126,3 +130,85 @@ def test_too_many_cells_is_refused():
     cspace = configuration_space(parse_map("outer: [[0, 0], [2000, 0], [2000, 2000]]"), 1e-3)
     with pytest.raises(InputError, match="raise --epsilon"):
         discretize(cspace)
+
+
+def edge_lengths(cspace):  # type: ignore[no-untyped-def]
+    a, b, _ = cspace.edges()
+    return np.hypot(*(b - a).T)
+
+
+@settings(max_examples=40, deadline=None, derandomize=True, database=None)
+@given(case=near_duplicate_maps())
+def test_near_duplicate_vertices_are_merged(case):  # type: ignore[no-untyped-def]
+    world, epsilon = case
+    tol = MERGE_FRACTION * epsilon
+    try:
+        with patch.object(cspace_module, "MERGE_FRACTION", 0.0):
+            raw = configuration_space(world, epsilon)
+        cspace = configuration_space(world, epsilon)
+    except MapError:
+        assume(False)   # the erosion split the room: nothing to merge
+        raise
+    event("had edges to merge" if edge_lengths(raw).min() < tol else "had none")
+    poly, before = cspace.polygon(), raw.polygon()
+    assert poly.is_valid
+    assert LinearRing(cspace.rings[0]).is_ccw
+    assert all(not LinearRing(h).is_ccw for h in cspace.rings[1:])
+    # Every hole is still there, each still where it was, and no edge (no cell) is short.
+    assert len(cspace.rings) == len(raw.rings)
+    for ring, old in zip(cspace.rings[1:], raw.rings[1:], strict=True):
+        assert Polygon(ring).hausdorff_distance(Polygon(old)) <= tol
+    assert edge_lengths(cspace).min() >= tol
+    assert discretize(cspace).length.min() >= tol
+    # The boundary moved by less than the tolerance, so the area by less than that strip.
+    assert poly.hausdorff_distance(before) <= tol
+    assert abs(poly.area - before.area) <= tol * before.length
+
+
+# A square whose corner (4, 0) is cut by a 4 mm chamfer, shorter than epsilon / 20 = 5 mm.
+# A thin triangular hole reaches to half a millimetre of the east wall, inside the sliver that
+# merging the chamfer into its midpoint, or into its south end, would cut off: those merges
+# would cross the hole. Merging it into its north end moves only the south wall.
+CHAMFER = """
+outer: [[0, 0], [3.9972, 0], [4, 0.0028], [4, 4], [0, 4]]
+holes: [[[3.9995, 0.5], [3.5, 0.4], [3.5, 0.6]]{south}]
+"""
+SOUTH_HOLE = ", [[3.0, 0.0005], [2.9, 0.5], [3.1, 0.5]]"
+
+
+def test_a_merge_that_would_cross_a_hole_is_done_another_way():
+    world = parse_map(CHAMFER.format(south=""), "chamfer.yaml")
+    # The merges the hole rules out: C would cross it.
+    for q in [(3.9986, 0.0014), (3.9972, 0)]:
+        naive = Polygon([(0, 0), q, (4, 4), (0, 4)], [world.holes[0]])
+        assert not naive.is_valid
+    cspace = configuration_space(world, 0.1)
+    assert cspace.polygon().is_valid and len(cspace.rings) == 2
+    assert {tuple(p) for p in cspace.rings[0].tolist()} == {(0, 0), (4, 0.0028), (4, 4),
+                                                            (0, 4)}
+    assert np.array_equal(cspace.rings[1], world.holes[0])
+    assert edge_lengths(cspace).min() >= 0.005
+
+
+def test_a_merge_every_way_of_which_crosses_a_hole_is_skipped():
+    # A second hole, half a millimetre from the south wall, rules out the north end too.
+    world = parse_map(CHAMFER.format(south=SOUTH_HOLE), "chamfer.yaml")
+    cspace = configuration_space(world, 0.1)
+    assert cspace.polygon().is_valid and len(cspace.rings) == 3
+    assert np.array_equal(cspace.rings[0], world.outer)
+    assert cspace.polygon().equals(world.polygon())
+
+
+def test_a_merge_may_not_sweep_a_hole_out_of_c():
+    # As above at epsilon 1 (tolerance 5 cm), with a 4 cm chamfer and a hole that lies wholly
+    # in the slivers the midpoint or the south end would cut off: no edge would cross it.
+    text = ("outer: [[0, 0], [3.97, 0], [4, 0.03], [4, 4], [0, 4]]\n"
+            "holes: [[[3.995, 0.25], [3.99, 0.3], [3.995, 0.35]]]")
+    world = parse_map(text, "sliver.yaml")
+    hole = Polygon(world.holes[0])
+    for q in [(3.985, 0.015), (3.97, 0)]:
+        assert not Polygon([(0, 0), q, (4, 4), (0, 4)]).contains(hole)
+    cspace = configuration_space(world, 1.0)
+    assert len(cspace.rings) == 2 and cspace.polygon().is_valid
+    assert Polygon(cspace.rings[0]).contains(hole)
+    assert {tuple(p) for p in cspace.rings[0].tolist()} == {(0, 0), (4, 0.03), (4, 4), (0, 4)}
