@@ -7,9 +7,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import shapely
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from numpy.typing import NDArray
 from scipy.sparse import csr_matrix
+from shapely.geometry import Polygon, box
+from shapely.geometry.polygon import orient
 
 from blindloc.belief import step, uniform_prior
 from blindloc.cells import discretize
@@ -95,6 +99,70 @@ def test_corners_of_a_square_are_its_four_corners() -> None:
     corners = {(round(x), round(y)) for x, y in ends if min(x, 4 - x) < 1e-9 and
                min(y, 4 - y) < 1e-9}
     assert corners == {(0, 0), (4, 0), (4, 4), (0, 4)}
+
+
+def traced_square(side: float, angle: float, pixel: float) -> tuple[Polygon, Polygon]:
+    """A square turned by ``angle``, and its outline traced from pixels: four staircases."""
+    c, s = math.cos(angle), math.sin(angle)
+    square = Polygon([(2 + x * c - y * s, 2 + x * s + y * c) for x, y in
+                      [(-side / 2, -side / 2), (side / 2, -side / 2), (side / 2, side / 2),
+                       (-side / 2, side / 2)]])
+    x0, y0, x1, y1 = square.bounds
+    xs = np.arange(math.floor(x0 / pixel), math.ceil(x1 / pixel))
+    rows = []
+    for j in range(math.floor(y0 / pixel), math.ceil(y1 / pixel)):
+        inside = xs[shapely.contains_xy(square, (xs + 0.5) * pixel, (j + 0.5) * pixel)]
+        if len(inside):
+            rows.append(box(inside.min() * pixel, j * pixel, (inside.max() + 1) * pixel,
+                            (j + 1) * pixel))
+    return orient(shapely.simplify(shapely.union_all(rows), 0)), square
+
+
+def left_turns(cells) -> NDArray[np.float64]:  # type: ignore[no-untyped-def]
+    """The turn between each cell and the next one on its ring (the old corner test)."""
+    d = (cells.end - cells.start) / cells.length[:, None]
+    after = np.roll(np.arange(len(cells)), -1)
+    return np.arctan2(d[:, 0] * d[after, 1] - d[:, 1] * d[after, 0],
+                      np.einsum("ij,ij->i", d, d[after]))
+
+
+@pytest.mark.parametrize(("pixel", "radius", "angle"),
+                         [(0.01, 0.0, 0.15), (0.02, 0.0, 0.5), (0.05, 0.17, 0.3)])
+def test_corners_of_a_square_traced_from_pixels_are_its_four_corners(
+        pixel: float, radius: float, angle: float) -> None:
+    traced, square = traced_square(3.0, angle, pixel)
+    text = f"robot_radius: {radius}\nouter: {np.asarray(traced.exterior.coords)[:-1].tolist()}"
+    cells = discretize(configuration_space(parse_map(text, "traced.yaml"), 0.05))
+    corners = np.asarray(square.buffer(-radius, join_style="mitre").exterior.coords)[:-1]
+    distance = np.linalg.norm(cells.mid[:, None] - corners[None], axis=2)
+    # The walls are staircases: dozens of sharp left turns far from any corner.
+    assert np.sum((left_turns(cells) > 0.2) & (distance.min(axis=1) > 0.4)) > 20
+    found = corner_cells(cells)
+    # None of them is a corner; the cells nearest each true corner are, and the rest of
+    # what is found lies within the reach of the net turn (3 R = 0.3 m) of one.
+    assert found[np.argmin(distance, axis=0)].all()
+    assert distance[found].min(axis=1).max() < 0.35
+
+
+# A room with a dead end narrower than the reach (two corners 6 cm apart, as in two-holes),
+# a one-pixel step in the south wall, a bend of 0.1 rad in the east wall and sharp corners.
+CORNERS = [(0, 0), (6, 0.02), (5.8, 4), (3.06, 4.5), (3, 4.5), (1.5, 4)]
+NOT_CORNERS = [(2, 0), (2, 0.02), (6, 2), (3.06, 4), (3, 4)]
+ROOM = [(0, 0), (2, 0), (2, 0.02), (6, 0.02), (6, 2), (5.8, 4), (3.06, 4), (3.06, 4.5),
+        (3, 4.5), (3, 4), (1.5, 4)]
+
+
+def test_corners_are_the_sharp_net_turns() -> None:
+    text = f"outer: {[list(p) for p in ROOM]}"
+    cells = discretize(configuration_space(parse_map(text, "room.yaml"), 0.05))
+    found = corner_cells(cells)
+    after = np.roll(np.arange(len(cells)), -1)
+    at = {(round(x, 6), round(y, 6)) for x, y in cells.end[found & found[after]].tolist()}
+    assert at == {(float(x), float(y)) for x, y in CORNERS}
+    # The step turns left by 90 degrees: the old test would call it a corner.
+    step = np.flatnonzero(np.all(np.isclose(cells.end, [2, 0]), axis=1))
+    assert left_turns(cells)[step] > 1.5
+    assert not at & {(float(x), float(y)) for x, y in NOT_CORNERS}
 
 
 def test_one_room_is_one_room() -> None:

@@ -46,6 +46,11 @@ CORNER_PATIENCE = 40
 #: In the second phase a score (expected stages) that creeps down by less than this per
 #: stage is not progress: mass trickling into the corner would keep a stuck beam going.
 CORNER_GAIN = 1e-3
+#: Corners (:func:`corner_cells`): the least net left turn, radians, and the reach R, in
+#: units of epsilon, of the neighbourhood the turn is taken across (a staircase traced from
+#: one-pixel steps of up to about R is no corner).
+CORNER_TURN = 0.2
+CORNER_REACH = 2.0
 #: A corner counted with "stay" is reached only through headings that keep at least this
 #: much of its own mass in place (then it can hold what it gathered).
 STAY = 0.99
@@ -231,34 +236,68 @@ def rooms(cells: Cells, matrices: list[csr_matrix], most: int = 8,
     return np.asarray(rank[best[1]], dtype=np.int64)
 
 
-def corner_cells(cells: Cells, turn: float = 0.2) -> NDArray[np.bool_]:
-    """Cells at a convex vertex of C (a corner the robot can be driven into).
+def corner_cells(cells: Cells, turn: float = CORNER_TURN,
+                 reach: float | None = None) -> NDArray[np.bool_]:
+    """Cells at a corner of C: a convex vertex where the boundary turns left sharply, net.
+
+    The net turn at a vertex v is taken across its neighbourhood, from the boundary's
+    direction before it (the chord from 3R to R before v, R = ``reach``, arc lengths along
+    the boundary) to its direction after it (the chord from R to 3R after v), through the
+    chord from R before v to R after v (so that a dead end turns by pi, not -pi). Turns
+    within R of v count with v: the step of a staircase traced from pixels cancels with the
+    opposite step or the arc that rounds it off, and chords 2R long average a staircase's
+    steps out, so a traced straight wall has no corner, while a room corner, or a dead end
+    narrower than R, turns as much as ever. Every convex vertex within R or so of a corner
+    is one of its corners too.
 
     Parameters
     ----------
     cells : Cells
         The cells.
     turn : float
-        The least left turn of the boundary (radians) that counts as a corner.
+        The least net left turn (radians) that counts as a corner.
+    reach : float, optional
+        R in metres: ``CORNER_REACH * cells.epsilon`` by default. On a ring shorter than
+        7.5 R it shrinks to fit.
 
     Returns
     -------
     ndarray of bool, shape (m,)
-        True for the two cells that meet at each such vertex.
+        True for the two cells that meet at each vertex where the boundary turns left
+        (however little) and its net turn exceeds ``turn``.
     """
-    m = len(cells)
-    d = cells.end - cells.start
-    d = d / np.linalg.norm(d, axis=1, keepdims=True)
-    nxt = np.arange(1, m + 1)
+    reach = CORNER_REACH * cells.epsilon if reach is None else reach
+    d = (cells.end - cells.start) / cells.length[:, None]
+    out = np.zeros(len(cells), dtype=bool)
     for r in np.unique(cells.ring):
         idx = np.flatnonzero(cells.ring == r)
-        nxt[idx[-1]] = idx[0]
-    cross = d[:, 0] * d[nxt, 1] - d[:, 1] * d[nxt, 0]
-    dot = np.einsum("ij,ij->i", d, d[nxt])
-    left = np.arctan2(cross, dot) > turn
-    out = left.copy()
-    out[nxt[left]] = True
-    return np.asarray(out, dtype=bool)
+        after = np.roll(idx, -1)
+        # Cells on one edge meet at a turn of rounding noise: it must not count as a left turn.
+        left = _turn(d[idx], d[after]) > 1e-6
+        s = np.concatenate([[0.0], np.cumsum(cells.length[idx])])
+        h = min(reach, s[-1] / 7.5)
+        b0, b1, f0, f1 = (_along(cells, idx, s, s[1:] + k * h) for k in (-3, -1, 1, 3))
+        corner = left & (_turn(b1 - b0, f0 - b1) + _turn(f0 - b1, f1 - f0) > turn)
+        out[idx[corner]] = True
+        out[after[corner]] = True
+    return out
+
+
+def _turn(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Left turn (radians, in (-pi, pi]) from each direction a to b, row by row."""
+    return np.asarray(np.arctan2(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0],
+                                 np.einsum("ij,ij->i", a, b)), dtype=np.float64)
+
+
+def _along(cells: Cells, idx: NDArray[np.int64], s: NDArray[np.float64],
+           t: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Points at arc lengths t along the ring of cells idx (cumulative lengths s), wrapping."""
+    t = np.mod(t, s[-1])
+    k = np.clip(np.searchsorted(s, t, side="right") - 1, 0, len(idx) - 1)
+    f = (t - s[k]) / cells.length[idx[k]]
+    c = idx[k]
+    return np.asarray(cells.start[c] + f[:, None] * (cells.end[c] - cells.start[c]),
+                      dtype=np.float64)
 
 
 def rooms_search(planner: _Planner, p0: _Belief,
