@@ -25,41 +25,18 @@ from dataclasses import dataclass
 import numpy as np
 import shapely
 from numpy.typing import NDArray
-from shapely.geometry import Point, Polygon
+from shapely.geometry import Polygon
 from shapely.geometry.polygon import orient
 
 from blindloc.errors import MapError
 from blindloc.maps import Map
+from blindloc.pieces import Piece, choose_piece
 
 #: Grid, metres, that C's vertices are snapped to (removes slits and pinches thinner than it).
 SNAP = 1e-9
 #: C's vertices closer than this fraction of epsilon along an edge are merged into one, so
 #: that no edge, hence no cell, is shorter than epsilon / 20 (2.5 mm at epsilon 0.05).
 MERGE_FRACTION = 1 / 20
-
-#: Without a region, a second piece of at least this fraction of the largest piece's area
-#: makes the choice of piece a real one (an error); smaller pieces are pockets, dropped.
-ABOUT_AS_LARGE = 1 / 3
-
-#: A region point this close (metres) to a piece counts as in it (a point on its wall).
-REGION_SLACK = 1e-6
-
-
-@dataclass(frozen=True)
-class Piece:
-    """A piece of free space, for messages: its area (m^2) and a point inside it (metres)."""
-
-    area: float
-    point: tuple[float, float]
-
-    def __str__(self) -> str:
-        return f"area {self.area:.3g} m^2 near ({self.point[0]:.2f}, {self.point[1]:.2f})"
-
-
-def _piece(g: Polygon) -> Piece:
-    p = g.representative_point()
-    return Piece(float(g.area), (round(float(p.x), 2), round(float(p.y), 2)))
-
 
 @dataclass(frozen=True)
 class CSpace:
@@ -154,7 +131,7 @@ def configuration_space(world: Map, epsilon: float,
         free = shapely.set_precision(free, SNAP)
     if free.is_empty or free.area <= 0:
         raise MapError(world.source, f"a robot of radius {r:g} m leaves no free space in this map")
-    free, dropped = _choose(free, region, world, r)
+    free, dropped = choose_piece(free, region, world.source, r)
     free = orient(free, sign=1.0)
     centres = np.concatenate([world.outer, *world.holes]) if r > 0 else np.empty((0, 2))
     for mitre in (True, False):
@@ -171,31 +148,6 @@ def configuration_space(world: Map, epsilon: float,
     for ring in rings:
         ring.setflags(write=False)
     return CSpace(rings=rings, robot_radius=r, epsilon=epsilon, dropped=dropped)
-
-
-def _choose(free: shapely.Geometry, region: tuple[float, float] | None, world: Map,
-            r: float) -> tuple[Polygon, tuple[Piece, ...]]:
-    """Return the piece of free space to keep and the pieces dropped, largest first."""
-    parts = sorted((g for g in shapely.get_parts(free) if isinstance(g, Polygon)
-                    and g.area > 0), key=lambda g: -g.area)
-    if not parts:
-        raise MapError(world.source, f"a robot of radius {r:g} m leaves no area of free space")
-    if region is not None:
-        at = Point(region)
-        near = [g.distance(at) for g in parts]
-        best = int(np.argmin(near))
-        if near[best] > REGION_SLACK:
-            raise MapError(world.source, f"--region {region[0]:g},{region[1]:g} is not in the "
-                                         f"free space of a robot of radius {r:g} m (the "
-                                         f"nearest piece, {_piece(parts[best])}, is "
-                                         f"{near[best]:.3g} m away)")
-        keep = parts[best]
-    else:
-        large = [g for g in parts if g.area >= ABOUT_AS_LARGE * parts[0].area]
-        if len(large) > 1:
-            raise ambiguous(world.source, r, len(parts), [_piece(g) for g in large])
-        keep = parts[0]
-    return keep, tuple(_piece(g) for g in parts if g is not keep)
 
 
 def _recut_arcs(ring: NDArray[np.float64], centres: NDArray[np.float64], r: float,
@@ -459,11 +411,3 @@ def _folds(u: NDArray[np.float64], w: NDArray[np.float64]) -> bool:
 def _area(ring: NDArray[np.float64]) -> float:
     """Signed area of a ring (positive when counter-clockwise)."""
     return float(_cross(ring, np.roll(ring, -1, axis=0)).sum() / 2)
-
-def ambiguous(source: str, r: float, count: int, large: list[Piece]) -> MapError:
-    """Return the error for free space in several large pieces and no region to choose."""
-    desc = "; ".join(f"#{i} {g} (--region {g.point[0]:g},{g.point[1]:g})"
-                     for i, g in enumerate(large))
-    return MapError(source, f"a robot of radius {r:g} m splits the free space into {count} "
-                            f"pieces it cannot travel between, {len(large)} of them large: "
-                            f"{desc}; choose one with --region X,Y")

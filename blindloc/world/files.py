@@ -11,9 +11,9 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from blindloc.cspace import Piece
 from blindloc.errors import InputError, MapError
 from blindloc.maps import ROOMBA_RADIUS, Map, parse_map
+from blindloc.pieces import Piece
 from blindloc.rosmap import (
     Underlay,
     free_region,

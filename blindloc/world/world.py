@@ -32,10 +32,11 @@ from blindloc.cache import (
     save_profiles,
 )
 from blindloc.cells import Cells, discretize
-from blindloc.cspace import CSpace, Piece, configuration_space
+from blindloc.cspace import CSpace, configuration_space
 from blindloc.errors import BlindlocWarning, CacheError, InputError
 from blindloc.maps import Map
 from blindloc.paths import Geometry, path_graph
+from blindloc.pieces import Piece
 from blindloc.planio import dumps
 from blindloc.planning import Model, Plan, Settings
 from blindloc.planning import plan as make_plan
