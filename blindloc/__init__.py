@@ -21,7 +21,7 @@ from blindloc.planning import Plan, Settings, plan_map
 from blindloc.simulate import Outcome
 from blindloc.track import track
 from blindloc.visibility import Profiles, visibility_profiles
-from blindloc.world import World, load, plan
+from blindloc.world import MapOptions, World, load, plan
 
 __all__ = [
     "BlindlocError",
@@ -29,6 +29,7 @@ __all__ = [
     "CSpace",
     "Cells",
     "Map",
+    "MapOptions",
     "MapError",
     "Outcome",
     "Plan",
