@@ -192,3 +192,21 @@ def test_the_cache_key_covers_the_region(capsys: pytest.CaptureFixture[str],
                          "--cache-dir", cache, "-q")
         assert code == 0
     assert len(list(cache.glob("visibility-*"))) == 2
+
+
+def test_at_most_ten_pieces_are_named_then_the_rest_counted(
+        capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    # Twelve U-shaped pillars along the south wall, each hiding a pocket behind a 0.2 m gap.
+    holes = []
+    for i in range(12):
+        x = 0.5 + 1.6 * i
+        holes.append(f"[[{x}, 0.2], [{x + 0.3}, 0.2], [{x + 0.3}, 1.2], [{x + 1.1}, 1.2], "
+                     f"[{x + 1.1}, 0.2], [{x + 1.4}, 0.2], [{x + 1.4}, 1.5], [{x}, 1.5]]")
+    path = tmp_path / "pillars.yaml"
+    path.write_text("robot_radius: 0.17\nouter: [[0, 0], [20, 0], [20, 4], [0, 4]]\n"
+                    f"holes: [{', '.join(holes)}]\n")
+    code, out, err = run(capsys, "discretize", path, "--json")
+    lines = [line for line in err.splitlines() if line.startswith("warning:")]
+    assert code == 0 and json.loads(out)["pieces_dropped"] == 12
+    assert len(lines) == 11 and all("dropped a piece" in line for line in lines[:10])
+    assert "dropped 2 more such pieces" in lines[10]
