@@ -173,7 +173,8 @@ def open_plan(plan_file: str, map_file: str, cache_dir: Path | None, no_cache: b
     run = load_plan(plan_file, map_file, cache_choice(cache_dir, no_cache), warn)
     made = run.world.options
     for name, value in vars(given).items():
-        if value not in (None, False) and value != getattr(made, name):
+        # Not given: None, or False for the flag (``is``: a --simplify of 0 is given).
+        if value is not None and value is not False and value != getattr(made, name):
             flag = "--" + name.replace("_", "-")
             raise InputError(f"{flag} {value} differs from the plan's ({getattr(made, name)}): "
                              "a plan runs on the C-space it was made for; leave it out")
