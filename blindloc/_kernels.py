@@ -85,6 +85,50 @@ def window_step(p: NDArray[np.float64], phi: NDArray[np.float64], heading: float
     return out
 
 
+@njit(cache=True, inline="always")
+def departs(dx: float, dy: float, qx: float, qy: float, c: int, a: NDArray[np.float64],
+            e: NDArray[np.float64], prev: NDArray[np.int64], nxt: NDArray[np.int64],
+            tol: float) -> tuple[bool, int]:
+    """Whether a robot at ``(qx, qy)`` on edge ``c`` leaves its wall along ``(dx, dy)``.
+
+    Also returns the other wall of the corner it stands in (-1: none). A robot inside C
+    (``c = -1``) always leaves.
+    """
+    corner = -1
+    if c < 0:
+        return True, corner
+    # The inward normal of an edge is its direction turned left; a heading within
+    # 1e-12 of the wall counts as into it (as shapely's boundary test sees it).
+    free = (dx * -e[c, 1] + dy * e[c, 0]) > 1e-12 * math.hypot(e[c, 0], e[c, 1])
+    for o, first in ((nxt[c], True), (prev[c], False)):
+        vx = a[c, 0] + e[c, 0] if first else a[c, 0]
+        vy = a[c, 1] + e[c, 1] if first else a[c, 1]
+        if abs(qx - vx) > tol or abs(qy - vy) > tol:
+            continue
+        other = (dx * -e[o, 1] + dy * e[o, 0]) > 1e-12 * math.hypot(e[o, 0], e[o, 1])
+        corner = o
+        u, w = (c, o) if first else (o, c)
+        convex = e[u, 0] * e[w, 1] - e[u, 1] * e[w, 0] > 0
+        free = (free and other) if convex else (free or other)
+    return free, corner
+
+
+@njit(cache=True, inline="always")
+def crossing(dx: float, dy: float, qx: float, qy: float, j: int, a: NDArray[np.float64],
+             e: NDArray[np.float64]) -> float:
+    """Distance along the ray to edge ``j``; inf when parallel, behind or beside the edge."""
+    ex, ey = e[j, 0], e[j, 1]
+    denom = dx * ey - dy * ex
+    if abs(denom) <= 1e-12 * math.hypot(ex, ey):
+        return math.inf   # parallel: skipped, not hit at rounding noise
+    rx, ry = a[j, 0] - qx, a[j, 1] - qy
+    s = (rx * ey - ry * ex) / denom
+    t = (rx * dy - ry * dx) / denom
+    if 0.0 < s and -1e-12 <= t <= 1 + 1e-12:
+        return float(s)
+    return math.inf
+
+
 @njit(cache=True)
 def drive(q: NDArray[np.float64], edge: NDArray[np.int64], heading: NDArray[np.float64],
           a: NDArray[np.float64], e: NDArray[np.float64], prev: NDArray[np.int64],
@@ -93,7 +137,8 @@ def drive(q: NDArray[np.float64], edge: NDArray[np.int64], heading: NDArray[np.f
 
     ``edge[i]`` is the edge the robot stands on (-1: not on the boundary). A robot whose
     heading points into its wall (into either wall at a corner it stands in) stays. Returns
-    which robots moved.
+    which robots moved. Every edge is tested: the reference for
+    :func:`blindloc._edgegrid.drive_indexed`, which must agree bit for bit.
     """
     n, m = len(q), len(a)
     moved = np.zeros(n, dtype=np.bool_)
@@ -101,35 +146,16 @@ def drive(q: NDArray[np.float64], edge: NDArray[np.int64], heading: NDArray[np.f
         dx, dy = math.cos(heading[i]), math.sin(heading[i])
         qx, qy = q[i, 0], q[i, 1]
         c = edge[i]
-        corner = -1
-        if c >= 0:
-            # The inward normal of an edge is its direction turned left; a heading within
-            # 1e-12 of the wall counts as into it (as shapely's boundary test sees it).
-            free = (dx * -e[c, 1] + dy * e[c, 0]) > 1e-12 * math.hypot(e[c, 0], e[c, 1])
-            for o, first in ((nxt[c], True), (prev[c], False)):
-                vx = a[c, 0] + e[c, 0] if first else a[c, 0]
-                vy = a[c, 1] + e[c, 1] if first else a[c, 1]
-                if abs(qx - vx) > tol or abs(qy - vy) > tol:
-                    continue
-                other = (dx * -e[o, 1] + dy * e[o, 0]) > 1e-12 * math.hypot(e[o, 0], e[o, 1])
-                corner = o
-                u, w = (c, o) if first else (o, c)
-                convex = e[u, 0] * e[w, 1] - e[u, 1] * e[w, 0] > 0
-                free = (free and other) if convex else (free or other)
-            if not free:
-                continue
+        free, corner = departs(dx, dy, qx, qy, c, a, e, prev, nxt, tol)
+        if not free:
+            continue
         best, hit = math.inf, -1
         for j in range(m):
             if j == c or j == corner:
                 continue   # the walls the robot stands on: it leaves them (checked above)
-            ex, ey = e[j, 0], e[j, 1]
-            denom = dx * ey - dy * ex
-            if abs(denom) <= 1e-12 * math.hypot(ex, ey):
-                continue   # parallel: skipped, not hit at rounding noise
-            rx, ry = a[j, 0] - qx, a[j, 1] - qy
-            s = (rx * ey - ry * ex) / denom
-            t = (rx * dy - ry * dx) / denom
-            if 0.0 < s < best and -1e-12 <= t <= 1 + 1e-12:
+            s = crossing(dx, dy, qx, qy, j, a, e)
+            # Strictly nearer: of equally near edges the first one wins.
+            if s < best:
                 best, hit = s, j
         if hit >= 0:
             q[i, 0], q[i, 1] = qx + best * dx, qy + best * dy
