@@ -17,6 +17,7 @@ import numpy as np
 import shapely
 from numpy.typing import NDArray
 
+from blindloc._edgegrid import drive_indexed, edge_grid
 from blindloc._kernels import drive
 from blindloc.cspace import CSpace
 from blindloc.errors import InputError
@@ -85,9 +86,13 @@ def wilson(successes: int, trials: int, z: float = 1.959963984540054) -> tuple[f
 
 
 class Simulator:
-    """The boundary of C prepared for many drives (edge arrays and their neighbours)."""
+    """The boundary of C prepared for many drives (edge arrays, neighbours, a grid of them).
 
-    def __init__(self, cspace: CSpace) -> None:
+    ``cell`` is the side of the grid's cells in metres (default: see
+    :func:`blindloc._edgegrid.edge_grid`); it changes the speed of a drive, not its result.
+    """
+
+    def __init__(self, cspace: CSpace, cell: float | None = None) -> None:
         a, b, ring = cspace.edges()
         self.a = np.ascontiguousarray(a)
         self.e = np.ascontiguousarray(b - a)
@@ -99,6 +104,7 @@ class Simulator:
         self.prev = start + (idx - start - 1) % size
         self.length = np.hypot(self.e[:, 0], self.e[:, 1])
         self.polygon = cspace.polygon()
+        self.grid = edge_grid(self.a, self.e, cell)
 
     def uniform_starts(self, n: int, rng: np.random.Generator
                        ) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
@@ -131,6 +137,15 @@ class Simulator:
     def drive(self, q: NDArray[np.float64], edge: NDArray[np.int64],
               heading: NDArray[np.float64]) -> NDArray[np.bool_]:
         """Drive robots at ``q`` (on edges ``edge``) along ``heading``, in place; who moved."""
+        g = self.grid
+        return np.asarray(drive_indexed(q, edge, heading, self.a, self.e, self.prev, self.next,
+                                        CORNER, g.origin[0], g.origin[1], g.cell, g.nx, g.ny,
+                                        g.start, g.items, g.angle, g.order, g.slack),
+                          dtype=bool)
+
+    def drive_every_edge(self, q: NDArray[np.float64], edge: NDArray[np.int64],
+                         heading: NDArray[np.float64]) -> NDArray[np.bool_]:
+        """:meth:`drive` testing every edge of C, without the grid: the reference."""
         return np.asarray(drive(q, edge, heading, self.a, self.e, self.prev, self.next,
                                 CORNER), dtype=bool)
 
