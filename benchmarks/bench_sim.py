@@ -8,9 +8,9 @@ straight after the other's, so drift in the machine's speed cancels in the ratio
 from __future__ import annotations
 
 import statistics
-import time
 import timeit
 from collections.abc import Callable
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -44,6 +44,13 @@ def _per_drive(sim: Simulator, q: NDArray[np.float64], edge: NDArray[np.int64],
 
 
 def bench_drive(lines: list[str]) -> None:
+    """Append the section: microseconds per drive, indexed and brute force, on both maps.
+
+    Parameters
+    ----------
+    lines : list of str
+        Markdown lines, extended in place.
+    """
     rows = []
     per_drive: dict[str, tuple[float, float]] = {}
     whole: dict[str, float] = {}
@@ -68,9 +75,9 @@ def bench_drive(lines: list[str]) -> None:
                     f"| {t_slow * 1e6:.2f} us | {t_slow / t_fast:.0f}x |")
         headings = list(np.random.default_rng(0).uniform(-np.pi, np.pi, 40))
         target = (float(sim.a[0, 0]), float(sim.a[0, 1]))
-        t0 = time.perf_counter()
-        simulate(cspace, headings, 0.01, target, 0.05, trials=20_000, seed=1)
-        whole[name] = time.perf_counter() - t0
+        whole[name] = statistics.median(_times(
+            partial(simulate, cspace, headings, 0.01, target, 0.05, trials=20_000, seed=1),
+            repeat=3))
     office, willow = per_drive["office"], per_drive["Willow Garage"]
     lines += [
         "## Simulated drives: grid-indexed against brute force, office and Willow Garage", "",
@@ -84,7 +91,7 @@ def bench_drive(lines: list[str]) -> None:
         "|---|---:|---|---:|---:|---:|---:|---:|", *rows, "",
         f"Willow Garage / office, per drive: indexed {willow[0] / office[0]:.1f}x "
         f"(target: at most 3x), brute force {willow[1] / office[1]:.1f}x. A whole "
-        "`simulate` of 40 random headings x 20,000 trials (indexed): office "
+        "`simulate` of 40 random headings x 20,000 trials (indexed, median of 3): office "
         f"{whole['office']:.2f} s, Willow Garage {whole['Willow Garage']:.2f} s.", ""]
 
 
