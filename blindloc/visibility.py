@@ -5,9 +5,12 @@ breakpoints; inside each interval the first cell a ray meets is constant. The pr
 whole of Algorithm 1's geometry, computed once per map; a stage of the belief update then only
 integrates the heading density over the intervals (see :mod:`blindloc.belief`).
 
-Construction, per source midpoint: the directions to the vertices of C cut the half-plane into
-wedges inside which the first edge hit is constant, so one ray per wedge finds it; the cell
-endpoints on that edge that fall inside the wedge are then its only other breakpoints.
+Construction, per source midpoint: the edges it may see come first, from a triangular
+expansion (:mod:`blindloc.expansion`: a superset, by a margin, of those some ray meets first).
+The directions to their vertices cut the half-plane into wedges inside which the first edge
+hit is constant, so one ray per wedge finds it; the cell endpoints on that edge that fall
+inside the wedge are then its only other breakpoints. An edge no ray meets first changes
+nothing but adds wedges, so the work follows what the source sees, not the size of the map.
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ from numpy.typing import NDArray
 
 from blindloc.cells import Cells
 from blindloc.cspace import CSpace
+from blindloc.expansion import Triangulation, seen_edges, triangulate
 
 #: Intervals narrower than this (radians) are dropped: they carry no measurable mass.
 MIN_WIDTH = 1e-12
@@ -131,24 +135,32 @@ def visibility_profiles(
     >>> target.tolist()[:3]
     [7, 6, 5]
     """
+    return _profiles(cspace, cells, triangulate(cspace), progress)
+
+
+def _profiles(cspace: CSpace, cells: Cells, tri: Triangulation | None,
+              progress: Callable[[int, int], None] | None = None) -> Profiles:
+    """Profiles among the edges ``tri`` says each source may see, or among all (``None``).
+
+    Both give the same profiles (the tests compare them); testing every edge is the slow way,
+    kept as the fallback for a triangulation that failed its checks.
+    """
     a, b, _ = cspace.edges()
     e = b - a
-    counts = np.diff(cells.edge_first)
-    # Interior cell endpoints: the cut points that are not vertices of C.
-    cut = cells.edge_first[cells.edge] != np.arange(len(cells))
-    cut_pts, cut_edge = cells.start[cut], cells.edge[cut]
+    everything = np.arange(len(a))
     phis = cells.normal_angle
     m = len(cells)
     offsets = np.zeros(m + 1, dtype=np.int64)
     los: list[NDArray[np.float64]] = []
     his: list[NDArray[np.float64]] = []
-    targets: list[NDArray[np.int64]] = []
+    targets: list[NDArray[np.int32]] = []
     for i in range(m):
-        lo, hi, tgt = _profile(cells.mid[i], float(phis[i]), int(cells.edge[i]), a, e,
-                               cut_pts, cut_edge, cells.edge_first, counts)
+        phi, own = float(phis[i]), int(cells.edge[i])
+        near = everything if tri is None else seen_edges(tri, cells.mid[i], phi, own)
+        lo, hi, tgt = _profile(cells.mid[i], phi, own, near, a, e, cells)
         los.append(lo)
         his.append(hi)
-        targets.append(tgt)
+        targets.append(tgt.astype(np.int32))
         offsets[i + 1] = offsets[i] + len(lo)
         if progress is not None and (i % 64 == 63 or i == m - 1):
             progress(i + 1, m)
@@ -156,7 +168,7 @@ def visibility_profiles(
         offsets=offsets,
         lo=np.concatenate(los) if los else np.empty(0),
         hi=np.concatenate(his) if his else np.empty(0),
-        target=(np.concatenate(targets) if targets else np.empty(0)).astype(np.int32),
+        target=np.concatenate(targets) if targets else np.empty(0, dtype=np.int32),
         normal_angle=np.array(phis, dtype=np.float64),
     )
     for value in (out.offsets, out.lo, out.hi, out.target, out.normal_angle):
@@ -173,16 +185,14 @@ def _rel_angles(points: NDArray[np.float64], origin: NDArray[np.float64],
 
 
 def _profile(
-    mid: NDArray[np.float64], phi: float, own: int,
-    a: NDArray[np.float64], e: NDArray[np.float64],
-    cut_pts: NDArray[np.float64], cut_edge: NDArray[np.int64],
-    edge_first: NDArray[np.int64], counts: NDArray[np.int64],
+    mid: NDArray[np.float64], phi: float, own: int, near: NDArray[np.int64],
+    a: NDArray[np.float64], e: NDArray[np.float64], cells: Cells,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64]]:
-    # Only edges that face the midpoint (it lies on their interior side) can be hit first.
-    rel_a = a - mid
-    facing = (e[:, 0] * rel_a[:, 1] - e[:, 1] * rel_a[:, 0]) < 0
-    facing[own] = False
-    fe = np.flatnonzero(facing)
+    # Of the edges that may be seen (``near``: sorted, a superset of those some ray meets
+    # first), only those that face the midpoint (it lies on their interior side) can be hit.
+    rel_a = a[near] - mid
+    facing = (e[near, 0] * rel_a[:, 1] - e[near, 1] * rel_a[:, 0]) < 0
+    fe = near[facing & (near != own)]
     fa, fv = a[fe], e[fe]
     ta = _rel_angles(fa, mid, phi)
     tb = _rel_angles(fa + fv, mid, phi)
@@ -193,10 +203,13 @@ def _profile(
     events[-1] = HALF_PI
     wedge_edge = _first_hit(mid, phi, (events[:-1] + events[1:]) / 2, fa, fv, ta, tb)
     wedge_edge = np.where(wedge_edge >= 0, fe[np.maximum(wedge_edge, 0)], -1)
-    # Cell endpoints on the wedge's own first-hit edge are the remaining breakpoints.
-    on_front = facing[cut_edge]
-    c_theta = _rel_angles(cut_pts[on_front], mid, phi)
-    c_edge = cut_edge[on_front]
+    # Cell endpoints on the wedge's own first-hit edge are the remaining breakpoints: the
+    # starts of the cells of the facing edges, less each edge's first (a vertex of C).
+    first, counts = cells.edge_first[fe], cells.edge_first[fe + 1] - cells.edge_first[fe]
+    cuts = np.maximum(counts - 1, 0)
+    c_edge = np.repeat(fe, cuts)
+    c_cell = np.repeat(first + 1 - np.cumsum(cuts) + cuts, cuts) + np.arange(int(cuts.sum()))
+    c_theta = _rel_angles(cells.start[c_cell], mid, phi)
     inside = np.abs(c_theta) < HALF_PI
     c_theta, c_edge = c_theta[inside], c_edge[inside]
     w = np.searchsorted(events, c_theta, side="right") - 1
@@ -215,8 +228,8 @@ def _profile(
     denom = d[:, 0] * ev[:, 1] - d[:, 1] * ev[:, 0]
     ra = ea - mid
     t = (ra[:, 0] * d[:, 1] - ra[:, 1] * d[:, 0]) / denom
-    n = counts[edge]
-    target = edge_first[edge] + np.clip(np.floor(t * n).astype(np.int64), 0, n - 1)
+    n = cells.edge_first[edge + 1] - cells.edge_first[edge]
+    target = cells.edge_first[edge] + np.clip(np.floor(t * n).astype(np.int64), 0, n - 1)
     # Merge neighbours that reach the same cell (a vertex event behind the visible edge).
     if len(target) > 1:
         new = np.concatenate([[True], (target[1:] != target[:-1]) | (lo[1:] != hi[:-1])])
