@@ -51,7 +51,7 @@ def normal_cdf(x: NDArray[np.float64]) -> NDArray[np.float64]:
 
 
 # Fused multiply-adds and reciprocals only: no reassociation, no assumptions about NaN or inf.
-@njit(cache=True, fastmath={"contract", "arcp", "nsz"})
+@njit(cache=True, nogil=True, fastmath={"contract", "arcp", "nsz"})
 def window_step(p: NDArray[np.float64], phi: NDArray[np.float64], heading: float, s: float,
                 half: float, offsets: NDArray[np.intp], count: NDArray[np.intp],
                 bounds: NDArray[np.float64], target: NDArray[np.intp],
@@ -164,7 +164,7 @@ def drive(q: NDArray[np.float64], edge: NDArray[np.int64], heading: NDArray[np.f
     return moved
 
 
-@njit(cache=True, fastmath={"contract"})
+@njit(cache=True, nogil=True, fastmath={"contract"})
 def joint_stage(mass: NDArray[np.float64], first: int, lo: int, hi: int, a: int, width_out: int,
                 circular: bool, kernel: NDArray[np.float64], prune: float,
                 phi: NDArray[np.float64], heading: float, error0: float, width: float,

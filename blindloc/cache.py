@@ -80,6 +80,27 @@ def load_graph(path: Path, key: dict[str, Any]) -> PathGraph:
     return PathGraph(points=pts, dist=dist)
 
 
+def save_arrays(path: Path, arrays: dict[str, NDArray[Any]], key: dict[str, Any]) -> None:
+    """Write named arrays (a planner's derived data, say) to ``path`` atomically."""
+    _write(path, {**arrays}, {**key, "names": sorted(arrays)})
+
+
+def load_arrays(path: Path, key: dict[str, Any]) -> dict[str, NDArray[Any]]:
+    """Read arrays written by :func:`save_arrays` with this key; errors as :func:`load_profiles`."""
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            names = tuple(json.loads(str(data["meta"][()])).get("names", ()))
+    except FileNotFoundError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - a damaged zip fails in many ways
+        raise CacheError(f"{path}: unreadable ({type(exc).__name__}: {exc})") from None
+    arrays, meta = _read(path, names)
+    stale = [k for k, v in key.items() if meta.get(k) != v]
+    if stale:
+        raise CacheError(f"{path}: stale (differs in {', '.join(stale)})")
+    return arrays
+
+
 def _digest(arrays: dict[str, NDArray[Any]]) -> str:
     h = hashlib.sha256()
     for name in sorted(arrays):

@@ -21,7 +21,8 @@ from blindloc.cspace import configuration_space
 from blindloc.maps import parse_map
 from blindloc.paths import Geometry, path_graph
 from blindloc.planning import Settings, plan
-from blindloc.planning.rooms import CAP, corner_cells, expected_stages, rooms, transitions
+from blindloc.planning.rooms import corner_cells, rooms
+from blindloc.planning.stages import CAP, expected_stages, transitions
 from blindloc.simulate import simulate
 from blindloc.visibility import visibility_profiles
 from tests.strategies import worlds
@@ -202,3 +203,96 @@ def test_rooms_search_localizes_and_the_simulation_agrees(name: str) -> None:
                    trials=20_000, seed=1)
     assert out.success >= 0.95
     assert abs(out.success - result.probability) <= max(0.01, out.half_width)
+
+
+def restricted_value_iteration(matrices, goal, keep, sweeps):  # type: ignore[no-untyped-def]
+    """Plain Bellman iteration with every cell outside ``keep`` held at CAP: the reference."""
+    v = np.where(goal, 0.0, CAP)
+    for _ in range(sweeps):
+        new = np.minimum(1 + np.min([t @ v for t in matrices], axis=0), CAP)
+        v = np.where(keep[:, None], new, CAP)
+        v[goal] = 0.0
+    return v
+
+
+@settings(max_examples=10, deadline=None)
+@given(world=worlds(max_cells=40), data=st.data())
+def test_expected_stages_within_some_cells_match_value_iteration(world, data):  # type: ignore[no-untyped-def]
+    cspace, cells = world
+    profiles = visibility_profiles(cspace, cells)
+    matrices = transitions(profiles, CIRCLE[::4], 0.1)
+    keep = np.array(data.draw(st.lists(st.booleans(), min_size=len(cells),
+                                       max_size=len(cells))))
+    target = data.draw(st.integers(0, len(cells) - 1))
+    keep[target] = True
+    goal = np.zeros((len(cells), 1), dtype=bool)
+    goal[target] = True
+    fast = expected_stages(matrices, goal, tol=1e-9, iterations=100_000, keep=keep)
+    slow = restricted_value_iteration(matrices, goal, keep, 20_000)
+    assert np.all(fast[~keep] == CAP)
+    assert np.abs(fast - slow).max() < 1e-3 * max(1.0, float(slow.max()))
+
+
+class DictStore:
+    """A planning store in memory that counts what it is asked for."""
+
+    def __init__(self) -> None:
+        self.kept: dict[str, dict[str, NDArray[np.float64]]] = {}
+        self.hits = 0
+
+    def get(self, name, params):  # type: ignore[no-untyped-def]
+        found = self.kept.get(f"{name} {sorted(params.items())}")
+        self.hits += found is not None
+        return found
+
+    def put(self, name, params, arrays):  # type: ignore[no-untyped-def]
+        self.kept[f"{name} {sorted(params.items())}"] = arrays
+
+
+def test_a_second_plan_reuses_the_rooms_data(monkeypatch: pytest.MonkeyPatch) -> None:
+    cspace, cells, profiles, geo = setup("two-holes")
+    store = DictStore()
+    first = plan(cells, profiles, geo, Settings(search="rooms"), store=store)
+    assert {k.split()[0] for k in store.kept} >= {"rooms", "room-stages", "corners-stay-0"} \
+        or len(store.kept) >= 3
+    import blindloc.planning.rooms as module
+
+    def refuse(*args, **kwargs):  # type: ignore[no-untyped-def]
+        raise AssertionError("transitions recomputed although they were stored")
+
+    monkeypatch.setattr(module, "transitions", refuse)
+    again = plan(cells, profiles, geo, Settings(search="rooms"), store=store)
+    assert store.hits >= 3
+    assert [s.heading for s in again.steps] == [s.heading for s in first.steps]
+    assert again.probability == first.probability
+
+
+def test_a_large_map_runs_the_rooms_search_alone_without_the_path_geometry(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    import blindloc.planning.state as state
+
+    monkeypatch.setattr(state, "LARGE", 100)
+    cspace, cells, profiles, _ = setup("office")
+
+    def no_geometry():  # type: ignore[no-untyped-def]
+        raise AssertionError("a large map's plan built the path geometry")
+
+    phases: list[str] = []
+    result = plan(cells, profiles, no_geometry, Settings(), phase=phases.append)
+    assert result.localized
+    assert phases and all(p.startswith("rooms search") for p in phases)
+    assert any("sweep" in p for p in phases) and any("beam width 10" in p for p in phases)
+    assert not any("gathering" in p for p in phases)   # no all-pairs distances at scale
+    out = simulate(cspace, [s.heading for s in result.steps], 0.01, result.point, 0.05,
+                   trials=10_000, seed=1)
+    assert out.success >= 0.95
+
+
+def test_a_map_of_several_rooms_is_planned_by_the_rooms_search_first() -> None:
+    _, cells, profiles, geo = setup("office")
+    phases: list[str] = []
+    result = plan(cells, profiles, geo, Settings(delta=0.01), phase=phases.append)
+    assert phases[0].startswith("rooms search")
+    # The room must hold more than 1 - delta before the corner phase: then 0.99 is reached.
+    assert result.localized and result.probability >= 0.99
+    assert not any(p.startswith("greedy") or p.startswith("beam") for p in phases)

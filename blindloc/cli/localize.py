@@ -225,10 +225,16 @@ def plan(
     with progress_bar("visibility", quiet) as update:
         w.visibility(progress=update)
     with status_line("planning", quiet) as show:
-        def update_plan(stages: int, h: float, mass: float) -> None:
-            show(f"planning: stage {stages}, entropy {h:.3f}, peak {mass:.4f}")
+        now = ["planning"]
 
-        result = w.plan(settings, jobs=jobs, progress=update_plan)
+        def update_phase(text: str) -> None:
+            now[0] = text
+            show(f"planning, {text}")
+
+        def update_plan(stages: int, h: float, mass: float) -> None:
+            show(f"planning, {now[0]}: stage {stages}, entropy {h:.3f}, peak {mass:.4f}")
+
+        result = w.plan(settings, jobs=jobs, progress=update_plan, phase=update_phase)
     put_text(output, w.plan_json(result))
     if not quiet:
         x, y = result.point

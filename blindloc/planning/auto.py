@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import copy
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 from dataclasses import replace
 
 import numpy as np
@@ -23,9 +23,9 @@ from blindloc.maps import Map
 from blindloc.paths import Geometry
 from blindloc.planning.beam import BEAM_DIRECTIONS, _beam_search
 from blindloc.planning.greedy import _greedy
-from blindloc.planning.rooms import _rooms_search
+from blindloc.planning.rooms import _rooms_search, room_count
 from blindloc.planning.settings import Plan, Settings
-from blindloc.planning.state import _init_worker, _outcome, _Planner
+from blindloc.planning.state import Store, _init_worker, _outcome, _Planner
 from blindloc.visibility import Profiles
 
 #: The extra alphas the last resort of ``--search auto`` tries for every candidate pair.
@@ -36,7 +36,9 @@ def auto_searches(planner: _Planner) -> list[tuple[_Planner, Callable[..., list[
     """Return the searches ``--search auto`` runs in turn, each with the planner it runs on.
 
     Greedy, the beam search, the rooms search, and greedy with ``WIDER_ALPHAS`` and
-    ``BEAM_DIRECTIONS`` (unless the settings set alphas or directions).
+    ``BEAM_DIRECTIONS`` (unless the settings set alphas or directions). On a map of several
+    rooms the rooms search comes first: the others stall at doorways (docs/results.md). On a
+    large map (:data:`~blindloc.planning.state.LARGE` cells) it runs alone.
     """
     s = planner.s
     tries: list[tuple[_Planner, Callable[..., list[float]]]] = [
@@ -45,27 +47,41 @@ def auto_searches(planner: _Planner) -> list[tuple[_Planner, Callable[..., list[
         wider = copy.copy(planner)
         wider.s = replace(s, alphas=WIDER_ALPHAS, directions=BEAM_DIRECTIONS)
         tries.append((wider, _greedy))
+    if planner.large:
+        return [(planner, _rooms_search)]
+    if room_count(planner) > 1:
+        tries.insert(0, tries.pop(2))
     return tries
 
 
-def plan(cells: Cells, profiles: Profiles, geometry: Geometry, settings: Settings,
-         prior: NDArray[np.float64] | None = None, jobs: int = 1,
-         progress: Callable[[int, float, float], None] | None = None) -> Plan:
+def plan(cells: Cells, profiles: Profiles, geometry: Geometry | Callable[[], Geometry],
+         settings: Settings, prior: NDArray[np.float64] | None = None, jobs: int = 1,
+         progress: Callable[[int, float, float], None] | None = None,
+         store: Store | None = None, phase: Callable[[str], None] | None = None) -> Plan:
     """Plan the headings that gather the belief into one cell (Algorithm 4, or a beam search).
 
     Parameters
     ----------
-    cells, profiles, geometry
-        The map's cells, visibility profiles and path geometry.
+    cells, profiles
+        The map's cells and visibility profiles.
+    geometry : Geometry or callable
+        The path geometry of C, or a function that builds it (called only if a search
+        needs it: a large map's rooms search does not).
     settings : Settings
         Planner parameters.
     prior : ndarray of shape (m,), optional
         Initial belief; uniform over the boundary (eq. 2) by default.
     jobs : int
-        Worker processes for evaluating candidates; the plan does not depend on it.
+        Worker processes for evaluating candidates (threads in the rooms search); the plan
+        does not depend on it.
     progress : callable, optional
         Called as ``progress(stages, entropy, peak)`` after each appended subplan (greedy) or
         each stage (beam; the values of the beam's best belief).
+    store : Store, optional
+        Keeps what the rooms search derives from the map alone, for the next plan.
+    phase : callable, optional
+        Called with one line saying what the planner is doing (the search and its phase,
+        value iteration sweeps), as that changes.
 
     Returns
     -------
@@ -76,34 +92,46 @@ def plan(cells: Cells, profiles: Profiles, geometry: Geometry, settings: Setting
     p0 = uniform_prior(cells) if prior is None else np.asarray(prior, dtype=np.float64)
     if p0.shape != (len(cells),) or not np.all(p0 >= 0) or abs(p0.sum() - 1) > 1e-9:
         raise InputError(f"the prior must be {len(cells)} probabilities summing to 1")
-    planner = _Planner(cells, profiles, geometry, s)
-    if s.search in ("beam", "auto"):
-        # Before the workers start, so that their copies have the distances.
-        planner.prepare_beam()
-    pool = ProcessPoolExecutor(jobs, initializer=_init_worker, initargs=(planner,)) \
-        if jobs > 1 else None
-    try:
-        def run(search: Callable[..., list[float]]) -> list[float]:
-            return search(planner, planner.start(p0), pool, progress)
+    planner = _Planner(cells, profiles, geometry, s, store=store, phase=phase)
+    pool: ProcessPoolExecutor | None = None
 
+    def run(who: _Planner, search: Callable[..., list[float]]) -> list[float]:
+        nonlocal pool
+        if search is not _rooms_search:
+            if s.search in ("beam", "auto"):
+                planner.prepare_beam()
+            if jobs > 1 and pool is None:
+                # After the distances, so that the workers' copies have them.
+                pool = ProcessPoolExecutor(jobs, initializer=_init_worker,
+                                           initargs=(planner.for_workers(),))
+            planner.say({_greedy: "greedy search (Algorithm 4)",
+                         _beam_search: "beam search"}.get(search, "search"))
+        return search(who, who.start(p0), pool, progress)
+
+    if jobs > 1:
+        planner.threads = ThreadPoolExecutor(jobs)
+    try:
         if s.search == "auto":
             # Cheapest first; each next search only if the best plan so far falls short.
             first, *tries = auto_searches(planner)
-            headings = run(first[1])
+            headings = run(*first)
             best = _outcome(planner, p0, headings)
             for who, search in tries:
                 if best.probability >= 1 - s.delta:
                     break
-                other = search(who, who.start(p0), pool, progress)
+                other = run(who, search)
                 plan_b = _outcome(planner, p0, other)
                 if (plan_b.probability, -len(other)) > (best.probability, -len(headings)):
                     headings, best = other, plan_b
         else:
-            headings = run({"beam": _beam_search, "rooms": _rooms_search,
-                            "greedy": _greedy}[s.search])
+            headings = run(planner, {"beam": _beam_search, "rooms": _rooms_search,
+                                     "greedy": _greedy}[s.search])
     finally:
         if pool is not None:
             pool.shutdown()
+        if planner.threads is not None:
+            planner.threads.shutdown()
+            planner.threads = None
     return _outcome(planner, p0, headings)
 
 

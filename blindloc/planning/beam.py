@@ -140,6 +140,10 @@ def _beam(planner: _Planner, p0: _Belief, pool: ProcessPoolExecutor | None,
             ) -> list[list[tuple[float, int, _Belief | None]]]:
         if pool is not None:
             return list(pool.map(_run_expand, args))
+        if planner.threads is not None:
+            # Threads share the planner (a large map's beliefs are too big to send to
+            # processes); the step kernels release the GIL.
+            return list(planner.threads.map(lambda a: _expand(planner, *a), args))
         return [_expand(planner, *a) for a in args]
 
     for k in range(len(start) + 1, len(start) + stages + 1):

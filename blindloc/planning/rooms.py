@@ -1,12 +1,8 @@
-"""The rooms search and its funnels: expected noisy drives to a place, and the rooms of a map.
+"""The rooms search: gather the mass into one room, then into one corner of it.
 
-One drive at heading u with a heading error of spread s moves a robot on cell i to the target
-of each profile interval with the chance the error puts the heading in it, or leaves it where
-it is: the paper model's one-stage transition, a sparse matrix ``T_u``. If every robot could
-choose its own heading, the fewest expected stages from cell i to a goal set of cells would
-solve ``V(i) = 1 + min_u sum_j T_u[i, j] V(j)`` (value iteration). The rooms search
-scores a belief by the expected V of its mass: unlike a straight-line distance, V knows that a
-doorway seen at a grazing angle is hard to pass and that a corner seen head-on is easy.
+It scores a belief by the expected number of noisy drives its mass needs to reach a place
+(:mod:`blindloc.planning.stages`): unlike a straight-line distance, that knows that a doorway
+seen at a grazing angle is hard to pass and that a corner seen head-on is easy.
 
 Rooms are the places a robot's drives tend to keep it in: clusters of the chain that a random
 heading drives (spectral clustering of its symmetrized flux between cells).
@@ -17,19 +13,19 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy.cluster.vq import ClusterError, kmeans2
-from scipy.sparse import csr_matrix, diags, vstack
+from scipy.sparse import csr_matrix, diags
 from scipy.sparse.linalg import ArpackNoConvergence, eigsh
-from scipy.special import ndtr
 
 from blindloc.belief import peak
 from blindloc.cells import Cells
 from blindloc.planning.beam import _beam
+from blindloc.planning.stages import CAP, expected_stages, transitions
 from blindloc.planning.state import _Belief, _Planner
-from blindloc.visibility import Profiles
 
 #: The rooms search: headings of its transition matrices, and their heading-error spreads
 #: (radians) for finding rooms and counting stages to a room, and for counting stages to a
@@ -37,8 +33,9 @@ from blindloc.visibility import Profiles
 ROOM_HEADINGS = 64
 ROOM_SPREAD = 0.05
 CORNER_SPREAD = 0.08
-#: Its first phase ends once one room holds this much mass, or after ROOM_STAGES stages.
-ROOM_FULL = 0.99
+#: Its first phase ends once one room holds all but ROOM_SHARE * delta of the mass (0.99 at
+#: the default delta), or after ROOM_STAGES stages.
+ROOM_SHARE = 0.2
 ROOM_STAGES = 80
 #: Its patience (stages without a better score) in the first and the second phase.
 ROOM_PATIENCE = 30
@@ -55,113 +52,8 @@ CORNER_REACH = 2.0
 #: much of its own mass in place (then it can hold what it gathered).
 STAY = 0.99
 
-#: Expected stages are capped here (a plan has at most 200 stages by default): a goal out of
-#: reach is "far", not infinite, and values near the cap need not creep to convergence.
-CAP = 200.0
-#: Transitions below this chance are dropped from the sparse matrices; intervals farther
-#: than REACH spreads from the heading get less (Phi(-7) ~ 1e-12) and are not evaluated.
-NEGLIGIBLE = 1e-9
-REACH = 7.0
 #: Up to this many cells the rooms' eigenproblem is solved densely (robust, deterministic).
 DENSE = 5000
-
-
-def transitions(profiles: Profiles, headings: list[float],
-                spread: float) -> list[csr_matrix]:
-    """Return the one-stage transition matrix of each heading, heading error N(0, spread^2).
-
-    Parameters
-    ----------
-    profiles : Profiles
-        The map's visibility profiles (m source cells).
-    headings : list of float
-        Commanded absolute headings, radians.
-    spread : float
-        Standard deviation of the heading error, radians (> 0).
-
-    Returns
-    -------
-    list of scipy.sparse.csr_matrix, each (m, m)
-        ``T[i, j]``: the chance that a drive from cell i stops on cell j; rows sum to 1 (what
-        does not leave stays on the diagonal).
-    """
-    m = len(profiles)
-    src = np.repeat(np.arange(m), np.diff(profiles.offsets))
-    centre = 0.5 * (profiles.lo + profiles.hi)
-    out = []
-    cells = np.arange(m)
-    for u in headings:
-        # The heading's copy nearest each interval: intervals are at most pi wide.
-        near = u + 2 * np.pi * np.round((centre - u) / (2 * np.pi))
-        # Only intervals within REACH spreads of the heading can get more than NEGLIGIBLE.
-        close = np.flatnonzero((profiles.lo - near < REACH * spread)
-                               & (near - profiles.hi < REACH * spread))
-        w = ndtr((profiles.hi[close] - near[close]) / spread) \
-            - ndtr((profiles.lo[close] - near[close]) / spread)
-        big = w > NEGLIGIBLE
-        keep, w = close[big], w[big]
-        stay = np.clip(1 - np.bincount(src[keep], w, minlength=m), 0.0, 1.0)
-        # One construction: duplicate (row, column) pairs are summed.
-        out.append(csr_matrix((np.concatenate([w, stay]),
-                               (np.concatenate([src[keep], cells]),
-                                np.concatenate([profiles.target[keep], cells]))),
-                              shape=(m, m)))
-    return out
-
-
-def _off_diagonal(t: csr_matrix) -> csr_matrix:
-    """Return ``t`` with its diagonal set to 0 (kept as explicit zeros: cheaper than removing)."""
-    rows = np.repeat(np.arange(t.shape[0]), np.diff(t.indptr))
-    return csr_matrix((np.where(t.indices == rows, 0.0, t.data), t.indices, t.indptr),
-                      shape=t.shape)
-
-
-def expected_stages(matrices: list[csr_matrix], goal: NDArray[np.bool_],
-                    allow: NDArray[np.bool_] | None = None, tol: float = 1e-4,
-                    iterations: int = 3000) -> NDArray[np.float64]:
-    """Fewest expected stages from every cell to each goal set (value iteration).
-
-    Parameters
-    ----------
-    matrices : list of csr_matrix
-        One transition matrix per heading (:func:`transitions`).
-    goal : ndarray of bool, shape (m, t)
-        ``goal[:, g]``: the cells of goal set g (reaching any of them ends the count).
-    allow : ndarray of bool, shape (H, t), optional
-        Headings usable on the way to goal g (all by default).
-    tol : float
-        Iterations stop once no value changes by more than this.
-    iterations : int
-        At most this many iterations.
-
-    Returns
-    -------
-    ndarray of shape (m, t)
-        Expected stages, 0 on the goal, at most :data:`CAP`.
-    """
-    # Solved for the self-loop: a heading that mostly fails to move the robot would otherwise
-    # take thousands of sweeps to converge (V = 1 + s V + ... is V = (1 + ...) / (1 - s)).
-    # All headings are stacked into one (H m, m) matrix with each row scaled by its
-    # 1 / (1 - s): one product per sweep. A row that cannot leave costs inf.
-    m = matrices[0].shape[0]
-    stay = np.concatenate([t.diagonal() for t in matrices])
-    moves = stay < 1.0
-    factor = np.divide(1.0, 1.0 - stay, out=np.zeros_like(stay), where=moves)
-    scaled = (diags(factor) @ vstack([_off_diagonal(t) for t in matrices])).tocsr()
-    base = np.where(moves, factor, np.inf)[:, None]
-    block = None if allow is None else np.where(allow, 0.0, np.inf)[:, None, :]
-    v = np.where(goal, 0.0, CAP)
-    for _ in range(iterations):
-        q = (base + scaled @ v).reshape(len(matrices), m, -1)
-        if block is not None:
-            q += block
-        new = np.minimum(q.min(axis=0), CAP)
-        new[goal] = 0.0
-        done = float(np.abs(new - v).max()) < tol
-        v = new
-        if done:
-            break
-    return np.asarray(v, dtype=np.float64)
 
 
 def rooms(cells: Cells, matrices: list[csr_matrix], most: int = 8,
@@ -300,6 +192,100 @@ def _along(cells: Cells, idx: NDArray[np.int64], s: NDArray[np.float64],
                       dtype=np.float64)
 
 
+#: On a large map the corners' values are solved for at most this many corners of the room.
+CORNER_TARGETS = 32
+
+
+class _RoomData:
+    """What the rooms search derives from the map alone, computed once and kept in the store.
+
+    The transition matrices, the rooms, and the expected stages to each room and to the
+    corners of a room depend on the profiles and this module's constants, never on the
+    belief: a second plan on the same map (and a second beam width) reuses them.
+    """
+
+    def __init__(self, planner: _Planner) -> None:
+        self.planner = planner
+        self.params = {"version": 1, "headings": ROOM_HEADINGS, "room_spread": ROOM_SPREAD,
+                       "corner_spread": CORNER_SPREAD, "stay": STAY, "cap": CAP,
+                       "corner_turn": CORNER_TURN, "corner_reach": CORNER_REACH,
+                       "large": planner.large, "targets": CORNER_TARGETS, "dense": DENSE}
+        self._moves: dict[float, list[csr_matrix]] = {}
+        label = self._kept("rooms", lambda: {"label": rooms(planner.cells,
+                                                              self.moves(ROOM_SPREAD))})
+        self.label = np.asarray(label["label"], dtype=np.int64)
+        self.count = int(self.label.max()) + 1
+
+    def moves(self, spread: float) -> list[csr_matrix]:
+        """Return the transition matrices over ``ROOM_HEADINGS`` headings at this spread."""
+        if spread not in self._moves:
+            self.planner.say(f"rooms search: transitions at {ROOM_HEADINGS} headings")
+            circle = [2 * math.pi * h / ROOM_HEADINGS for h in range(ROOM_HEADINGS)]
+            self._moves[spread] = transitions(self.planner.profiles, circle, spread)
+        return self._moves[spread]
+
+    def _kept(self, name: str, compute: Callable[[], dict[str, NDArray[Any]]]
+              ) -> dict[str, NDArray[Any]]:
+        store = self.planner.store
+        found = None if store is None else store.get(name, self.params)
+        if found is None:
+            found = compute()
+            if store is not None:
+                store.put(name, self.params, found)
+        return found
+
+    def _sweeps(self, what: str) -> Callable[[int, float], None]:
+        def report(sweep: int, change: float) -> None:
+            self.planner.say(f"rooms search: expected stages to {what}: sweep {sweep}, "
+                             f"largest change {change:.2g}")
+        return report
+
+    def room_stages(self) -> NDArray[np.float64]:
+        """Return the expected stages from every cell to each room, shape (m, rooms)."""
+        def compute() -> dict[str, NDArray[Any]]:
+            goal = self.label[:, None] == np.arange(self.count)
+            return {"v": expected_stages(self.moves(ROOM_SPREAD), goal,
+                                         progress=self._sweeps(f"{self.count} rooms"))}
+        return np.asarray(self._kept("room-stages", compute)["v"], dtype=np.float64)
+
+    def corner_stages(self, kind: str, room: int) -> NDArray[np.float64] | None:
+        """Return the expected stages to each corner of ``room`` ("stay", "any"), or None."""
+        def compute() -> dict[str, NDArray[Any]]:
+            cells, moves = self.planner.cells, self.moves(CORNER_SPREAD)
+            inside = self.label == room
+            targets = np.flatnonzero(corner_cells(cells) & inside)
+            keep = None
+            if self.planner.large:
+                keep = inside
+                # The corners one drive fills most from a room spread evenly.
+                w = np.where(inside, cells.length, 0.0)
+                inflow = np.max([(t.T @ w)[targets] for t in moves], axis=0) \
+                    if len(targets) else np.zeros(0)
+                targets = np.sort(targets[np.argsort(-inflow, kind="stable")[:CORNER_TARGETS]])
+            goal = np.zeros((len(cells), len(targets)), dtype=bool)
+            goal[targets, np.arange(len(targets))] = True
+            allow = np.stack([t.diagonal()[targets] for t in moves]) >= STAY \
+                if kind == "stay" else None
+            if len(targets) == 0:
+                return {"v": np.zeros((len(cells), 0))}
+            return {"v": expected_stages(moves, goal, allow, keep=keep,
+                                         progress=self._sweeps(f"{len(targets)} corners"))}
+        v = np.asarray(self._kept(f"corners-{kind}-{room}", compute)["v"], dtype=np.float64)
+        return v if v.shape[1] else None
+
+
+def _data(planner: _Planner) -> _RoomData:
+    if "rooms" not in planner.derived:
+        planner.derived["rooms"] = _RoomData(planner)
+    data: _RoomData = planner.derived["rooms"]
+    return data
+
+
+def room_count(planner: _Planner) -> int:
+    """How many rooms the rooms search finds on the planner's map (:func:`rooms`)."""
+    return _data(planner).count
+
+
 def rooms_search(planner: _Planner, p0: _Belief,
                  progress: Callable[[int, float, float], None] | None = None) -> list[float]:
     """Gather the mass into one room, then into one corner of it (beyond the paper).
@@ -311,17 +297,21 @@ def rooms_search(planner: _Planner, p0: _Belief,
 
     1. Rooms are found from the map's transitions (:func:`rooms`). With more than one, a
        beam search minimizes ``min_r E_p[V_r]``, V_r the expected stages to room r, until
-       one room holds ``ROOM_FULL`` of the mass.
+       one room holds ``1 - ROOM_SHARE delta`` of the mass (what the room does not hold,
+       the corner cannot gather).
     2. From there a beam search minimizes ``min_c E_p[V_c]`` over the corners c of that
        room: first with V_c counted only through headings that keep a robot on c (so c can
        hold what it gathers), then through any heading, then by the gathering cost.
-    Both phases run with beam widths w, 2w and 3w (w = ``beam_width``) until a plan
-    localizes; the highest peak wins (ties: fewer stages).
+    Both phases run with beam widths w, 2w and 3w (w = ``beam_width``), the gathering cost
+    last, until a plan localizes; the highest peak wins (ties: fewer stages). On a large map
+    (:attr:`_Planner.large`) the corners' values are solved within the room, for the
+    ``CORNER_TARGETS`` corners that one drive fills most, and the gathering cost is not
+    tried (its all-pairs distances grow with the square of the map).
 
     Parameters
     ----------
     planner : _Planner
-        The planning run (its settings and scores).
+        The planning run (its settings, scores, store and phase reports).
     p0 : _Belief
         The belief before the first stage.
     progress : callable, optional
@@ -332,54 +322,55 @@ def rooms_search(planner: _Planner, p0: _Belief,
     list of float
         The plan's headings.
     """
-    s, cells = planner.s, planner.cells
-    circle = [2 * math.pi * h / ROOM_HEADINGS for h in range(ROOM_HEADINGS)]
-    moves = transitions(planner.profiles, circle, ROOM_SPREAD)
-    label = rooms(cells, moves)
-    count = int(label.max()) + 1
+    s = planner.s
+    data = _data(planner)
+    label, count = data.label, data.count
     if count > 1:
-        planner.scores["room"] = (expected_stages(moves, label[:, None] == np.arange(count)),
-                                  False)
+        planner.scores["room"] = (data.room_stages(), False)
 
     def room_mass(p: NDArray[np.float64]) -> float:
         return float(np.bincount(label, p, minlength=count).max())
 
-    corner_moves = transitions(planner.profiles, circle, CORNER_SPREAD)
-    corners = corner_cells(cells)
     best: tuple[float, int, list[float]] | None = None
-    for width in (s.beam_width, 2 * s.beam_width, 3 * s.beam_width):
-        start: tuple[float, ...] = ()
-        b = p0
-        if count > 1:
-            start, b = _beam(planner, p0, None, progress, key="room", width=width,
-                             stages=ROOM_STAGES, pick=room_mass, goal=ROOM_FULL,
-                             patience=ROOM_PATIENCE)
+    widths = [f * s.beam_width for f in (1, 2, 3)]
+    # The corner scores at every width first, the gathering cost (dearer: all-pairs
+    # distances) only if none of them localizes.
+    tries = [(w, kind) for w in widths for kind in ("stay", "any")]
+    if not planner.large:
+        tries += [(w, "gather") for w in widths]
+    first: dict[int, tuple[tuple[float, ...], _Belief]] = {}
+    for width, kind in tries:
+        if width not in first:
+            first[width] = ((), p0)
+            if count > 1:
+                planner.say(f"rooms search: into one of {count} rooms (beam width {width})")
+                first[width] = _beam(planner, p0, None, progress, key="room", width=width,
+                                     stages=ROOM_STAGES, pick=room_mass,
+                                     goal=1 - ROOM_SHARE * s.delta, patience=ROOM_PATIENCE)
+        start, b = first[width]
         room = int(np.argmax(np.bincount(label, b.p, minlength=count)))
-        targets = np.flatnonzero(corners & (label == room))
-        for kind in ("stay", "any", "gather"):
-            key = f"{kind}:{room}"
-            if kind == "gather":
-                planner.prepare_beam()
-                key = "gather"
-            elif len(targets) == 0:
+        key = f"{kind}:{room}"
+        if kind == "gather":
+            planner.say("rooms search: gathering the mass (shortest paths)")
+            planner.prepare_beam()
+            key = "gather"
+        elif key not in planner.scores:
+            values = data.corner_stages(kind, room)
+            if values is None:
                 continue
-            elif key not in planner.scores:
-                goal = np.zeros((len(cells), len(targets)), dtype=bool)
-                goal[targets, np.arange(len(targets))] = True
-                allow = np.stack([m.diagonal()[targets] for m in corner_moves]) >= STAY \
-                    if kind == "stay" else None
-                planner.scores[key] = (expected_stages(corner_moves, goal, allow), False)
-            # Aim past 1 - delta: the cell model's prediction is a little optimistic (robots
-            # stand anywhere on a cell, not on its midpoint), so a plan that stops at the
-            # first belief over the line can fall short of it in the real physics.
-            headings, q = _beam(planner, b, None, progress, key=key, start=start, width=width,
-                                goal=1 - s.delta / 2, patience=CORNER_PATIENCE,
-                                gain=CORNER_GAIN)
-            mass = peak(q.p)[1]
-            if best is None or (mass, -len(headings)) > (best[0], best[1]):
-                best = (mass, -len(headings), list(headings))
-            if best[0] >= 1 - s.delta:
-                return best[2]
+            planner.scores[key] = (values, False)
+        planner.say(f"rooms search: into a corner of room {room + 1} of {count} "
+                    f"({kind}, beam width {width})")
+        # Aim past 1 - delta: the cell model's prediction is a little optimistic (robots
+        # stand anywhere on a cell, not on its midpoint), so a plan that stops at the
+        # first belief over the line can fall short of it in the real physics.
+        headings, q = _beam(planner, b, None, progress, key=key, start=start, width=width,
+                            goal=1 - s.delta / 2, patience=CORNER_PATIENCE, gain=CORNER_GAIN)
+        mass = peak(q.p)[1]
+        if best is None or (mass, -len(headings)) > (best[0], best[1]):
+            best = (mass, -len(headings), list(headings))
+        if best[0] >= 1 - s.delta:
+            return best[2]
     assert best is not None
     return best[2]
 
@@ -388,4 +379,3 @@ def _rooms_search(planner: _Planner, p0: _Belief, pool: ProcessPoolExecutor | No
                   progress: Callable[[int, float, float], None] | None) -> list[float]:
     # The scores of the second phase depend on where the first ends: one process.
     return rooms_search(planner, p0, progress)
-

@@ -7,7 +7,10 @@ process holds its own copy in :data:`_WORKER`, set once when the pool starts.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -19,6 +22,22 @@ from blindloc.paths import Geometry
 from blindloc.planning.adjust import adjust_action, adjust_action_joint, wrap
 from blindloc.planning.settings import Plan, Settings, Step
 from blindloc.visibility import Profiles
+
+#: A map with at least this many cells is planned at scale: ``auto`` runs the rooms search
+#: alone (greedy pair merging needs the reflex-vertex visibility graph and the beam search
+#: all-pairs distances, both growing with the square of the map), and the rooms search
+#: narrows its second phase (:func:`blindloc.planning.rooms.rooms_search`).
+LARGE = 2000
+
+
+class Store(Protocol):
+    """Where a planning run keeps what it derives from the map alone (the world's cache)."""
+
+    def get(self, name: str, params: dict[str, Any]) -> dict[str, NDArray[Any]] | None:
+        """Return the arrays stored as ``name`` with these parameters, or None."""
+
+    def put(self, name: str, params: dict[str, Any], arrays: dict[str, NDArray[Any]]) -> None:
+        """Keep ``arrays`` as ``name`` with these parameters."""
 
 
 @dataclass(frozen=True)
@@ -32,17 +51,48 @@ class _Belief:
 class _Planner:
     """The state one planning run shares across candidates (and worker processes)."""
 
-    def __init__(self, cells: Cells, profiles: Profiles, geometry: Geometry,
-                 settings: Settings) -> None:
+    def __init__(self, cells: Cells, profiles: Profiles,
+                 geometry: Geometry | Callable[[], Geometry], settings: Settings,
+                 store: Store | None = None, phase: Callable[[str], None] | None = None
+                 ) -> None:
         self.cells = cells
         self.profiles = profiles
-        self.geometry = geometry
+        # A list, so that the planner's copies (auto's wider greedy) share what it builds.
+        self._geometry = [geometry]
         self.s = settings
+        self.store = store
+        self.phase = phase
+        self.large = len(cells) >= LARGE
+        #: What searches derive from the map alone, by name (shared with the copies).
+        self.derived: dict[str, Any] = {}
+        #: Threads for the rooms search's beam expansions (set by the caller; None: none).
+        self.threads: ThreadPoolExecutor | None = None
         self.normals = cells.normal_angle
         #: The beam searches' scores: name -> (matrix D, with entropy); a belief p scores
         #: ``min(p @ D)``, or its gathering cost when "with entropy"
         #: (:func:`blindloc.planning.beam._score`).
         self.scores: dict[str, tuple[NDArray[np.float64], bool]] = {}
+
+    @property
+    def geometry(self) -> Geometry:
+        """The path geometry, built on first use (a large map's rooms search never needs it)."""
+        made = self._geometry[0]
+        if not isinstance(made, Geometry):
+            self.say("path geometry: the visibility graph of C's reflex vertices")
+            made = self._geometry[0] = made()
+        return made
+
+    def say(self, text: str) -> None:
+        """Report the phase the planner is in (one line, replacing the last)."""
+        if self.phase is not None:
+            self.phase(text)
+
+    def for_workers(self) -> _Planner:
+        """Return a copy to send to worker processes: the geometry built, no callbacks."""
+        self.geometry  # noqa: B018 - built here, before the workers fork
+        copy = _Planner.__new__(_Planner)
+        copy.__dict__.update(self.__dict__, phase=None, store=None, derived={}, threads=None)
+        return copy
 
     def prepare_beam(self) -> None:
         """Compute what the beam search needs: shortest paths between all cell midpoints."""

@@ -26,8 +26,10 @@ from blindloc.cache import (
     cache_path,
     default_cache_dir,
     graph_key,
+    load_arrays,
     load_graph,
     load_profiles,
+    save_arrays,
     save_graph,
     save_profiles,
 )
@@ -205,9 +207,39 @@ class World:
         p0 = uniform_prior(self.cells) if prior is None else prior
         return track_beliefs(p0, self.profiles, headings, sigma, model)
 
+    def get(self, name: str, params: dict[str, Any]) -> dict[str, NDArray[Any]] | None:
+        """Return a planner's derived arrays from the cache (the planning ``Store``), or None."""
+        path = self._derived_path(name, params)
+        if path is None:
+            return None
+        try:
+            return load_arrays(path[0], path[1])
+        except FileNotFoundError:
+            return None
+        except CacheError as exc:
+            self.warn(f"ignoring the planner cache: {exc}; recomputing")
+            return None
+
+    def put(self, name: str, params: dict[str, Any], arrays: dict[str, NDArray[Any]]) -> None:
+        """Keep a planner's derived arrays in the cache (the planning ``Store``)."""
+        path = self._derived_path(name, params)
+        if path is not None:
+            try:
+                save_arrays(path[0], arrays, path[1])
+            except OSError as exc:
+                self.warn(f"could not write the planner cache {path[0]}: {exc}")
+
+    def _derived_path(self, name: str, params: dict[str, Any]
+                      ) -> tuple[Path, dict[str, Any]] | None:
+        if self.cache_dir is None:
+            return None
+        # Derived from the profiles: keyed by everything that keys them, and the name.
+        key = {**self._key(), "kind": "blindloc.planner", "name": name, "params": params}
+        return cache_path(self.cache_dir, key), key
+
     def plan(self, settings: Settings | None = None, *, prior: NDArray[np.float64] | None = None,
              jobs: int = 1, progress: Callable[[int, float, float], None] | None = None,
-             **overrides: Any) -> Plan:
+             phase: Callable[[str], None] | None = None, **overrides: Any) -> Plan:
         """Plan the headings that gather the belief into one cell (active localization).
 
         Parameters
@@ -220,6 +252,8 @@ class World:
             Worker processes for the candidates; the plan does not depend on it.
         progress : callable, optional
             ``progress(stages, entropy, peak)`` as the search advances.
+        phase : callable, optional
+            Receives one line whenever the planner enters a new phase or sweep.
         **overrides
             Settings fields by name, e.g. ``delta=0.01, search="rooms"``.
 
@@ -234,8 +268,8 @@ class World:
                 s = replace(s, **overrides)
             except TypeError as exc:
                 raise InputError(f"not a planner setting: {exc}") from None
-        return make_plan(self.cells, self.profiles, self.geometry, s, prior=prior, jobs=jobs,
-                         progress=progress)
+        return make_plan(self.cells, self.profiles, lambda: self.geometry, s, prior=prior,
+                         jobs=jobs, progress=progress, store=self, phase=phase)
 
     def plan_json(self, plan: Plan) -> str:
         """Return a plan made on this world as plan-format JSON, with the map options."""
