@@ -19,6 +19,9 @@ import numpy as np
 import scipy
 import shapely
 
+from benchmarks.bench_plan import bench_plan_phases, bench_plan_scaling
+from benchmarks.bench_sim import bench_drive
+from benchmarks.bench_vis import bench_visibility_scale
 from benchmarks.paper_table import RADIUS, ROWS
 from benchmarks.sim_table import TRIALS
 from blindloc import __version__
@@ -323,7 +326,11 @@ def main() -> None:
     bench_joint(lines)
     bench_planning(lines)
     bench_simulate(lines)
+    bench_drive(lines)
     bench_scaling(lines)
+    bench_visibility_scale(lines)
+    bench_plan_phases(lines)
+    bench_plan_scaling(lines)
     lines.append(f"Total benchmark time: {time.perf_counter() - started:.0f} s.")
     text = "\n".join(lines) + "\n"
     print(text)

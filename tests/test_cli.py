@@ -706,7 +706,7 @@ def test_plan_that_stops_short_exits_3(capsys: pytest.CaptureFixture[str],
     (["--sigma", "-1"], "--sigma must be"),
     (["--entropy", "shannon"], "--entropy must be"),
     (["--alphas", "0.1,x"], "--alphas"),
-    (["--jobs", "0"], "--jobs"),
+    (["--jobs", "-1"], "--jobs"),
     (["--search", "astar"], "--search must be"),
 ], ids=["alpha-high", "alpha-zero", "epsilon", "sigma", "entropy", "alphas", "jobs", "search"])
 def test_plan_bad_values_are_one_line_exit_1(capsys: pytest.CaptureFixture[str],

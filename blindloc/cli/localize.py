@@ -190,8 +190,10 @@ def plan(
     beam_width: Annotated[int, typer.Option(
         metavar="B", help="Beliefs the beam search keeps per stage.")] = 10,
     jobs: Annotated[int, typer.Option(
-        "--jobs", "-j", metavar="J", help="Worker processes for the candidates (the plan "
-                                          "does not depend on it).")] = 1,
+        "--jobs", "-j", metavar="J", show_default="0",
+        help="Worker processes (threads in the rooms search) for the candidates; the plan "
+             "does not depend on it. 0: the machine's cores, one on a map of fewer than "
+             "500 cells.")] = 0,
     region: RegionOpt = None,
     unknown_free: UnknownFreeOpt = False,
     simplify: SimplifyOpt = None,
@@ -210,8 +212,8 @@ def plan(
     check_sigma(sigma)
     kind = check_entropy(entropy_kind)
     extra = tuple(parse_floats(alphas, "--alphas")) if alphas else ()
-    if jobs < 1:
-        raise InputError(f"--jobs must be >= 1, got {jobs}")
+    if jobs < 0:
+        raise InputError(f"--jobs must be >= 0 (0: the machine's cores), got {jobs}")
     settings = Settings(sigma=sigma, alpha=alpha, candidates=candidates, delta=delta,
                         max_steps=max_steps, initial_heading=initial_heading, entropy=kind,
                         alphas=extra, widen=widen, directions=directions, rate=rate,

@@ -9,6 +9,7 @@ highest peak wins.
 from __future__ import annotations
 
 import copy
+import os
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 from dataclasses import replace
@@ -27,6 +28,9 @@ from blindloc.planning.rooms import _rooms_search, room_count
 from blindloc.planning.settings import Plan, Settings
 from blindloc.planning.state import Store, _init_worker, _outcome, _Planner
 from blindloc.visibility import Profiles
+
+#: Below this many cells ``jobs=0`` plans in one process.
+SMALL = 500
 
 #: The extra alphas the last resort of ``--search auto`` tries for every candidate pair.
 WIDER_ALPHAS = (0.02, 0.05, 0.2, 0.3, 0.5)
@@ -55,7 +59,7 @@ def auto_searches(planner: _Planner) -> list[tuple[_Planner, Callable[..., list[
 
 
 def plan(cells: Cells, profiles: Profiles, geometry: Geometry | Callable[[], Geometry],
-         settings: Settings, prior: NDArray[np.float64] | None = None, jobs: int = 1,
+         settings: Settings, prior: NDArray[np.float64] | None = None, jobs: int = 0,
          progress: Callable[[int, float, float], None] | None = None,
          store: Store | None = None, phase: Callable[[str], None] | None = None) -> Plan:
     """Plan the headings that gather the belief into one cell (Algorithm 4, or a beam search).
@@ -73,7 +77,8 @@ def plan(cells: Cells, profiles: Profiles, geometry: Geometry | Callable[[], Geo
         Initial belief; uniform over the boundary (eq. 2) by default.
     jobs : int
         Worker processes for evaluating candidates (threads in the rooms search); the plan
-        does not depend on it.
+        does not depend on it. 0: the machine's cores, or one process on a map of fewer
+        than ``SMALL`` cells (where starting workers costs more than they save).
     progress : callable, optional
         Called as ``progress(stages, entropy, peak)`` after each appended subplan (greedy) or
         each stage (beam; the values of the beam's best belief).
@@ -93,6 +98,10 @@ def plan(cells: Cells, profiles: Profiles, geometry: Geometry | Callable[[], Geo
     if p0.shape != (len(cells),) or not np.all(p0 >= 0) or abs(p0.sum() - 1) > 1e-9:
         raise InputError(f"the prior must be {len(cells)} probabilities summing to 1")
     planner = _Planner(cells, profiles, geometry, s, store=store, phase=phase)
+    if jobs < 0:
+        raise InputError(f"jobs must be >= 0 (0: the machine's cores), got {jobs}")
+    if jobs == 0:
+        jobs = 1 if len(cells) < SMALL else max(os.cpu_count() or 1, 1)
     pool: ProcessPoolExecutor | None = None
 
     def run(who: _Planner, search: Callable[..., list[float]]) -> list[float]:

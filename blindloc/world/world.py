@@ -238,7 +238,7 @@ class World:
         return cache_path(self.cache_dir, key), key
 
     def plan(self, settings: Settings | None = None, *, prior: NDArray[np.float64] | None = None,
-             jobs: int = 1, progress: Callable[[int, float, float], None] | None = None,
+             jobs: int = 0, progress: Callable[[int, float, float], None] | None = None,
              phase: Callable[[str], None] | None = None, **overrides: Any) -> Plan:
         """Plan the headings that gather the belief into one cell (active localization).
 
@@ -249,7 +249,8 @@ class World:
         prior : ndarray of shape (m,), optional
             Initial belief; uniform along the boundary (the paper's eq. 2) by default.
         jobs : int
-            Worker processes for the candidates; the plan does not depend on it.
+            Worker processes for the candidates; the plan does not depend on it. 0: the
+            machine's cores (one process on a small map).
         progress : callable, optional
             ``progress(stages, entropy, peak)`` as the search advances.
         phase : callable, optional
