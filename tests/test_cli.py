@@ -745,3 +745,22 @@ def test_readme_python_example_prints_what_it_says(capsys: pytest.CaptureFixture
         head, cut, tail = shown.partition("...")
         assert (value.startswith(head) and value.endswith(tail)) if cut else value == shown, \
             (value, shown)
+
+
+def test_plan_says_each_phase_once_in_a_log(capsys: pytest.CaptureFixture[str],
+                                            tmp_path: Path) -> None:
+    def phases() -> tuple[int, list[str]]:
+        code, out, err = run(capsys, "plan", MAPS / "office.yaml", "--cache-dir", tmp_path)
+        assert json.loads(out)["result"]["localized"] is True
+        return code, [line for line in err.splitlines() if line.startswith("planning, ")]
+
+    code, first = phases()
+    assert code == 0 and first[0] == "planning, rooms search: transitions at 64 headings"
+    assert all(a != b for a, b in zip(first, first[1:], strict=False))
+    assert not any("sweep" in p for p in first)
+    assert "planning, rooms search: into one of 3 rooms (beam width 10)" in first
+    # The second plan reads the rooms search's transitions, rooms and stages from the cache.
+    code, again = phases()
+    assert code == 0 and not any("transitions" in p or "expected stages" in p for p in again)
+    code, _, err = run(capsys, "plan", MAPS / "office.yaml", "--cache-dir", tmp_path, "-q")
+    assert code == 0 and err == ""

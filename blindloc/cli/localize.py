@@ -230,7 +230,11 @@ def plan(
         now = ["planning"]
 
         def update_phase(text: str) -> None:
-            now[0] = text
+            head = text.split(": sweep")[0]
+            if not quiet and not err.is_terminal and head != now[0]:
+                # No live line in a log: each phase once, so a long plan shows where it is.
+                err.print(f"planning, {head}", highlight=False)
+            now[0] = head
             show(f"planning, {text}")
 
         def update_plan(stages: int, h: float, mass: float) -> None:
