@@ -4,7 +4,8 @@
 the office at delta = 0.01 and on the Willow Garage building, twice in one fresh cache: the
 first plan computes the rooms search's map-derived data, the second reads it.
 ``bench_plan_scaling(lines)`` plans the office and Willow Garage at several epsilons (cells
-from about 300 to 17,900) and checks each plan with 20,000 simulated robots.
+from about 300 to 9,000; Willow Garage's 17,881 in the phase table) and checks each plan
+with 20,000 simulated robots.
 """
 
 from __future__ import annotations
@@ -77,8 +78,7 @@ def bench_plan_scaling(lines: list[str]) -> None:
     rows = []
     for name, path, epsilon in (("office", OFFICE, 0.2), ("office", OFFICE, 0.1),
                                 ("office", OFFICE, 0.05), ("office", OFFICE, 0.025),
-                                ("Willow Garage", WILLOW, 0.2), ("Willow Garage", WILLOW, 0.1),
-                                ("Willow Garage", WILLOW, 0.05)):
+                                ("Willow Garage", WILLOW, 0.2), ("Willow Garage", WILLOW, 0.1)):
         with tempfile.TemporaryDirectory() as tmp:
             t0 = time.perf_counter()
             world = load(path, epsilon, cache=Path(tmp))
@@ -99,7 +99,7 @@ def bench_plan_scaling(lines: list[str]) -> None:
         "error, seed 1.", "",
         "| map | epsilon (m) | cells | intervals | map to profiles (s) | planning (s) "
         "| stages | predicted | simulated |", "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
-        *rows, ""]
+        *rows, "", "Willow Garage at epsilon 0.05 (17,881 cells): the phase table above.", ""]
 
 
 if __name__ == "__main__":
