@@ -192,8 +192,8 @@ def plan(
     jobs: Annotated[int, typer.Option(
         "--jobs", "-j", metavar="J", show_default="0",
         help="Worker processes (threads in the rooms search) for the candidates; the plan "
-             "does not depend on it. 0: the machine's cores, one on a map of fewer than "
-             "500 cells.")] = 0,
+             "does not depend on it. 0: the machine's cores on a map of 2,000 cells or "
+             "more, else 1.")] = 0,
     region: RegionOpt = None,
     unknown_free: UnknownFreeOpt = False,
     simplify: SimplifyOpt = None,

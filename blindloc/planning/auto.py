@@ -29,9 +29,6 @@ from blindloc.planning.settings import Plan, Settings
 from blindloc.planning.state import Store, _init_worker, _outcome, _Planner
 from blindloc.visibility import Profiles
 
-#: Below this many cells ``jobs=0`` plans in one process.
-SMALL = 500
-
 #: The extra alphas the last resort of ``--search auto`` tries for every candidate pair.
 WIDER_ALPHAS = (0.02, 0.05, 0.2, 0.3, 0.5)
 
@@ -77,8 +74,8 @@ def plan(cells: Cells, profiles: Profiles, geometry: Geometry | Callable[[], Geo
         Initial belief; uniform over the boundary (eq. 2) by default.
     jobs : int
         Worker processes for evaluating candidates (threads in the rooms search); the plan
-        does not depend on it. 0: the machine's cores, or one process on a map of fewer
-        than ``SMALL`` cells (where starting workers costs more than they save).
+        does not depend on it. 0: the machine's cores on a large map
+        (:data:`~blindloc.planning.state.LARGE` cells), else one process.
     progress : callable, optional
         Called as ``progress(stages, entropy, peak)`` after each appended subplan (greedy) or
         each stage (beam; the values of the beam's best belief).
@@ -101,7 +98,8 @@ def plan(cells: Cells, profiles: Profiles, geometry: Geometry | Callable[[], Geo
     if jobs < 0:
         raise InputError(f"jobs must be >= 0 (0: the machine's cores), got {jobs}")
     if jobs == 0:
-        jobs = 1 if len(cells) < SMALL else max(os.cpu_count() or 1, 1)
+        # Below LARGE, sending joint beliefs to workers costs more than the workers save.
+        jobs = max(os.cpu_count() or 1, 1) if planner.large else 1
     pool: ProcessPoolExecutor | None = None
 
     def run(who: _Planner, search: Callable[..., list[float]]) -> list[float]:

@@ -34,8 +34,9 @@ ROOM_HEADINGS = 64
 ROOM_SPREAD = 0.05
 CORNER_SPREAD = 0.08
 #: Its first phase ends once one room holds all but ROOM_SHARE * delta of the mass (0.99 at
-#: the default delta), or after ROOM_STAGES stages.
+#: the default delta; failing that, ROOM_FULL), or after ROOM_STAGES stages.
 ROOM_SHARE = 0.2
+ROOM_FULL = 0.99
 ROOM_STAGES = 80
 #: Its patience (stages without a better score) in the first and the second phase.
 ROOM_PATIENCE = 30
@@ -298,12 +299,12 @@ def rooms_search(planner: _Planner, p0: _Belief,
     1. Rooms are found from the map's transitions (:func:`rooms`). With more than one, a
        beam search minimizes ``min_r E_p[V_r]``, V_r the expected stages to room r, until
        one room holds ``1 - ROOM_SHARE delta`` of the mass (what the room does not hold,
-       the corner cannot gather).
+       the corner cannot gather); if no plan from there localizes, ``ROOM_FULL``.
     2. From there a beam search minimizes ``min_c E_p[V_c]`` over the corners c of that
        room: first with V_c counted only through headings that keep a robot on c (so c can
        hold what it gathers), then through any heading, then by the gathering cost.
-    Both phases run with beam widths w, 2w and 3w (w = ``beam_width``), the gathering cost
-    last, until a plan localizes; the highest peak wins (ties: fewer stages). On a large map
+    Both phases run with beam widths w, 2w and 3w (w = ``beam_width``) until a plan
+    localizes; the highest peak wins (ties: fewer stages). On a large map
     (:attr:`_Planner.large`) the corners' values are solved within the room, for the
     ``CORNER_TARGETS`` corners that one drive fills most, and the gathering cost is not
     tried (its all-pairs distances grow with the square of the map).
@@ -333,21 +334,23 @@ def rooms_search(planner: _Planner, p0: _Belief,
 
     best: tuple[float, int, list[float]] | None = None
     widths = [f * s.beam_width for f in (1, 2, 3)]
-    # The corner scores at every width first, the gathering cost (dearer: all-pairs
-    # distances) only if none of them localizes.
-    tries = [(w, kind) for w in widths for kind in ("stay", "any")]
-    if not planner.large:
-        tries += [(w, "gather") for w in widths]
-    first: dict[int, tuple[tuple[float, ...], _Belief]] = {}
-    for width, kind in tries:
-        if width not in first:
-            first[width] = ((), p0)
+    # Phase 1 fills the room to 1 - delta/5, and failing that to ROOM_FULL (the same at the
+    # default delta): a fuller room can cost stages that the corner then lacks.
+    fills = sorted({1 - ROOM_SHARE * s.delta, ROOM_FULL}, reverse=True)
+    # The gathering cost needs all-pairs distances: not on a large map.
+    kinds = ("stay", "any") if planner.large else ("stay", "any", "gather")
+    tries = [(w, fill, kind) for fill in fills for w in widths
+             for kind in (kinds if fill == fills[0] else ("stay", "any"))]
+    first: dict[tuple[int, float], tuple[tuple[float, ...], _Belief]] = {}
+    for width, fill, kind in tries:
+        if (width, fill) not in first:
+            first[width, fill] = ((), p0)
             if count > 1:
                 planner.say(f"rooms search: into one of {count} rooms (beam width {width})")
-                first[width] = _beam(planner, p0, None, progress, key="room", width=width,
-                                     stages=ROOM_STAGES, pick=room_mass,
-                                     goal=1 - ROOM_SHARE * s.delta, patience=ROOM_PATIENCE)
-        start, b = first[width]
+                first[width, fill] = _beam(planner, p0, None, progress, key="room",
+                                           width=width, stages=ROOM_STAGES, pick=room_mass,
+                                           goal=fill, patience=ROOM_PATIENCE)
+        start, b = first[width, fill]
         room = int(np.argmax(np.bincount(label, b.p, minlength=count)))
         key = f"{kind}:{room}"
         if kind == "gather":

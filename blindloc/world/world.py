@@ -250,7 +250,7 @@ class World:
             Initial belief; uniform along the boundary (the paper's eq. 2) by default.
         jobs : int
             Worker processes for the candidates; the plan does not depend on it. 0: the
-            machine's cores (one process on a small map).
+            machine's cores on a large map, else one process.
         progress : callable, optional
             ``progress(stages, entropy, peak)`` as the search advances.
         phase : callable, optional
