@@ -88,7 +88,7 @@ def save_arrays(path: Path, arrays: dict[str, NDArray[Any]], key: dict[str, Any]
 def load_arrays(path: Path, key: dict[str, Any]) -> dict[str, NDArray[Any]]:
     """Read arrays written by :func:`save_arrays` with this key; errors as :func:`load_profiles`."""
     try:
-        with np.load(path, allow_pickle=False) as data:
+        with open(path, "rb") as fh, np.load(fh, allow_pickle=False) as data:
             names = tuple(json.loads(str(data["meta"][()])).get("names", ()))
     except FileNotFoundError:
         raise

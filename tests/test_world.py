@@ -80,6 +80,23 @@ def test_a_corrupt_cache_entry_is_a_warning_and_is_recomputed(tmp_path: Path) ->
         load(SQUARE, epsilon=0.1, cache=tmp_path).visibility()
 
 
+def test_the_planners_data_is_cached_and_a_bad_entry_recomputed(tmp_path: Path) -> None:
+    w = load(SQUARE, epsilon=0.1, cache=tmp_path)
+    params = {"version": 1, "spread": 0.05}
+    assert w.get("rooms", params) is None
+    w.put("rooms", params, {"label": np.arange(5)})
+    np.testing.assert_array_equal(load(SQUARE, epsilon=0.1, cache=tmp_path)
+                                  .get("rooms", params)["label"], np.arange(5))
+    assert w.get("rooms", {**params, "spread": 0.08}) is None      # other parameters
+    assert load(SQUARE, epsilon=0.2, cache=tmp_path).get("rooms", params) is None
+    entry = next(tmp_path.glob("planner-*"))
+    entry.write_bytes(entry.read_bytes()[:100])
+    said: list[str] = []
+    again = load(SQUARE, epsilon=0.1, cache=tmp_path, warn=said.append)
+    assert again.get("rooms", params) is None
+    assert len(said) == 1 and "ignoring the planner cache" in said[0]
+
+
 def test_no_cache_writes_nothing(tmp_path: Path) -> None:
     w = load(SQUARE, epsilon=0.1, cache=False)
     w.visibility()
