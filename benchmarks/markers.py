@@ -19,3 +19,10 @@ def fill(page: Path, marker: str, text: str) -> None:
         raise SystemExit(f"{page}: no <!-- {marker} --> ... <!-- /{marker} --> markers")
     page.write_text(pattern.sub(lambda m: m[1] + text + m[2], body, count=1))
     print(f"wrote {page.name} ({marker})", flush=True)
+
+
+def jobs_text(jobs: int) -> str:
+    """How a table says which ``--jobs`` its plans ran with."""
+    if jobs == 0:
+        return "the default --jobs (one process below 2,000 cells)"
+    return f"--jobs {jobs}"

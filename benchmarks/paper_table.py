@@ -13,7 +13,7 @@ import math
 import time
 from pathlib import Path
 
-from benchmarks.markers import fill
+from benchmarks.markers import fill, jobs_text
 from blindloc.planning import Settings, plan_map
 from blindloc.world import read_map
 
@@ -64,7 +64,8 @@ def run(jobs: int) -> list[str]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--jobs", type=int, default=2, help="worker processes per plan")
+    parser.add_argument("--jobs", type=int, default=0,
+                        help="worker processes per plan (0: the planner's default)")
     args = parser.parse_args()
     table = run(args.jobs)
     intro = ("Plans for every shipped map (`make results`; delta = 0.01, so a planner runs "
@@ -86,7 +87,7 @@ def main() -> None:
              "with the seed's model (`--model paper`). "
              "Seconds: from map to plan (configuration space, visibility, paths, planning; no "
              "cache) on this 2-core "
-             f"machine with --jobs {args.jobs}.")
+             f"machine with {jobs_text(args.jobs)}.")
     fill(ROOT / "docs" / "results.md", "results", intro + "\n\n" + "\n".join(table) + "\n")
 
 

@@ -19,7 +19,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from benchmarks.markers import fill
+from benchmarks.markers import fill, jobs_text
 from blindloc.belief import uniform_prior
 from blindloc.cells import Cells, discretize
 from blindloc.cspace import CSpace, configuration_space
@@ -124,11 +124,12 @@ def models(jobs: int) -> tuple[str, str]:
              "0.05) "
              "predicting with each model, and each plan run "
              f"{TRIALS:,} times with one accumulated heading error (seed 1). Seconds: planning "
-             f"only (profiles and paths built beforehand), --jobs {jobs}, this 2-core machine.")
+             f"only (profiles and paths built beforehand), {jobs_text(jobs)}, this 2-core "
+             "machine.")
     short = ("The default planner (`blindloc plan MAP`: the joint model, `--search auto`, delta "
              f"= 0.05) on every shipped map; *simulated*: {TRIALS:,} robots with one "
              "accumulated heading error (± half the 95% interval); seconds: planning only, "
-             f"--jobs {jobs}, a 2-core machine.")
+             f"{jobs_text(jobs)}, a 2-core machine.")
     return (intro + "\n\n" + "\n".join(lines) + "\n",
             short + "\n\n" + "\n".join(summary) + "\n")
 
@@ -169,7 +170,8 @@ def figures(jobs: int) -> list[str]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--jobs", type=int, default=2, help="worker processes per plan")
+    parser.add_argument("--jobs", type=int, default=0,
+                        help="worker processes per plan (0: the planner's default)")
     parser.add_argument("--figures", action="store_true", help="draw docs/figures/ instead")
     args = parser.parse_args()
     docs = ROOT / "docs"
