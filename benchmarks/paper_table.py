@@ -64,8 +64,7 @@ def run(jobs: int) -> list[str]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--jobs", type=int, default=0,
-                        help="worker processes per plan (0: the planner's default)")
+    parser.add_argument("--jobs", type=int, default=2, help="worker processes per plan")
     args = parser.parse_args()
     table = run(args.jobs)
     intro = ("Plans for every shipped map (`make results`; delta = 0.01, so a planner runs "

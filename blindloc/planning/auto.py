@@ -75,7 +75,8 @@ def plan(cells: Cells, profiles: Profiles, geometry: Geometry | Callable[[], Geo
     jobs : int
         Worker processes for evaluating candidates (threads in the rooms search); the plan
         does not depend on it. 0: the machine's cores on a large map
-        (:data:`~blindloc.planning.state.LARGE` cells), else one process.
+        (:data:`~blindloc.planning.state.LARGE` cells), else one process. Threads only on a
+        large map.
     progress : callable, optional
         Called as ``progress(stages, entropy, peak)`` after each appended subplan (greedy) or
         each stage (beam; the values of the beam's best belief).
@@ -98,7 +99,7 @@ def plan(cells: Cells, profiles: Profiles, geometry: Geometry | Callable[[], Geo
     if jobs < 0:
         raise InputError(f"jobs must be >= 0 (0: the machine's cores), got {jobs}")
     if jobs == 0:
-        # Below LARGE, sending joint beliefs to workers costs more than the workers save.
+        # Below LARGE, shipping joint beliefs to workers costs more than the workers save.
         jobs = max(os.cpu_count() or 1, 1) if planner.large else 1
     pool: ProcessPoolExecutor | None = None
 
@@ -115,7 +116,8 @@ def plan(cells: Cells, profiles: Profiles, geometry: Geometry | Callable[[], Geo
                          _beam_search: "beam search"}.get(search, "search"))
         return search(who, who.start(p0), pool, progress)
 
-    if jobs > 1:
+    if jobs > 1 and planner.large:
+        # Only where a step is long: on a small map the threads wait on the GIL.
         planner.threads = ThreadPoolExecutor(jobs)
     try:
         if s.search == "auto":
