@@ -336,7 +336,7 @@ def rooms_search(planner: _Planner, p0: _Belief,
     widths = [f * s.beam_width for f in (1, 2, 3)]
     # Phase 1 fills the room to 1 - delta/5, and failing that to ROOM_FULL (the same at the
     # default delta): a fuller room can cost stages that the corner then lacks.
-    fills = sorted({1 - ROOM_SHARE * s.delta, ROOM_FULL}, reverse=True)
+    fills = sorted({1 - ROOM_SHARE * s.delta, ROOM_FULL}, reverse=True)[:2 if count > 1 else 1]
     # The gathering cost needs all-pairs distances: not on a large map.
     kinds = ("stay", "any") if planner.large else ("stay", "any", "gather")
     tries = [(w, fill, kind) for fill in fills for w in widths
