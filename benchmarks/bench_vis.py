@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from blindloc.expansion import seen_edges, triangulate
-from blindloc.visibility import Profiles, _profiles, visibility_profiles
+from blindloc.visibility import Profiles, _profiles
 from blindloc.world import load
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -71,13 +71,15 @@ def bench_visibility_scale(lines: list[str]) -> None:
         w = load(path, 0.05, cache=False)
         cspace, cells = w.cspace, w.cells
         edges = len(cspace.edges()[0])
-        visibility_profiles(cspace, cells)   # numba compiles (or loads) the walk once
-        t_new, new = _seconds(lambda c=cspace, s=cells: visibility_profiles(c, s), budget=20)
+        tri = triangulate(cspace)
+        # The walk whatever the map's size (visibility_profiles skips it below
+        # EXPANSION_EDGES); numba compiles (or loads) it once first.
+        _profiles(cspace, cells, tri)
+        t_new, new = _seconds(lambda c=cspace, s=cells, t=tri: _profiles(c, s, t), budget=20)
         t_old, old = _seconds(lambda c=cspace, s=cells: _profiles(c, s, None), budget=20)
-        m_new = _peak(lambda c=cspace, s=cells: visibility_profiles(c, s))
+        m_new = _peak(lambda c=cspace, s=cells, t=tri: _profiles(c, s, t))
         # The old construction on the building takes minutes: timed once, not traced.
         m_old = _peak(lambda c=cspace, s=cells: _profiles(c, s, None)) if t_old < 20 else None
-        tri = triangulate(cspace)
         seen = (np.mean([len(seen_edges(tri, cells.mid[i], float(cells.normal_angle[i]),
                                         int(cells.edge[i]))) for i in range(len(cells))])
                 if tri is not None else float(edges))

@@ -103,6 +103,10 @@ class Profiles:
         return None
 
 
+#: From this many edges of C on, each source tests only the edges the expansion hands it.
+EXPANSION_EDGES = 512
+
+
 def visibility_profiles(
     cspace: CSpace,
     cells: Cells,
@@ -135,7 +139,10 @@ def visibility_profiles(
     >>> target.tolist()[:3]
     [7, 6, 5]
     """
-    return _profiles(cspace, cells, triangulate(cspace), progress)
+    # On a small C testing every edge is cheaper than setting up the walk (a triangulation,
+    # and loading its compiled code in a fresh process); both give the same profiles.
+    few = len(cspace.edges()[0]) < EXPANSION_EDGES
+    return _profiles(cspace, cells, None if few else triangulate(cspace), progress)
 
 
 def _profiles(cspace: CSpace, cells: Cells, tri: Triangulation | None,

@@ -9,7 +9,7 @@ import pytest
 import shapely
 from hypothesis import given, settings
 
-from blindloc import expansion
+from blindloc import expansion, visibility
 from blindloc.cells import discretize
 from blindloc.cspace import configuration_space
 from blindloc.expansion import seen_edges, triangulate
@@ -99,11 +99,18 @@ def test_seen_edges_hold_every_edge_shapely_sees(world):  # type: ignore[no-unty
         assert visible <= set(near.tolist()), f"source cell {i}"
 
 
+def walked(cspace, cells):  # type: ignore[no-untyped-def]
+    """Profiles among the edges the walk hands each source, whatever the map's size."""
+    tri = triangulate(cspace)
+    assert tri is not None
+    return _profiles(cspace, cells, tri)
+
+
 @settings(max_examples=60, deadline=None, derandomize=True, database=None)
 @given(world=worlds(max_cells=120))
 def test_profiles_among_seen_edges_equal_those_among_all(world):  # type: ignore[no-untyped-def]
     cspace, cells = world
-    assert_same_profiles(visibility_profiles(cspace, cells), _profiles(cspace, cells, None))
+    assert_same_profiles(walked(cspace, cells), _profiles(cspace, cells, None))
 
 
 @pytest.mark.parametrize("path", MAPS, ids=IDS)
@@ -111,6 +118,8 @@ def test_shipped_profiles_among_seen_edges_equal_those_among_all(path):
     # A bound may move by rounding where an unseen vertex lay within 1e-12 rad of it
     # (two-holes: one bound, by 2e-15 rad).
     cspace, cells = built(path)
+    assert_same_profiles(walked(cspace, cells), _profiles(cspace, cells, None))
+    # Below EXPANSION_EDGES (every shipped map but the building) the default tests all edges.
     assert_same_profiles(visibility_profiles(cspace, cells), _profiles(cspace, cells, None))
 
 
@@ -132,11 +141,12 @@ def test_a_triangulation_that_misses_an_edge_falls_back_to_every_edge(monkeypatc
     cells = discretize(cspace)
     whole = shapely.constrained_delaunay_triangles(cspace.polygon())
     expected = _profiles(cspace, cells, None)
-    assert_same_profiles(visibility_profiles(cspace, cells), expected)
+    assert_same_profiles(walked(cspace, cells), expected)
     # One triangle short: C is not covered and an edge of C is no side.
     short = shapely.GeometryCollection(list(shapely.get_parts(whole))[1:])
     monkeypatch.setattr(expansion.shapely, "constrained_delaunay_triangles", lambda _: short)
     assert triangulate(cspace) is None
+    monkeypatch.setattr(visibility, "EXPANSION_EDGES", 0)
     assert_same_profiles(visibility_profiles(cspace, cells), expected)
 
 
@@ -150,3 +160,20 @@ def test_a_walk_past_its_step_cap_returns_every_edge(monkeypatch):
     everything = np.arange(len(cspace.edges()[0]))
     np.testing.assert_array_equal(near, everything[everything != cells.edge[0]])
     assert_same_profiles(_profiles(cspace, cells, tri), _profiles(cspace, cells, None))
+
+
+def test_a_large_c_walks_and_a_small_one_tests_every_edge(monkeypatch):
+    cspace, cells = built(MAPS[0])
+    calls: list[int] = []
+    real = visibility.triangulate
+
+    def spy(c):  # type: ignore[no-untyped-def]
+        calls.append(1)
+        return real(c)
+
+    monkeypatch.setattr(visibility, "triangulate", spy)
+    small = visibility_profiles(cspace, cells)
+    assert calls == []
+    monkeypatch.setattr(visibility, "EXPANSION_EDGES", len(cspace.edges()[0]))
+    assert_same_profiles(visibility_profiles(cspace, cells), small)
+    assert calls == [1]
