@@ -53,8 +53,19 @@ def _timed(path: Path, cache: Path, settings: Settings, epsilon: float = 0.05
     return seconds, time.perf_counter() - t0, result
 
 
+#: Before issue 15 (commit cc6c425, cProfile on this machine; the old code cannot run here).
+BEFORE = (
+    "Before issue 15 (commit cc6c425, measured once under cProfile on this machine, the other "
+    "core busy): the office at delta 0.01 took 438 s, of which the two greedy runs 384 s "
+    "(joint steps 182 s, shapely `covers` for shortest-path legs 105 s), the beam search and "
+    "the rooms search 48 s each (the rooms search's gathering cost 73 of its 120 s when run "
+    "alone); Willow Garage's visibility took 77 s, and `plan` was still building the "
+    "reflex-vertex visibility graph after 5 minutes and 9 GB.")
+
+
 def bench_plan_phases(lines: list[str]) -> None:
     """Append the per-phase profile of the default planner on the office and Willow Garage."""
+    lines += ["## The default planner, before", "", BEFORE, ""]
     for name, path, settings in (("office, delta 0.01", OFFICE, Settings(delta=0.01)),
                                  ("Willow Garage", WILLOW, Settings())):
         with tempfile.TemporaryDirectory() as tmp:
