@@ -34,6 +34,9 @@ BEAM_PATIENCE = 20
 #: paper model scores best, not every heading of every beam.
 SCREEN = 3
 
+#: From this many cells on, a stage's candidates are scored in one matrix product.
+BATCH = 500
+
 #: Two beliefs closer than this in L1 are one for the beam (keeps the beam diverse).
 DISTINCT = 1e-2
 
@@ -97,10 +100,15 @@ def _expand(planner: _Planner, p: _Belief, k: int, which: tuple[int, ...] | None
                if screen else planner.advance(p, headings[d], k) for d in tried]
     if not beliefs:
         return []
-    # One matrix product for all the candidates: the score matrix is read once, not once
-    # per candidate (on the office's 1114 x 1114 distances, 7x faster).
     d_matrix, with_entropy = planner.scores[key]
-    lows = (np.stack([q.p for q in beliefs]) @ d_matrix).min(axis=1)
+    if len(d_matrix) >= BATCH:
+        # One matrix product for all the candidates: the score matrix is read once, not once
+        # per candidate (on the office's 1114 x 1114 distances, 7x faster).
+        lows = (np.stack([q.p for q in beliefs]) @ d_matrix).min(axis=1)
+    else:
+        # A small product is quicker one by one, and single-threaded: BLAS threads that
+        # wait on a core the worker processes hold stall it by milliseconds.
+        lows = np.array([np.min(q.p @ d_matrix) for q in beliefs])
     return [(float(low) + (ENTROPY_WEIGHT * planner.entropy(q.p) if with_entropy else 0.0),
              d, None if screen else q) for low, d, q in zip(lows, tried, beliefs, strict=True)]
 
