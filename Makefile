@@ -45,6 +45,9 @@ results: $(STAMP)
 figures: $(STAMP)
 	$(BIN)/python -m benchmarks.sim_table --figures
 	$(BIN)/blindloc render maps/willow-garage/map.yaml --dpi 250 -q -o docs/figures/willow-garage.png
+	@mkdir -p out
+	$(BIN)/blindloc plan maps/willow-garage/map.yaml -q -o out/willow-garage-plan.json || test $$? -eq 3
+	$(BIN)/blindloc render maps/willow-garage/map.yaml --plan out/willow-garage-plan.json --stages 0,5,15 --dpi 100 -q -o docs/figures/willow-garage-plan.png
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache .hypothesis
