@@ -342,7 +342,11 @@ def rooms_search(planner: _Planner, p0: _Belief,
     tries = [(w, fill, kind) for fill in fills for w in widths
              for kind in (kinds if fill == fills[0] else ("stay", "any"))]
     first: dict[tuple[int, float], tuple[tuple[float, ...], _Belief]] = {}
-    for width, fill, kind in tries:
+    done: set[tuple[int, float, str]] = set()
+    finishing = False
+    while tries:
+        width, fill, kind = tries.pop(0)
+        done.add((width, fill, kind))
         if (width, fill) not in first:
             first[width, fill] = ((), p0)
             if count > 1:
@@ -372,8 +376,11 @@ def rooms_search(planner: _Planner, p0: _Belief,
         mass = peak(q.p)[1]
         if best is None or (mass, -len(headings)) > (best[0], best[1]):
             best = (mass, -len(headings), list(headings))
-        if best[0] >= 1 - s.delta:
-            return best[2]
+        if best[0] >= 1 - s.delta and not finishing:
+            # The other fill at this width may localize in fewer stages or more surely.
+            finishing = True
+            tries = [(width, f, k) for f in fills for k in ("stay", "any")
+                     if (width, f, k) not in done and f != fill]
     assert best is not None
     return best[2]
 
