@@ -82,19 +82,12 @@ def load_graph(path: Path, key: dict[str, Any]) -> PathGraph:
 
 def save_arrays(path: Path, arrays: dict[str, NDArray[Any]], key: dict[str, Any]) -> None:
     """Write named arrays (a planner's derived data, say) to ``path`` atomically."""
-    _write(path, {**arrays}, {**key, "names": sorted(arrays)})
+    _write(path, {**arrays}, key)
 
 
 def load_arrays(path: Path, key: dict[str, Any]) -> dict[str, NDArray[Any]]:
     """Read arrays written by :func:`save_arrays` with this key; errors as :func:`load_profiles`."""
-    try:
-        with open(path, "rb") as fh, np.load(fh, allow_pickle=False) as data:
-            names = tuple(json.loads(str(data["meta"][()])).get("names", ()))
-    except FileNotFoundError:
-        raise
-    except Exception as exc:  # noqa: BLE001 - a damaged zip fails in many ways
-        raise CacheError(f"{path}: unreadable ({type(exc).__name__}: {exc})") from None
-    arrays, meta = _read(path, names)
+    arrays, meta = _read(path, None)
     stale = [k for k, v in key.items() if meta.get(k) != v]
     if stale:
         raise CacheError(f"{path}: stale (differs in {', '.join(stale)})")
@@ -139,7 +132,9 @@ def _write(path: Path, arrays: dict[str, NDArray[Any]], meta: dict[str, Any]) ->
     atomic_write(path, buf.getvalue())
 
 
-def _read(path: Path, names: tuple[str, ...]) -> tuple[dict[str, NDArray[Any]], dict[str, Any]]:
+def _read(path: Path, names: tuple[str, ...] | None
+          ) -> tuple[dict[str, NDArray[Any]], dict[str, Any]]:
+    """Read the named arrays (None: all) and the metadata, checked against its digest."""
     try:
         fh = open(path, "rb")  # noqa: SIM115 - closed below
     except FileNotFoundError:
@@ -150,7 +145,8 @@ def _read(path: Path, names: tuple[str, ...]) -> tuple[dict[str, NDArray[Any]], 
         try:
             with np.load(fh, allow_pickle=False) as data:
                 meta = json.loads(str(data["meta"][()]))
-                arrays = {name: np.array(data[name]) for name in names}
+                wanted = [n for n in data.files if n != "meta"] if names is None else names
+                arrays = {name: np.array(data[name]) for name in wanted}
         except Exception as exc:  # noqa: BLE001 - a damaged zip fails in many ways
             raise CacheError(f"{path}: unreadable ({type(exc).__name__}: {exc})") from None
     if not isinstance(meta, dict) or meta.get("digest") != _digest(arrays):

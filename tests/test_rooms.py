@@ -68,11 +68,14 @@ def test_expected_stages_of_a_chain_with_retries() -> None:
     assert v[:, 0] == pytest.approx([10.0, CAP, 0.0], abs=1e-3)
 
 
-def plain_value_iteration(matrices, goal, sweeps):  # type: ignore[no-untyped-def]
-    """The textbook Bellman iteration, V = 1 + min_u T_u V: the reference."""
+def plain_value_iteration(matrices, goal, sweeps, keep=None):  # type: ignore[no-untyped-def]
+    """The textbook Bellman iteration, V = 1 + min_u T_u V, cells outside ``keep`` held at
+    CAP: the reference."""
     v = np.where(goal, 0.0, CAP)
     for _ in range(sweeps):
         v = np.minimum(1 + np.min([t @ v for t in matrices], axis=0), CAP)
+        if keep is not None:
+            v = np.where(keep[:, None], v, CAP)
         v[goal] = 0.0
     return v
 
@@ -205,16 +208,6 @@ def test_rooms_search_localizes_and_the_simulation_agrees(name: str) -> None:
     assert abs(out.success - result.probability) <= max(0.01, out.half_width)
 
 
-def restricted_value_iteration(matrices, goal, keep, sweeps):  # type: ignore[no-untyped-def]
-    """Plain Bellman iteration with every cell outside ``keep`` held at CAP: the reference."""
-    v = np.where(goal, 0.0, CAP)
-    for _ in range(sweeps):
-        new = np.minimum(1 + np.min([t @ v for t in matrices], axis=0), CAP)
-        v = np.where(keep[:, None], new, CAP)
-        v[goal] = 0.0
-    return v
-
-
 @settings(max_examples=10, deadline=None)
 @given(world=worlds(max_cells=40), data=st.data())
 def test_expected_stages_within_some_cells_match_value_iteration(world, data):  # type: ignore[no-untyped-def]
@@ -228,7 +221,7 @@ def test_expected_stages_within_some_cells_match_value_iteration(world, data):  
     goal = np.zeros((len(cells), 1), dtype=bool)
     goal[target] = True
     fast = expected_stages(matrices, goal, tol=1e-9, iterations=100_000, keep=keep)
-    slow = restricted_value_iteration(matrices, goal, keep, 20_000)
+    slow = plain_value_iteration(matrices, goal, 20_000, keep)
     assert np.all(fast[~keep] == CAP)
     assert np.abs(fast - slow).max() < 1e-3 * max(1.0, float(slow.max()))
 
