@@ -84,6 +84,7 @@ def step(
     heading: float,
     stage: int,
     sigma: float,
+    initial: float = 0.0,
 ) -> NDArray[np.float64]:
     """Update the belief for one stage: rotate to ``heading``, drive until the bump.
 
@@ -99,6 +100,9 @@ def step(
         Stage index k >= 1; the heading error then has standard deviation ``sigma * sqrt(k)``.
     sigma : float
         Per-stage heading error standard deviation, radians.
+    initial : float
+        Std. dev. of the initial heading error, radians: stage k's error then has variance
+        ``initial**2 + k * sigma**2``.
 
     Returns
     -------
@@ -114,7 +118,9 @@ def step(
         raise InputError(f"stage index must be >= 1, got {stage}")
     if not (np.isfinite(sigma) and sigma >= 0):
         raise InputError(f"sigma must be a finite number >= 0 (radians), got {sigma}")
-    s = max(sigma * np.sqrt(stage), 1e-300)
+    if not (np.isfinite(initial) and initial >= 0):
+        raise InputError(f"the initial heading sigma must be >= 0 radians, got {initial}")
+    s = max(float(np.sqrt(initial**2 + stage * sigma**2)), 1e-300)
     p = np.asarray(belief, dtype=np.float64)
     if WINDOW * s <= np.pi / 2:
         return _step_window(p, profiles, heading, s)

@@ -92,8 +92,8 @@ class JointBelief:
 
 
 def joint_prior(p: NDArray[np.float64], sigma: float, stages: int,
-                bins_per_sigma: float = BINS_PER_SIGMA) -> JointBelief:
-    """Start a joint belief: position ``p``, heading error exactly 0.
+                bins_per_sigma: float = BINS_PER_SIGMA, initial: float = 0.0) -> JointBelief:
+    """Start a joint belief: position ``p``, heading error exactly 0 or N(0, initial^2).
 
     Parameters
     ----------
@@ -106,6 +106,8 @@ def joint_prior(p: NDArray[np.float64], sigma: float, stages: int,
         ``WINDOW`` sigma range after that many (or the whole circle).
     bins_per_sigma : float
         Resolution of the error.
+    initial : float
+        Std. dev. of the initial heading error, radians (0: the heading is known exactly).
 
     Returns
     -------
@@ -116,8 +118,10 @@ def joint_prior(p: NDArray[np.float64], sigma: float, stages: int,
         raise InputError(f"the joint model needs sigma > 0 radians, got {sigma}")
     if not (math.isfinite(bins_per_sigma) and bins_per_sigma >= 0.5):
         raise InputError(f"bins per sigma must be >= 0.5, got {bins_per_sigma}")
+    if not (math.isfinite(initial) and initial >= 0):
+        raise InputError(f"the initial heading sigma must be >= 0 radians, got {initial}")
     width = sigma / bins_per_sigma
-    span = WINDOW * sigma * math.sqrt(max(stages, 1)) + 2 * width
+    span = WINDOW * math.sqrt(initial**2 + sigma**2 * max(stages, 1)) + 2 * width
     if span >= math.pi:
         nb = max(int(math.ceil(2 * math.pi / width)), 3)
         width = 2 * math.pi / nb
@@ -125,6 +129,22 @@ def joint_prior(p: NDArray[np.float64], sigma: float, stages: int,
     else:
         half = int(math.ceil(span / width))
         nb, centre, circular = 2 * half + 1, half, False
+    if initial > 0:
+        # The bins the initial error can reach, each with its share of N(0, initial^2).
+        reach = min(int(math.ceil(WINDOW * initial / width)) + 1, (nb - 1) // 2)
+        d = np.arange(-reach, reach + 1) * width
+        turns = 2 * math.pi * np.arange(-2, 3)[:, None] if circular else np.zeros((1, 1))
+        share = (ndtr((d + width / 2 + turns) / initial)
+                 - ndtr((d - width / 2 + turns) / initial)).sum(axis=0)
+        share /= share.sum()
+        if circular:
+            mass = np.zeros((len(p), nb))
+            mass[:, (centre + np.arange(-reach, reach + 1)) % nb] = p[:, None] * share
+            first = 0
+        else:
+            mass, first = np.asarray(p, dtype=np.float64)[:, None] * share, centre - reach
+        return JointBelief(mass=mass, width=width, centre=centre, circular=circular,
+                           first=first, bins=nb)
     if circular:
         mass = np.zeros((len(p), nb))
         mass[:, centre] = p

@@ -10,6 +10,7 @@ import math
 from typing import Any
 
 from blindloc.errors import InputError
+from blindloc.interior import MAX_INITIAL_SIGMA
 from blindloc.maps import Map
 from blindloc.planning import Plan
 
@@ -46,11 +47,14 @@ def plan_document(plan: Plan, world: Map, epsilon: float,
                     "rate": s.rate, "settle": s.settle, "search": s.search,
                     "beam_width": s.beam_width},
         "initial_heading": s.initial_heading,
+        "initial_heading_sigma": s.initial_sigma,
+        "start": s.start,
         "steps": [{"heading": st.heading, "turn": st.turn, "entropy": st.entropy,
                    "peak": st.peak, "cell": st.cell} for st in plan.steps],
         "result": {"point": list(plan.point), "segment": [list(p) for p in plan.segment],
                    "probability": plan.probability, "entropy": plan.entropy,
-                   "localized": plan.localized, "cell": plan.cell, "stages": len(plan.steps)},
+                   "localized": plan.localized, "cell": plan.cell, "stages": len(plan.steps),
+                   **({} if plan.goal is None else {"goal": list(plan.goal)})},
     }
 
 
@@ -132,6 +136,12 @@ def parse_plan(text: str, source: str) -> dict[str, Any]:
     _number(result["probability"], "result.probability", source, 0, 1)
     for i, st in enumerate(doc["steps"]):
         _number(st["heading"], f"steps[{i}].heading", source, -1e6, 1e6)
+    if "initial_heading_sigma" in doc:
+        _number(doc["initial_heading_sigma"], "initial_heading_sigma", source, 0,
+                MAX_INITIAL_SIGMA)
+    if doc.get("start", "boundary") not in ("boundary", "anywhere"):
+        raise InputError(f"{source}: start must be \"boundary\" or \"anywhere\", "
+                         f"got {doc['start']!r}")
     point = result["point"]
     if not (isinstance(point, list) and len(point) == 2):
         raise InputError(f"{source}: result.point must be [x, y] in metres, got {point!r}")

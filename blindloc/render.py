@@ -320,7 +320,10 @@ def _panel(ax: Axes, world: Map, cspace: CSpace, cells: Cells, frame: Frame,
     ax.set_aspect("equal")
     ax.tick_params(labelsize=7, length=2)
     ax.locator_params(nbins=4)
-    ax.set_title(f"stage {frame.stage}, peak {float(np.max(frame.belief)):.3f}", fontsize=9)
+    top = float(np.max(frame.belief, initial=0.0))
+    # Before a first drive from anywhere no mass is on a wall yet.
+    ax.set_title(f"stage {frame.stage}, peak {top:.3f}" if top > 0 else
+                 f"stage {frame.stage}, anywhere in the room", fontsize=9)
     if frame.heading is not None:
         _compass(ax, frame.heading)
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 import shapely
@@ -115,6 +116,24 @@ class Simulator:
         t = (where - (cum[edge] - self.length[edge])) / self.length[edge]
         return self.a[edge] + np.clip(t, 0, 1)[:, None] * self.e[edge], edge.astype(np.int64)
 
+    def area_starts(self, n: int, rng: np.random.Generator,
+                    region: shapely.Geometry | None = None
+                    ) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+        """Return ``n`` points drawn uniformly by area in C (within ``region``), edges -1."""
+        where = self.polygon if region is None else shapely.intersection(self.polygon, region)
+        if where.is_empty or where.area <= 0:
+            raise InputError("the start region holds no part of the configuration space")
+        x0, y0, x1, y1 = where.bounds
+        out = np.empty((0, 2))
+        shapely.prepare(where)
+        while len(out) < n:
+            # Rejection from the bounding box: at least a few percent of draws land inside.
+            want = max(2 * (n - len(out)), 1024)
+            pts = np.column_stack([x0 + (x1 - x0) * rng.random(want),
+                                   y0 + (y1 - y0) * rng.random(want)])
+            out = np.concatenate([out, pts[shapely.contains_xy(where, pts[:, 0], pts[:, 1])]])
+        return np.ascontiguousarray(out[:n]), np.full(n, -1, dtype=np.int64)
+
     def locate(self, point: tuple[float, float]) -> tuple[NDArray[np.float64], int]:
         """Place a start point: on its wall (snapped, with the edge) or inside C (edge -1).
 
@@ -152,8 +171,10 @@ class Simulator:
 
 def simulate(cspace: CSpace, headings: Sequence[float], sigma: float, target: tuple[float, float],
              radius: float, trials: int = 10_000, seed: int = 1,
-             start: tuple[float, float] | None = None, independent: bool = False,
-             keep: int = 0, progress: Callable[[int, int], None] | None = None) -> Outcome:
+             start: tuple[float, float] | Literal["anywhere"] | None = None,
+             independent: bool = False, keep: int = 0,
+             progress: Callable[[int, int], None] | None = None,
+             initial_sigma: float = 0.0) -> Outcome:
     """Run a plan ``trials`` times with random starts and heading errors.
 
     Parameters
@@ -170,14 +191,18 @@ def simulate(cspace: CSpace, headings: Sequence[float], sigma: float, target: tu
         A trial succeeds when it ends within this distance of ``target`` (metres).
     trials, seed : int
         How many robots; the seed of the random numbers (the outcome depends on nothing else).
-    start : tuple of float, optional
-        Start every robot here instead of uniformly along the boundary.
+    start : tuple of float or "anywhere", optional
+        Start every robot here instead of uniformly along the boundary; "anywhere":
+        uniformly by area in C.
     independent : bool
         Draw each stage's error afresh from N(0, k sigma^2) instead of accumulating it.
     keep : int
         Record the positions after every stage of this many trials.
     progress : callable, optional
         Called as ``progress(stages_done, stages)`` after each stage.
+    initial_sigma : float
+        Std. dev. of the initial heading error, radians: each robot starts facing the
+        initial heading plus N(0, initial_sigma^2), and keeps that error.
 
     Returns
     -------
@@ -201,8 +226,12 @@ def simulate(cspace: CSpace, headings: Sequence[float], sigma: float, target: tu
     rng = np.random.default_rng(seed)
     k = len(headings)
     u = np.asarray(headings, dtype=np.float64)
+    if not (math.isfinite(initial_sigma) and initial_sigma >= 0):
+        raise InputError(f"the initial heading sigma must be >= 0 radians, got {initial_sigma}")
     if start is None:
         q, edge = sim.uniform_starts(trials, rng)
+    elif isinstance(start, str):
+        q, edge = sim.area_starts(trials, rng)
     else:
         where, on = sim.locate(start)
         q = np.tile(where, (trials, 1))
@@ -212,6 +241,9 @@ def simulate(cspace: CSpace, headings: Sequence[float], sigma: float, target: tu
         error = r * np.sqrt(np.arange(1, k + 1))
     else:
         error = np.cumsum(r, axis=1)
+    if initial_sigma > 0:
+        # Drawn after the stages' errors, so a plan's other draws do not change with it.
+        error += rng.standard_normal((trials, 1)) * initial_sigma
     keep = min(keep, trials)
     paths = np.empty((keep, k + 1, 2))
     paths[:, 0] = q[:keep]

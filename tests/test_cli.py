@@ -510,7 +510,7 @@ def test_track_headings_from_stdin(capsys: pytest.CaptureFixture[str], tmp_path:
     (["--headings", "nan"], "--headings: expected finite numbers"),
     (["--headings", "1,inf"], "--headings: expected finite numbers"),
     (["--headings", ","], "--headings: expected finite numbers"),
-    (["--headings", "1", "--start", "2"], "--start: expected 2 numbers, got 1"),
+    (["--headings", "1", "--start", "2"], "--start must be boundary, anywhere or a point X,Y"),
     (["--headings", "1", "--start-region", "0,0,1"], "--start-region: expected 4 numbers"),
     (["--headings", "1", "--start", "1,1", "--start-region", "0,0,1,1"], "not both"),
     (["--headings", "1", "--start", "2,0.17"], "from the boundary of the configuration space"),
@@ -708,7 +708,16 @@ def test_plan_that_stops_short_exits_3(capsys: pytest.CaptureFixture[str],
     (["--alphas", "0.1,x"], "--alphas"),
     (["--jobs", "-1"], "--jobs"),
     (["--search", "astar"], "--search must be"),
-], ids=["alpha-high", "alpha-zero", "epsilon", "sigma", "entropy", "alphas", "jobs", "search"])
+    (["--initial-heading-sigma", "-0.1"], "--initial-heading-sigma must be a number"),
+    (["--initial-heading-sigma", "nan"], "--initial-heading-sigma must be a number"),
+    (["--initial-heading-sigma", "1"], "in [0, 0.5]"),
+    (["--start", "middle"], "--start must be boundary or anywhere"),
+    (["--goal", "2"], "--goal: expected 2 numbers"),
+    (["--goal", "5,5"], "lies inside an obstacle or outside the map"),
+    (["--goal", "2,2"], "from the nearest wall the robot's centre can touch"),
+], ids=["alpha-high", "alpha-zero", "epsilon", "sigma", "entropy", "alphas", "jobs", "search",
+        "initial-sigma-negative", "initial-sigma-nan", "initial-sigma-large", "start",
+        "goal-one-number", "goal-outside", "goal-far-from-walls"])
 def test_plan_bad_values_are_one_line_exit_1(capsys: pytest.CaptureFixture[str],
                                              tmp_path: Path, args: list[str],
                                              says: str) -> None:
@@ -724,6 +733,74 @@ def test_plan_with_the_rooms_search(capsys: pytest.CaptureFixture[str],
     doc = json.loads(out)
     assert code == 0 and doc["result"]["localized"] and doc["planner"]["search"] == "rooms"
     assert doc["result"]["probability"] >= 0.95 and "stages" in err
+
+
+def test_plan_from_anywhere_with_a_rough_heading_holds_in_simulation(
+        capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    plan = tmp_path / "plan.json"
+    code, _, err = run(capsys, "plan", LAB, "--start", "anywhere", "--initial-heading-sigma",
+                       "0.05", "-o", plan, "--cache-dir", tmp_path)
+    doc = json.loads(plan.read_text())
+    assert code == 0, err
+    assert doc["start"] == "anywhere" and doc["initial_heading_sigma"] == 0.05
+    # simulate starts the robots where the plan says: anywhere, heading off by N(0, 0.05^2).
+    code, out, _ = run(capsys, "simulate", plan, "--map", LAB, "--trials", "20000", "--json",
+                       "--cache-dir", tmp_path)
+    report = json.loads(out)
+    assert code == 0 and report["start"] == "anywhere"
+    assert report["initial_heading_sigma"] == 0.05 and not report["prediction"]["recomputed"]
+    assert report["success"] >= 0.95
+    assert abs(report["success"] - doc["result"]["probability"]) <= 0.01
+    # The same plan run from the boundary with an exact heading is another prediction.
+    code, out, _ = run(capsys, "simulate", plan, "--map", LAB, "--trials", "2000", "--json",
+                       "--start", "boundary", "--initial-heading-sigma", "0",
+                       "--cache-dir", tmp_path)
+    report = json.loads(out)
+    assert report["prediction"]["recomputed"] and report["start"] == "boundary"
+
+
+def test_plan_to_a_goal_ends_on_the_goal_cell(capsys: pytest.CaptureFixture[str],
+                                              tmp_path: Path) -> None:
+    from blindloc.belief import nearest_cell
+    from blindloc.world import load
+
+    plan = tmp_path / "plan.json"
+    goal = (4.9, 2.5)   # the lab's corner at the foot of its L-shaped block
+    code, _, err = run(capsys, "plan", LAB, "--goal", "4.9,2.5", "-o", plan,
+                       "--cache-dir", tmp_path)
+    doc = json.loads(plan.read_text())
+    assert code == 0, err
+    cell, _ = nearest_cell(load(LAB, cache=False).cells, goal)
+    assert doc["result"]["goal"] == list(goal) and doc["result"]["cell"] == cell
+    assert "goal cell" in err
+    code, out, _ = run(capsys, "simulate", plan, "--map", LAB, "--trials", "20000", "--json",
+                       "--cache-dir", tmp_path)
+    assert code == 0 and json.loads(out)["success"] >= 0.95
+    # A goal in a pillar of the two-holes room is refused in one line.
+    code, out, err = run(capsys, "plan", MAPS / "two-holes.yaml", "--goal", "2.4,2.0",
+                         "--cache-dir", tmp_path)
+    assert code == 1 and out == "" and len(err.strip().splitlines()) == 1
+    assert "inside an obstacle" in err
+
+
+def test_track_from_anywhere_is_the_push_forward(capsys: pytest.CaptureFixture[str],
+                                                 tmp_path: Path) -> None:
+    from blindloc.belief import peak
+    from blindloc.interior import anywhere_belief
+    from blindloc.world import load
+
+    code, out, _ = run(capsys, "track", LAB, "--headings", "1.5708,0", "--start", "anywhere",
+                       "--json", "--cache-dir", tmp_path)
+    rows = [json.loads(line) for line in out.splitlines()]
+    assert code == 0 and len(rows) == 2
+    cells = load(LAB, cache=False).cells
+    cell, mass = peak(anywhere_belief(cells, 1.5708, 0.01, stages=2).marginal())
+    assert rows[0]["cell"] == cell and rows[0]["peak"] == pytest.approx(mass, abs=1e-9)
+    # Within a box: only the walls the box's robots can reach hold mass.
+    code, out, _ = run(capsys, "track", LAB, "--headings", "1.5708", "--start", "anywhere",
+                       "--start-region", "1,1,2,2", "--json", "--cache-dir", tmp_path)
+    row = json.loads(out)
+    assert code == 0 and 1 <= row["point"][0] <= 2 and row["point"][1] > 3
 
 
 def test_plan_unreadable_map(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:

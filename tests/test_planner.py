@@ -197,9 +197,9 @@ def test_the_old_planner_module_still_exports_the_public_names():
     import blindloc.planner
     import blindloc.planning
 
-    names = {"Settings", "Step", "Plan", "Search", "Model", "plan", "plan_map", "adjust_action",
-             "adjust_action_joint", "wrap", "top_pairs", "gathering_cost", "rooms_search",
-             "auto_searches"}
+    names = {"Settings", "Step", "Plan", "Search", "Model", "Start", "plan", "plan_map",
+             "adjust_action", "adjust_action_joint", "wrap", "top_pairs", "gathering_cost",
+             "rooms_search", "auto_searches"}
     assert set(blindloc.planner.__all__) == set(blindloc.planning.__all__) == names
     for name in names:
         assert getattr(blindloc.planner, name) is getattr(blindloc.planning, name)

@@ -148,6 +148,41 @@ def test_executing_a_plan_brings_the_robot_to_the_planned_point(
     assert len(rows) == len(steps) and all(r["bumps"] for r in rows)  # type: ignore[arg-type]
 
 
+@pytest.mark.parametrize(("start", "heading"), [((2.5, 1.5), 0.03), ((0.9, 3.1), -0.04)],
+                         ids=["centre", "north-west"])
+def test_a_plan_from_anywhere_brings_a_robot_put_down_inside_to_the_planned_point(
+        lab: tuple[object, object, dict[str, object]], start: tuple[float, float],
+        heading: float) -> None:
+    # Put down in the middle of the floor, facing the initial heading only roughly: the
+    # plan's first drive takes it to a wall, the rest to the planned point.
+    world, cspace, _ = lab
+    made = plan_map(world, 0.05, Settings(start="anywhere", initial_sigma=0.05))  # type: ignore[arg-type]
+    doc = json.loads(dumps(made, world, 0.05))  # type: ignore[arg-type]
+    assert doc["start"] == "anywhere"
+    clock = FakeClock()
+    emu = Emulator(cspace, Pose(start[0], start[1], heading), CREATE2, sigma=0.0)  # type: ignore[arg-type]
+    assert emu.pose.edge == -1   # inside C, on no wall
+    server = PtyServer(emu, clock.now, 115200).start()
+    clock.settle = server.settle
+    robot = Roomba(open_port(server.path, 115200, timeout=2.0), CREATE2, clock)
+    try:
+        robot.connect()
+        robot.safe()
+        run_plan(robot, [st["turn"] for st in doc["steps"]], RATE, 200, 60)  # type: ignore[union-attr]
+        server.settle()
+    finally:
+        robot.close()
+        server.close()
+    x, y = doc["result"]["point"]  # type: ignore[index]
+    assert math.hypot(emu.pose.x - x, emu.pose.y - y) <= 2 * 0.05
+
+
+def test_emulate_refuses_a_start_of_four_numbers(capsys: pytest.CaptureFixture[str]) -> None:
+    code = main(["emulate", str(MAPS / "square.yaml"), "--start", "1,1,0,0"])
+    _, err = capsys.readouterr()
+    assert code == 1 and "X,Y or X,Y,HEADING" in err
+
+
 @pytest.mark.parametrize("rig", [{"robot_baud": 57600}], indirect=True)
 def test_wrong_baud_is_a_clear_link_error(rig: tuple[Emulator, PtyServer, Roomba, FakeClock,
                                                      list[bytes]]) -> None:

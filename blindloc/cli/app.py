@@ -9,7 +9,7 @@ import typing
 from contextlib import suppress
 from enum import IntEnum
 from pathlib import Path
-from typing import Annotated, cast
+from typing import Annotated, Literal, cast
 
 import typer
 from rich.text import Text
@@ -18,6 +18,7 @@ from blindloc import __version__
 from blindloc.belief import EntropyKind
 from blindloc.cli.output import PipeClosed, err, warn
 from blindloc.errors import BlindlocError, InputError
+from blindloc.interior import MAX_INITIAL_SIGMA
 from blindloc.planning import Model, Search
 from blindloc.world import MapOptions, PlanRun, World, load, load_plan
 
@@ -98,6 +99,39 @@ SigmaOpt = Annotated[float, typer.Option(
     metavar="RAD",
     help="Per-stage heading error std. dev., radians, 0..10 (it accumulates: "
          "sigma*sqrt(k) at stage k).")]
+
+
+InitialSigmaOpt = Annotated[float, typer.Option(
+    "--initial-heading-sigma", metavar="RAD",
+    help="How well the robot faces the initial heading: the std. dev. of its initial "
+         "heading error, radians, 0..0.5 (0.05 is about 3 degrees, a careful placement by "
+         "eye). Stage k's error then has variance S^2 + k sigma^2.")]
+
+
+def check_initial_sigma(value: float) -> float:
+    """Reject an initial heading sigma outside [0, MAX_INITIAL_SIGMA] radians (one line)."""
+    if not (math.isfinite(value) and 0 <= value <= MAX_INITIAL_SIGMA):
+        raise InputError(f"--initial-heading-sigma must be a number of radians in "
+                         f"[0, {MAX_INITIAL_SIGMA:g}] (0.05 is about 3 degrees), got {value:g}")
+    return float(value)
+
+
+def parse_start(text: str | None, points: bool = True
+                ) -> tuple[float, float] | Literal["boundary", "anywhere"] | None:
+    """Parse --start: ``boundary``, ``anywhere``, or (with ``points``) a point X,Y."""
+    if text is None:
+        return None
+    word = text.strip().lower()
+    if word in ("boundary", "anywhere"):
+        return "anywhere" if word == "anywhere" else "boundary"
+    if not points:
+        raise InputError(f"--start must be boundary or anywhere, got {text!r}")
+    try:
+        x, y = parse_floats(text, "--start", 2)
+    except InputError:
+        raise InputError(f"--start must be boundary, anywhere or a point X,Y in metres, "
+                         f"got {text!r}") from None
+    return x, y
 
 
 def _show_version(value: bool) -> None:

@@ -21,6 +21,7 @@ from blindloc.cli.app import (
     EntropyOpt,
     EpsilonOpt,
     ExitCode,
+    InitialSigmaOpt,
     MapArg,
     MinHoleOpt,
     ModelOpt,
@@ -33,6 +34,7 @@ from blindloc.cli.app import (
     UnknownFreeOpt,
     app,
     check_entropy,
+    check_initial_sigma,
     check_model,
     check_search,
     check_sigma,
@@ -40,6 +42,7 @@ from blindloc.cli.app import (
     open_plan,
     open_world,
     parse_floats,
+    parse_start,
 )
 from blindloc.cli.output import (
     check_output,
@@ -66,12 +69,16 @@ def track(
     epsilon: EpsilonOpt = 0.05,
     robot_radius: RadiusOpt = None,
     start: Annotated[str | None, typer.Option(
-        metavar="X,Y",
-        help="Known start point X,Y in metres: all mass on the nearest cell.")] = None,
+        metavar="boundary|anywhere|X,Y", show_default="boundary",
+        help="Where the robot starts. boundary: uniformly along the walls (the paper's "
+             "eq. 2). anywhere: uniformly by area anywhere in the free space; the first "
+             "drive takes it to a wall. X,Y: a known point against a wall, metres (all mass "
+             "on the nearest cell).")] = None,
     start_region: Annotated[str | None, typer.Option(
         metavar="X0,Y0,X1,Y1",
-        help="Start region box X0,Y0,X1,Y1 in metres: uniform along the boundary inside it "
-             "(default: uniform over the whole boundary).")] = None,
+        help="Start region box X0,Y0,X1,Y1 in metres: uniform along the walls inside it, "
+             "or with --start anywhere uniformly by area inside it.")] = None,
+    initial_sigma: InitialSigmaOpt = 0.0,
     entropy_kind: EntropyOpt = "true",
     model: ModelOpt = "joint",
     region: RegionOpt = None,
@@ -87,7 +94,8 @@ def track(
     """Passive localization: follow the belief over cells through given headings.
 
     For an external decision maker: after each stage, print the entropy, the most probable
-    cell, its mass (peak) and its midpoint.
+    cell, its mass (peak) and its midpoint. From --start anywhere the belief after stage 1
+    is the exact push-forward of the uniform area density along the first heading.
     """
     if headings == "-":
         if map_file == "-":
@@ -98,23 +106,29 @@ def track(
     kind = check_entropy(entropy_kind)
     w = open_world(map_file, epsilon, robot_radius, cache_dir, no_cache,
                    map_options(region, unknown_free, simplify, min_hole_area), quiet)
-    if start is not None and start_region is not None:
-        raise InputError("give --start or --start-region, not both")
-    if start is not None:
-        x, y = parse_floats(start, "--start", 2)
+    where = parse_start(start)
+    check_initial_sigma(initial_sigma)
+    if isinstance(where, tuple) and start_region is not None:
+        raise InputError("give --start X,Y or --start-region, not both")
+    box_region = None
+    if start_region is not None:
+        x0, y0, x1, y1 = parse_floats(start_region, "--start-region", 4)
+        box_region = box(min(x0, x1), min(y0, y1), max(x0, x1), max(y0, y1))
+    prior = uniform_prior(w.cells)
+    if isinstance(where, tuple):
+        x, y = where
         _, near = nearest_cell(w.cells, (x, y))
         if near > 2 * epsilon + w.map.robot_radius:
             raise InputError(f"--start {x:g},{y:g} is {near:.3g} m from the boundary of the "
                              "configuration space; a robot starts against a wall")
         prior = point_prior(w.cells, (x, y))
-    elif start_region is not None:
-        x0, y0, x1, y1 = parse_floats(start_region, "--start-region", 4)
-        prior = region_prior(w.cells, box(min(x0, x1), min(y0, y1), max(x0, x1), max(y0, y1)))
-    else:
-        prior = uniform_prior(w.cells)
+    elif box_region is not None and where != "anywhere":
+        prior = region_prior(w.cells, box_region)
     with progress_bar("visibility", quiet) as update:
         w.visibility(progress=update)
-    beliefs = w.track(us, sigma, check_model(model), prior)
+    beliefs = w.track(us, sigma, check_model(model), prior,
+                      start="anywhere" if where == "anywhere" else "boundary",
+                      initial_sigma=initial_sigma, region=box_region)
     rows: list[dict[str, Any]] = []
     for k, (u, belief) in enumerate(zip(us, beliefs[1:], strict=True), start=1):
         cell, mass = peak(belief)
@@ -159,6 +173,18 @@ def plan(
         metavar="K", help="Most stages in the plan.")] = 200,
     initial_heading: Annotated[float, typer.Option(
         metavar="RAD", help="The heading the robot faces at the start, radians.")] = 0.0,
+    initial_sigma: InitialSigmaOpt = 0.0,
+    start: Annotated[str, typer.Option(
+        metavar="boundary|anywhere",
+        help="Where the robot is put down. boundary: against any wall (the paper's eq. 2). "
+             "anywhere: anywhere in the free space, uniformly by area; the plan's first "
+             "stage is a drive from where it stands to a wall.")] = "boundary",
+    goal: Annotated[str | None, typer.Option(
+        metavar="X,Y",
+        help="Where the plan must end, metres (a charging dock, say): on the wall cell "
+             "nearest to X,Y, which must lie in the free space within 0.5 m of a wall the "
+             "robot can touch. Default: whichever cell the search gathers the robot in.")
+    ] = None,
     entropy_kind: EntropyOpt = "true",
     alphas: Annotated[str | None, typer.Option(
         metavar="P1,P2,...", help="Beyond the paper: also try these alphas for every "
@@ -206,11 +232,15 @@ def plan(
     """Active localization: plan the headings that gather the belief into one cell.
 
     Algorithms 2-4 of the paper. The plan goes to -o (stdout by default) as JSON; a summary
-    and progress go to stderr. Exit 0 when the plan localizes (peak >= 1 - delta), 3 when the
-    planner stopped short (the plan is still written, with "localized": false).
+    and progress go to stderr. Exit 0 when the plan localizes (peak, or with --goal the goal
+    cell's mass, >= 1 - delta), 3 when the planner stopped short (the plan is still written,
+    with "localized": false).
     """
     check_sigma(sigma)
     kind = check_entropy(entropy_kind)
+    where = parse_start(start, points=False)
+    check_initial_sigma(initial_sigma)
+    aim = None if goal is None else tuple(parse_floats(goal, "--goal", 2))
     extra = tuple(parse_floats(alphas, "--alphas")) if alphas else ()
     if jobs < 0:
         raise InputError(f"--jobs must be >= 0 (0: the machine's cores), got {jobs}")
@@ -218,7 +248,10 @@ def plan(
                         max_steps=max_steps, initial_heading=initial_heading, entropy=kind,
                         alphas=extra, widen=widen, directions=directions, rate=rate,
                         settle=settle, search=check_search(search),
-                        beam_width=beam_width, model=check_model(model))
+                        beam_width=beam_width, model=check_model(model),
+                        initial_sigma=initial_sigma,
+                        start="anywhere" if where == "anywhere" else "boundary",
+                        goal=None if aim is None else (aim[0], aim[1]))
     if output != "-":
         check_output(Path(output))
     t0 = time.perf_counter()
@@ -244,7 +277,8 @@ def plan(
     put_text(output, w.plan_json(result))
     if not quiet:
         x, y = result.point
-        err.print(f"{w.map.name}: {len(result.steps)} stages, peak {result.probability:.4f} "
+        what = "peak" if result.goal is None else "goal cell"
+        err.print(f"{w.map.name}: {len(result.steps)} stages, {what} {result.probability:.4f} "
                   f"on the cell at ({x:.3f}, {y:.3f}), "
                   f"{'localized' if result.localized else 'NOT localized'}, "
                   f"{time.perf_counter() - t0:.1f} s"
@@ -271,8 +305,13 @@ def simulate(
     noise_scale: Annotated[float, typer.Option(
         metavar="X", help="Multiply the heading error's std. dev. by X (robustness).")] = 1.0,
     start: Annotated[str | None, typer.Option(
-        metavar="X,Y", help="Start every robot here, metres (default: uniformly along the "
-                            "boundary of the configuration space).")] = None,
+        metavar="boundary|anywhere|X,Y", show_default="the plan's",
+        help="Where the robots start: uniformly along the boundary of the configuration "
+             "space, uniformly by area anywhere in it, or all at the point X,Y (metres).")
+    ] = None,
+    initial_sigma: Annotated[float | None, typer.Option(
+        "--initial-heading-sigma", metavar="RAD", show_default="the plan's",
+        help="Std. dev. of each robot's initial heading error, radians, 0..0.5.")] = None,
     independent: Annotated[bool, typer.Option(
         "--independent-errors",
         help="Draw each stage's error afresh from N(0, k sigma^2), as the seed's model "
@@ -319,19 +358,25 @@ def simulate(
     noise = base * noise_scale
     if not noise <= 10:
         raise InputError(f"sigma x --noise-scale must be at most 10 radians, got {noise:g}")
-    point = None if start is None else tuple(parse_floats(start, "--start", 2))
+    where = parse_start(start)
+    if initial_sigma is not None:
+        check_initial_sigma(initial_sigma)
     target = run.target
     with progress_bar("simulating", quiet) as update:
-        out = run.world.simulate(run.doc, trials, seed, sigma=noise,
-                                 start=None if point is None else (point[0], point[1]),
-                                 independent=independent, progress=update)
+        out = run.world.simulate(run.doc, trials, seed, sigma=noise, start=where,
+                                 independent=independent, progress=update,
+                                 initial_sigma=initial_sigma)
     # The plan's own claim, unless asked to predict for other conditions.
-    recompute = chosen is not None or sigma is not None or noise_scale != 1.0
+    recompute = chosen is not None or sigma is not None or noise_scale != 1.0 or \
+        (isinstance(where, str) and where != run.start) or \
+        (initial_sigma is not None and initial_sigma != run.initial_sigma)
     predictor = chosen or run.model
     predicted = float(run.doc["result"]["probability"])
     belief = None
     if recompute or plot is not None:
-        belief = run.predicted(noise if recompute else run.sigma, predictor)[-1]
+        belief = run.predicted(noise if recompute else run.sigma, predictor,
+                               start=where if isinstance(where, str) else None,
+                               initial_sigma=initial_sigma)[-1]
         if recompute:
             predicted = float(belief[nearest_cell(run.world.cells, target)[0]])
     delta = float(run.doc["planner"]["delta"])
@@ -344,7 +389,9 @@ def simulate(
         "predicted": predicted, "difference": out.success - predicted,
         "stuck": [round(float(v), 6) for v in out.stuck],
         "sigma": noise, "noise_scale": noise_scale, "independent_errors": independent,
-        "start": None if point is None else list(point), "radius": run.epsilon,
+        "start": list(where) if isinstance(where, tuple) else (where or run.start),
+        "initial_heading_sigma": run.initial_sigma if initial_sigma is None else initial_sigma,
+        "radius": run.epsilon,
         "delta": delta, "passed": passed,
         "prediction": {"model": predictor, "recomputed": recompute},
         "distance": {"p50": float(q[0]), "p90": float(q[1]), "p99": float(q[2]),

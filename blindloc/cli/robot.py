@@ -202,8 +202,10 @@ def execute(
     if not yes:
         if not sys.stdin.isatty():
             raise InputError("refusing to move the robot without a confirmation: pass --yes")
-        if not typer.confirm("Place the robot against a wall, facing the plan's initial "
-                             "heading. Start?", err=True):
+        where = "anywhere in the room" if doc.get("start") == "anywhere" else \
+            "against a wall"
+        if not typer.confirm(f"Place the robot {where}, facing the plan's initial heading "
+                             f"({float(doc['initial_heading']):.3f} rad). Start?", err=True):
             raise typer.Exit(ExitCode.OK)
     sink = None
     if log is not None:
@@ -269,10 +271,13 @@ def emulate(
     seed: Annotated[int, typer.Option(metavar="S", help="Seed of the heading errors and "
                                                         "of the start point.")] = 1,
     start: Annotated[str | None, typer.Option(
-        metavar="X,Y", help="Where the robot's centre starts, metres (default: a random "
-                            "point on the walls).")] = None,
+        metavar="X,Y[,HEADING]",
+        help="Where the robot's centre starts, metres: against a wall or anywhere in the "
+             "free space (default: a random point on the walls); with a third number, its "
+             "true initial heading in radians (as --heading), e.g. the plan's initial "
+             "heading plus the placement error to rehearse.")] = None,
     heading: Annotated[float, typer.Option(
-        metavar="RAD", help="The robot's true initial heading.")] = 0.0,
+        metavar="RAD", help="The robot's true initial heading, radians.")] = 0.0,
     model: ModelOpt = "create2",
     poses: Annotated[Path | None, typer.Option(
         metavar="FILE", help="Append the true pose as a JSON line at every drive command "
@@ -307,7 +312,12 @@ def emulate(
         q, _ = Simulator(w.cspace).uniform_starts(1, np.random.default_rng(seed))
         x0, y0 = float(q[0, 0]), float(q[0, 1])
     else:
-        x0, y0 = parse_floats(start, "--start", 2)
+        values = parse_floats(start, "--start")
+        if len(values) not in (2, 3):
+            raise InputError(f"--start: expected X,Y or X,Y,HEADING, got {start!r}")
+        x0, y0 = values[0], values[1]
+        if len(values) == 3:
+            heading = values[2]
     emu = Emulator(w.cspace, Pose(x0, y0, heading), robot_model, sigma=sigma,
                    rate_error=rate_error, seed=seed)
     clock = SystemClock()

@@ -13,13 +13,14 @@ from blindloc.planning.auto import auto_searches, plan, plan_map
 from blindloc.planning.beam import gathering_cost
 from blindloc.planning.greedy import top_pairs
 from blindloc.planning.rooms import rooms_search
-from blindloc.planning.settings import Model, Plan, Search, Settings, Step
+from blindloc.planning.settings import Model, Plan, Search, Settings, Start, Step
 
 __all__ = [
     "Model",
     "Plan",
     "Search",
     "Settings",
+    "Start",
     "Step",
     "adjust_action",
     "adjust_action_joint",

@@ -18,7 +18,8 @@ def wrap(angle: float) -> float:
     return math.pi if r <= -math.pi else r
 
 
-def adjust_action(u: float, normal: float, stage: int, sigma: float, alpha: float) -> float:
+def adjust_action(u: float, normal: float, stage: int, sigma: float, alpha: float,
+                  initial: float = 0.0) -> float:
     """Algorithm 2 in closed form: the heading nearest u that fails with probability <= alpha.
 
     A drive from a wall with inward normal angle ``normal`` fails when the true heading
@@ -35,13 +36,16 @@ def adjust_action(u: float, normal: float, stage: int, sigma: float, alpha: floa
         Stage index of the drive (its error has variance ``stage * sigma**2``).
     sigma, alpha : float
         Per-stage error std. dev.; allowed failure probability.
+    initial : float
+        Std. dev. of the initial heading error (the variance becomes
+        ``initial**2 + stage * sigma**2``).
 
     Returns
     -------
     float
         The adjusted heading in (-pi, pi].
     """
-    s = sigma * math.sqrt(stage)
+    s = math.sqrt(initial**2 + stage * sigma**2)
     cone = math.pi / 2 - s * float(ndtri(1 - alpha))
     if s > 0.2 and cone > 0:
         # With a wide spread the near tail counts too: solve the exact failure chance.

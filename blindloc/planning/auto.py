@@ -17,17 +17,21 @@ from dataclasses import replace
 import numpy as np
 from numpy.typing import NDArray
 
-from blindloc.belief import uniform_prior
+from blindloc.belief import nearest_cell, uniform_prior
 from blindloc.cells import Cells
 from blindloc.errors import InputError
 from blindloc.maps import Map
 from blindloc.paths import Geometry
 from blindloc.planning.beam import BEAM_DIRECTIONS, _beam_search
+from blindloc.planning.goal import to_goal
 from blindloc.planning.greedy import _greedy
 from blindloc.planning.rooms import _rooms_search, room_count
 from blindloc.planning.settings import Plan, Settings
 from blindloc.planning.state import Store, _init_worker, _outcome, _Planner
 from blindloc.visibility import Profiles
+
+#: A goal farther than this (metres) from every cell is refused: the plan ends on a wall.
+GOAL_REACH = 0.5
 
 #: The extra alphas the last resort of ``--search auto`` tries for every candidate pair.
 WIDER_ALPHAS = (0.02, 0.05, 0.2, 0.3, 0.5)
@@ -95,7 +99,10 @@ def plan(cells: Cells, profiles: Profiles, geometry: Geometry | Callable[[], Geo
     p0 = uniform_prior(cells) if prior is None else np.asarray(prior, dtype=np.float64)
     if p0.shape != (len(cells),) or not np.all(p0 >= 0) or abs(p0.sum() - 1) > 1e-9:
         raise InputError(f"the prior must be {len(cells)} probabilities summing to 1")
-    planner = _Planner(cells, profiles, geometry, s, store=store, phase=phase)
+    # The searches plan what follows the first drive from anywhere.
+    planner = _Planner(cells, profiles, geometry,
+                       replace(s, max_steps=s.max_steps - (s.start == "anywhere")),
+                       store=store, phase=phase)
     if jobs < 0:
         raise InputError(f"jobs must be >= 0 (0: the machine's cores), got {jobs}")
     if jobs == 0:
@@ -114,8 +121,18 @@ def plan(cells: Cells, profiles: Profiles, geometry: Geometry | Callable[[], Geo
                                            initargs=(planner.for_workers(),))
             planner.say({_greedy: "greedy search (Algorithm 4)",
                          _beam_search: "beam search"}.get(search, "search"))
-        return search(who, who.start(p0), pool, progress)
+        headings = search(who, who.start(p0), pool, progress)
+        if planner.target is None:
+            return headings
+        # Localized wherever the search likes: now carry the robot on to the goal.
+        return to_goal(who, headings, who.replay(p0, headings), progress)[0]
 
+    if planner.target is not None:
+        _, gap = nearest_cell(cells, s.goal or (0.0, 0.0))
+        if gap > GOAL_REACH:
+            raise InputError(f"the goal is {gap:.2f} m from the nearest wall the robot can "
+                             f"touch; it must lie within {GOAL_REACH:g} m of one")
+    prefix = [planner.first_heading()] if planner.k0 else []
     if jobs > 1 and planner.large:
         # Only where a step is long: on a small map the threads wait on the GIL.
         planner.threads = ThreadPoolExecutor(jobs)
@@ -123,25 +140,25 @@ def plan(cells: Cells, profiles: Profiles, geometry: Geometry | Callable[[], Geo
         if s.search == "auto":
             # Cheapest first; each next search only if the best plan so far falls short.
             first, *tries = auto_searches(planner)
-            headings = run(*first)
-            best = _outcome(planner, p0, headings)
+            headings = prefix + run(*first)
+            best = _outcome(planner, p0, headings, s)
             for who, search in tries:
                 if best.probability >= 1 - s.delta:
                     break
-                other = run(who, search)
-                plan_b = _outcome(planner, p0, other)
+                other = prefix + run(who, search)
+                plan_b = _outcome(planner, p0, other, s)
                 if (plan_b.probability, -len(other)) > (best.probability, -len(headings)):
                     headings, best = other, plan_b
         else:
-            headings = run(planner, {"beam": _beam_search, "rooms": _rooms_search,
-                                     "greedy": _greedy}[s.search])
+            headings = prefix + run(planner, {"beam": _beam_search, "rooms": _rooms_search,
+                                              "greedy": _greedy}[s.search])
     finally:
         if pool is not None:
             pool.shutdown()
         if planner.threads is not None:
             planner.threads.shutdown()
             planner.threads = None
-    return _outcome(planner, p0, headings)
+    return _outcome(planner, p0, headings, s)
 
 
 def plan_map(world: Map, epsilon: float = 0.05, settings: Settings | None = None,

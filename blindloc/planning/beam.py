@@ -14,7 +14,7 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 from numpy.typing import NDArray
 
-from blindloc.belief import peak, step
+from blindloc.belief import peak
 from blindloc.planning.adjust import wrap
 from blindloc.planning.greedy import MIN_GAIN
 from blindloc.planning.settings import Settings
@@ -96,7 +96,7 @@ def _expand(planner: _Planner, p: _Belief, k: int, which: tuple[int, ...] | None
     screen = which is None and p.joint is not None
     headings = _headings(planner.s)
     tried = list(range(len(headings))) if which is None else list(which)
-    beliefs = [_Belief(step(p.p, planner.profiles, headings[d], k, planner.s.sigma), None)
+    beliefs = [_Belief(planner.paper_step(p.p, headings[d], k), None)
                if screen else planner.advance(p, headings[d], k) for d in tried]
     if not beliefs:
         return []
@@ -118,26 +118,24 @@ def _run_expand(args: tuple[_Belief, int, tuple[int, ...] | None, str]
     return _expand(_worker(), *args)
 
 
-def _peak(p: NDArray[np.float64]) -> float:
-    return float(np.max(p))
-
-
 def _beam(planner: _Planner, p0: _Belief, pool: ProcessPoolExecutor | None,
           progress: Callable[[int, float, float], None] | None, key: str = "gather",
           start: tuple[float, ...] = (), width: int | None = None, stages: int | None = None,
-          pick: Callable[[NDArray[np.float64]], float] = _peak, goal: float | None = None,
+          pick: Callable[[NDArray[np.float64]], float] | None = None, goal: float | None = None,
           patience: int = BEAM_PATIENCE, gain: float = MIN_GAIN
           ) -> tuple[tuple[float, ...], _Belief]:
     """Beam search over absolute headings, continuing the plan ``start`` (which led to p0).
 
     Keeps the ``width`` distinct beliefs of lowest score ``key`` each stage; stops once a
-    belief reaches ``pick(p) >= goal`` (default: the peak reaches 1 - delta), after
+    belief reaches ``pick(p) >= goal`` (default: the plan's success, the peak or the goal
+    cell's mass, reaches 1 - delta), after
     ``stages`` stages, after ``patience`` stages in which the best score did not improve
     by more than ``gain``, or once the best ``pick`` rises too slowly to reach the goal (see
     ``PROGRESS_HORIZON``). Returns the plan and belief of the highest ``pick`` seen. With a
     pool, the workers know only the scores prepared before they started ("gather").
     """
     s = planner.s
+    pick = pick or planner.success
     headings = _headings(s)
     width = width or s.beam_width
     goal = 1 - s.delta if goal is None else goal
@@ -201,5 +199,7 @@ def _beam(planner: _Planner, p0: _Belief, pool: ProcessPoolExecutor | None,
 
 def _beam_search(planner: _Planner, p0: _Belief, pool: ProcessPoolExecutor | None,
                  progress: Callable[[int, float, float], None] | None) -> list[float]:
-    return list(_beam(planner, p0, pool, progress)[0])
+    # With a goal the meeting place is the goal's cell, not the best one.
+    key = "gather" if planner.target is None else "goal"
+    return list(_beam(planner, p0, pool, progress, key=key)[0])
 

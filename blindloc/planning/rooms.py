@@ -21,7 +21,6 @@ from scipy.cluster.vq import ClusterError, kmeans2
 from scipy.sparse import csr_matrix, diags
 from scipy.sparse.linalg import ArpackNoConvergence, eigsh
 
-from blindloc.belief import peak
 from blindloc.cells import Cells
 from blindloc.planning.beam import _beam
 from blindloc.planning.stages import CAP, expected_stages, transitions
@@ -251,27 +250,39 @@ class _RoomData:
 
     def corner_stages(self, kind: str, room: int) -> NDArray[np.float64] | None:
         """Return the expected stages to each corner of ``room`` ("stay", "any"), or None."""
-        def compute() -> dict[str, NDArray[Any]]:
+        def targets() -> NDArray[np.int64]:
             cells, moves = self.planner.cells, self.moves(CORNER_SPREAD)
             inside = self.label == room
-            targets = np.flatnonzero(corner_cells(cells) & inside)
-            keep = None
+            found = np.flatnonzero(corner_cells(cells) & inside)
             if self.planner.large:
-                keep = inside
                 # The corners one drive fills most from a room spread evenly.
                 w = np.where(inside, cells.length, 0.0)
-                inflow = np.max([(t.T @ w)[targets] for t in moves], axis=0) \
-                    if len(targets) else np.zeros(0)
-                targets = np.sort(targets[np.argsort(-inflow, kind="stable")[:CORNER_TARGETS]])
-            goal = np.zeros((len(cells), len(targets)), dtype=bool)
-            goal[targets, np.arange(len(targets))] = True
-            allow = np.stack([t.diagonal()[targets] for t in moves]) >= STAY \
+                inflow = np.max([(t.T @ w)[found] for t in moves], axis=0) \
+                    if len(found) else np.zeros(0)
+                found = np.sort(found[np.argsort(-inflow, kind="stable")[:CORNER_TARGETS]])
+            return found
+        return self._place_stages(f"corners-{kind}-{room}", kind, room, targets)
+
+    def goal_stages(self, kind: str, cell: int) -> NDArray[np.float64] | None:
+        """Return the expected stages to the goal's ``cell`` ("stay", "any"), or None."""
+        return self._place_stages(f"goal-{kind}-{cell}", kind, int(self.label[cell]),
+                                  lambda: np.array([cell]))
+
+    def _place_stages(self, name: str, kind: str, room: int,
+                      targets: Callable[[], NDArray[np.int64]]) -> NDArray[np.float64] | None:
+        def compute() -> dict[str, NDArray[Any]]:
+            cells, moves = self.planner.cells, self.moves(CORNER_SPREAD)
+            found = targets()
+            keep = (self.label == room) if self.planner.large else None
+            goal = np.zeros((len(cells), len(found)), dtype=bool)
+            goal[found, np.arange(len(found))] = True
+            allow = np.stack([t.diagonal()[found] for t in moves]) >= STAY \
                 if kind == "stay" else None
-            if len(targets) == 0:
+            if len(found) == 0:
                 return {"v": np.zeros((len(cells), 0))}
             return {"v": expected_stages(moves, goal, allow, keep=keep,
-                                         progress=self._sweeps(f"{len(targets)} corners"))}
-        v = np.asarray(self._kept(f"corners-{kind}-{room}", compute)["v"], dtype=np.float64)
+                                         progress=self._sweeps(f"{len(found)} places"))}
+        v = np.asarray(self._kept(name, compute)["v"], dtype=np.float64)
         return v if v.shape[1] else None
 
 
@@ -326,11 +337,16 @@ def rooms_search(planner: _Planner, p0: _Belief,
     s = planner.s
     data = _data(planner)
     label, count = data.label, data.count
+    target = planner.target
+    aim = None if target is None else int(label[target])
     if count > 1:
-        planner.scores["room"] = (data.room_stages(), False)
+        v = data.room_stages()
+        # With a goal, phase 1 fills the goal's room, not the room nearest to the mass.
+        planner.scores["room"] = (v if aim is None else v[:, [aim]], False)
 
     def room_mass(p: NDArray[np.float64]) -> float:
-        return float(np.bincount(label, p, minlength=count).max())
+        mass = np.bincount(label, p, minlength=count)
+        return float(mass.max() if aim is None else mass[aim])
 
     best: tuple[float, int, list[float]] | None = None
     widths = [f * s.beam_width for f in (1, 2, 3)]
@@ -355,7 +371,7 @@ def rooms_search(planner: _Planner, p0: _Belief,
                                            width=width, stages=ROOM_STAGES, pick=room_mass,
                                            goal=fill, patience=ROOM_PATIENCE)
         start, b = first[width, fill]
-        room = int(np.argmax(np.bincount(label, b.p, minlength=count)))
+        room = int(np.argmax(np.bincount(label, b.p, minlength=count))) if aim is None else aim
         key = f"{kind}:{room}"
         if kind == "gather":
             planner.say("rooms search: gathering the mass (shortest paths)")
@@ -370,10 +386,12 @@ def rooms_search(planner: _Planner, p0: _Belief,
                     f"({kind}, beam width {width})")
         # Aim past 1 - delta: the cell model's prediction is a little optimistic (robots
         # stand anywhere on a cell, not on its midpoint), so a plan that stops at the
-        # first belief over the line can fall short of it in the real physics.
+        # first belief over the line can fall short of it in the real physics. With a goal
+        # this localizes in a corner of the goal's room, and to_goal carries it on.
         headings, q = _beam(planner, b, None, progress, key=key, start=start, width=width,
-                            goal=1 - s.delta / 2, patience=CORNER_PATIENCE, gain=CORNER_GAIN)
-        mass = peak(q.p)[1]
+                            goal=1 - s.delta / 2, patience=CORNER_PATIENCE, gain=CORNER_GAIN,
+                            pick=_peak)
+        mass = _peak(q.p)
         if best is None or (mass, -len(headings)) > (best[0], best[1]):
             best = (mass, -len(headings), list(headings))
         if best[0] >= 1 - s.delta and not finishing:
@@ -383,6 +401,10 @@ def rooms_search(planner: _Planner, p0: _Belief,
                      if (width, f, k) not in done and f != fill]
     assert best is not None
     return best[2]
+
+
+def _peak(p: NDArray[np.float64]) -> float:
+    return float(np.max(p))
 
 
 def _rooms_search(planner: _Planner, p0: _Belief, pool: ProcessPoolExecutor | None,

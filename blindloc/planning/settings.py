@@ -11,10 +11,12 @@ from numpy.typing import NDArray
 
 from blindloc.belief import EntropyKind
 from blindloc.errors import InputError
+from blindloc.interior import check_initial_sigma
 from blindloc.joint import BINS_PER_SIGMA
 
 Search = Literal["greedy", "beam", "rooms", "auto"]
 Model = Literal["paper", "joint"]
+Start = Literal["boundary", "anywhere"]
 
 
 @dataclass(frozen=True)
@@ -75,6 +77,17 @@ class Settings:
         error) that follows the real physics (:mod:`blindloc.joint`).
     bins_per_sigma : float
         Heading-error bins per sigma in the joint model.
+    initial_sigma : float
+        Std. dev. of the initial heading error, radians: the robot faces ``initial_heading``
+        only to within it (stage k's error then has variance ``initial_sigma**2 + k
+        sigma**2``).
+    start : {"boundary", "anywhere"}
+        Where the robot starts: uniformly along the boundary (the paper's eq. 2), or
+        uniformly by area anywhere in C; then the plan's first stage is a drive from where
+        it stands (:mod:`blindloc.interior`).
+    goal : tuple of float, optional
+        A point (metres): the plan must end on the cell nearest to it, not on the cell the
+        search likes best.
     """
 
     sigma: float = 0.01
@@ -94,6 +107,9 @@ class Settings:
     beam_width: int = 10
     model: Model = "joint"
     bins_per_sigma: float = BINS_PER_SIGMA
+    initial_sigma: float = 0.0
+    start: Start = "boundary"
+    goal: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
         for a in (self.alpha, *self.alphas):
@@ -117,6 +133,15 @@ class Settings:
                 raise InputError(f"{name} must be >= 0, got {getattr(self, name)}")
         if not math.isfinite(self.initial_heading):
             raise InputError(f"initial heading must be finite, got {self.initial_heading}")
+        check_initial_sigma(self.initial_sigma)
+        if self.start not in ("boundary", "anywhere"):
+            raise InputError(f"start must be boundary or anywhere, got {self.start!r}")
+        if self.start == "anywhere" and self.max_steps < 2:
+            raise InputError("a plan from anywhere needs max_steps >= 2 (its first drive "
+                             "only reaches a wall)")
+        if self.goal is not None:
+            if not (len(self.goal) == 2 and all(math.isfinite(v) for v in self.goal)):
+                raise InputError(f"the goal must be two finite coordinates, got {self.goal}")
 
 
 @dataclass(frozen=True)
@@ -154,6 +179,9 @@ class Plan:
         Predicted entropy after the last stage.
     localized : bool
         Whether ``probability >= 1 - delta``.
+    goal : tuple of float, optional
+        The goal point the plan aims at (then ``cell`` is the cell nearest to it, whatever
+        the belief's peak).
     """
 
     settings: Settings
@@ -165,3 +193,4 @@ class Plan:
     probability: float
     entropy: float
     localized: bool
+    goal: tuple[float, float] | None = None

@@ -7,6 +7,7 @@ process holds its own copy in :data:`_WORKER`, set once when the pool starts.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -15,8 +16,9 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from blindloc.belief import entropy, peak, step
+from blindloc.belief import entropy, nearest_cell, peak, step
 from blindloc.cells import Cells
+from blindloc.interior import anywhere_belief, landing_areas
 from blindloc.joint import JointBelief, joint_prior, joint_step
 from blindloc.paths import Geometry
 from blindloc.planning.adjust import adjust_action, adjust_action_joint, wrap
@@ -28,6 +30,10 @@ from blindloc.visibility import Profiles
 #: all-pairs distances, both growing with the square of the map), and the rooms search
 #: narrows its second phase (:func:`blindloc.planning.rooms.rooms_search`).
 LARGE = 2000
+
+#: A plan from anywhere tries, for its first drive, the initial heading and this many
+#: evenly spaced headings.
+FIRST_HEADINGS = 32
 
 
 class Store(Protocol):
@@ -68,6 +74,11 @@ class _Planner:
         #: Threads for the rooms search's beam expansions (set by the caller; None: none).
         self.threads: ThreadPoolExecutor | None = None
         self.normals = cells.normal_angle
+        #: Stages done before the searches' first: 1 from anywhere (the drive to a wall).
+        self.k0 = 1 if settings.start == "anywhere" else 0
+        #: The cell the plan must end on (the goal's), or None: whichever cell it likes.
+        self.target = None if settings.goal is None else \
+            nearest_cell(cells, settings.goal)[0]
         #: The beam searches' scores: name -> (matrix D, with entropy); a belief p scores
         #: ``min(p @ D)``, or its gathering cost when "with entropy"
         #: (:func:`blindloc.planning.beam._score`).
@@ -96,13 +107,14 @@ class _Planner:
 
     def prepare_beam(self) -> None:
         """Compute what the beam search needs: shortest paths between all cell midpoints."""
-        if "gather" in self.scores:
-            return
-        d = self.geometry.distances(self.cells.mid)
-        finite = d[np.isfinite(d)]
-        # No path (a numerical miss between two points of one connected C): far, not inf.
-        self.scores["gather"] = (np.where(np.isfinite(d), d, 2 * float(finite.max(initial=1.0))),
-                                 True)
+        if "gather" not in self.scores:
+            d = self.geometry.distances(self.cells.mid)
+            finite = d[np.isfinite(d)]
+            # No path (a numerical miss between two points of one connected C): far, not inf.
+            self.scores["gather"] = (
+                np.where(np.isfinite(d), d, 2 * float(finite.max(initial=1.0))), True)
+        if self.target is not None and "goal" not in self.scores:
+            self.scores["goal"] = (self.scores["gather"][0][:, [self.target]], True)
 
     def entropy(self, p: NDArray[np.float64]) -> float:
         return entropy(p, self.cells, self.s.entropy)
@@ -119,21 +131,76 @@ class _Planner:
             if weights.sum() > 1e-12:
                 return adjust_action_joint(u, normal, b.joint.errors(), weights, self.s.sigma,
                                            alpha)
-        return adjust_action(u, normal, stage, self.s.sigma, alpha)
+        return adjust_action(u, normal, stage + self.k0, self.s.sigma, alpha,
+                             self.s.initial_sigma)
+
+    def success(self, p: NDArray[np.float64]) -> float:
+        """Return the plan's chance of success with belief p: the goal cell's mass, or the peak."""
+        return float(p[self.target] if self.target is not None else np.max(p))
 
     def start(self, p0: NDArray[np.float64]) -> _Belief:
-        """Return the belief before the first stage, in the settings' model."""
+        """Return the belief before the searches' first stage, in the settings' model.
+
+        From anywhere that is the belief after the first drive (:meth:`first`), not p0.
+        """
+        if self.k0:
+            return self.first(self.first_heading())
         if self.s.model == "joint":
             return _Belief(p0, joint_prior(p0, self.s.sigma, self.s.max_steps,
-                                           self.s.bins_per_sigma))
+                                           self.s.bins_per_sigma, self.s.initial_sigma))
         return _Belief(p0, None)
 
+    def first(self, u: float) -> _Belief:
+        """Return the belief after a first drive at heading u from anywhere in C."""
+        known = self.derived.get("first-belief")
+        if known is not None and known[0] == u:
+            return known[1]  # type: ignore[no-any-return]
+        j = anywhere_belief(self.cells, u, self.s.sigma, self.s.initial_sigma,
+                            self.s.max_steps, self.s.bins_per_sigma)
+        b = _Belief(j.marginal(), j if self.s.model == "joint" else None)
+        self.derived["first-belief"] = (u, b)
+        return b
+
+    def first_heading(self) -> float:
+        """Return the heading of the first drive from anywhere.
+
+        Of the initial heading and ``FIRST_HEADINGS`` evenly spaced ones, the one whose
+        landing belief (without heading error) has the least entropy; the first on ties.
+        """
+        if "first" not in self.derived:
+            s = self.s
+            circle = [wrap(2 * math.pi * d / FIRST_HEADINGS) for d in range(FIRST_HEADINGS)]
+            tried = list(dict.fromkeys([wrap(s.initial_heading), *circle]))
+            areas = landing_areas(self.cells, tried)
+            scores = [self.entropy(a / a.sum()) for a in areas.T]
+            self.derived["first"] = tried[int(np.argmin(scores))]
+        u: float = self.derived["first"]
+        return u
+
+    def replay_one(self, b: _Belief | None, u: float, k: int) -> _Belief:
+        """Return the belief after the plan's stage k (counted from the plan's first).
+
+        ``b`` is None before a first drive from anywhere.
+        """
+        return self.first(u) if b is None else self.advance(b, u, k - self.k0)
+
+    def replay(self, p0: NDArray[np.float64], headings: list[float]) -> _Belief:
+        """Return the belief after the searches' headings (which follow a first drive)."""
+        b = self.start(p0)
+        for k, u in enumerate(headings, start=1):
+            b = self.advance(b, u, k)
+        return b
+
+    def paper_step(self, p: NDArray[np.float64], u: float, k: int) -> NDArray[np.float64]:
+        """Return the paper model's update at the searches' stage k (the joint model's screen)."""
+        return step(p, self.profiles, u, k + self.k0, self.s.sigma, self.s.initial_sigma)
+
     def advance(self, b: _Belief, u: float, k: int) -> _Belief:
-        """Return the belief after stage k at heading u."""
+        """Return the belief after the searches' stage k at heading u."""
         if b.joint is not None:
-            j = joint_step(b.joint, self.profiles, u, k, self.s.sigma)
+            j = joint_step(b.joint, self.profiles, u, k + self.k0, self.s.sigma)
             return _Belief(j.marginal(), j)
-        return _Belief(step(b.p, self.profiles, u, k, self.s.sigma), None)
+        return _Belief(self.paper_step(b.p, u, k), None)
 
 
 # One module owns the worker's planner, so that the greedy and the beam searches' worker
@@ -152,22 +219,29 @@ def _worker() -> _Planner:
     return _WORKER
 
 
-def _outcome(planner: _Planner, p0: NDArray[np.float64], headings: list[float]) -> Plan:
-    """Replay the headings to record the belief after every stage."""
-    s, cells = planner.s, planner.cells
-    b = planner.start(p0)
+def _outcome(planner: _Planner, p0: NDArray[np.float64], headings: list[float],
+             settings: Settings | None = None) -> Plan:
+    """Replay the headings (the whole plan, from stage 1) to record every stage's belief.
+
+    ``settings``: the ones to record (the searches may run with a smaller ``max_steps``).
+    """
+    s, cells = settings or planner.s, planner.cells
+    b = planner.start(p0) if not planner.k0 else None
     steps: list[Step] = []
     prev = s.initial_heading
     for k, u in enumerate(headings, start=1):
-        b = planner.advance(b, u, k)
+        b = planner.replay_one(b, u, k)
         c, mass = peak(b.p)
         steps.append(Step(heading=u, turn=wrap(u - prev), entropy=planner.entropy(b.p),
                           peak=mass, cell=c))
         prev = u
-    p = b.p
+    p = p0 if b is None else b.p
     c, mass = peak(p)
+    if planner.target is not None:
+        c, mass = planner.target, float(p[planner.target])
     point = (float(cells.mid[c, 0]), float(cells.mid[c, 1]))
     segment = ((float(cells.start[c, 0]), float(cells.start[c, 1])),
                (float(cells.end[c, 0]), float(cells.end[c, 1])))
     return Plan(settings=s, steps=tuple(steps), belief=p, cell=c, point=point, segment=segment,
-                probability=mass, entropy=planner.entropy(p), localized=mass >= 1 - s.delta)
+                probability=mass, entropy=planner.entropy(p), localized=mass >= 1 - s.delta,
+                goal=s.goal)

@@ -12,9 +12,9 @@ from numpy.typing import NDArray
 
 from blindloc.errors import InputError
 from blindloc.planio import parse_plan
-from blindloc.planning import Model, Plan, Settings
+from blindloc.planning import Model, Plan, Settings, Start
 from blindloc.world.files import MapOptions, read_text
-from blindloc.world.world import World, load
+from blindloc.world.world import World, load, plan_initial_sigma, plan_start
 
 
 def plan(world: World, settings: Settings | None = None, **kwargs: Any) -> Plan:
@@ -74,11 +74,28 @@ class PlanRun:
         x, y = self.doc["result"]["point"]
         return float(x), float(y)
 
-    def predicted(self, sigma: float | None = None, model: Model | None = None
+    @property
+    def start(self) -> Start:
+        """Where the plan's robot starts: "boundary" (older plans) or "anywhere"."""
+        return plan_start(self.doc)
+
+    @property
+    def initial_sigma(self) -> float:
+        """The plan's initial heading error, radians (older plans: 0)."""
+        return plan_initial_sigma(self.doc)
+
+    def predicted(self, sigma: float | None = None, model: Model | None = None, *,
+                  start: Start | None = None, initial_sigma: float | None = None
                   ) -> list[NDArray[np.float64]]:
-        """Return the predicted belief before the first stage and after every stage."""
+        """Return the predicted belief before the first stage and after every stage.
+
+        Each condition left out is the plan's own (the per-stage sigma, the belief model,
+        where the robot starts and how well it knows its initial heading).
+        """
         return self.world.track(self.headings, self.sigma if sigma is None else sigma,
-                                model or self.model)
+                                model or self.model, start=start or self.start,
+                                initial_sigma=self.initial_sigma if initial_sigma is None
+                                else initial_sigma)
 
 
 def load_plan(plan_file: str, map_file: str, cache: bool | str | Path | None = True,

@@ -15,12 +15,13 @@ import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
+import shapely
 from numpy.typing import NDArray
 
-from blindloc.belief import uniform_prior
+from blindloc.belief import nearest_cell, uniform_prior
 from blindloc.cache import (
     cache_key,
     cache_path,
@@ -40,8 +41,9 @@ from blindloc.maps import Map
 from blindloc.paths import Geometry, path_graph
 from blindloc.pieces import Piece
 from blindloc.planio import dumps
-from blindloc.planning import Model, Plan, Settings
+from blindloc.planning import Model, Plan, Settings, Start
 from blindloc.planning import plan as make_plan
+from blindloc.planning.auto import GOAL_REACH
 from blindloc.rosmap import Underlay
 from blindloc.simulate import Outcome
 from blindloc.simulate import simulate as run_simulation
@@ -185,7 +187,9 @@ class World:
         return geometry
 
     def track(self, headings: Sequence[float], sigma: float = 0.01, model: Model = "joint",
-              prior: NDArray[np.float64] | None = None) -> list[NDArray[np.float64]]:
+              prior: NDArray[np.float64] | None = None, *, start: Start = "boundary",
+              initial_sigma: float = 0.0, region: shapely.Geometry | None = None
+              ) -> list[NDArray[np.float64]]:
         """Passive localization: the belief before the first stage and after every stage.
 
         Parameters
@@ -198,14 +202,21 @@ class World:
             The belief model (see :func:`blindloc.track.track`).
         prior : ndarray of shape (m,), optional
             The belief before the first stage; uniform along the boundary by default.
+        start : {"boundary", "anywhere"}
+            "anywhere": the robot starts uniformly by area in C (within ``region``, a
+            convex polygon, if given); ``prior`` is then ignored.
+        initial_sigma : float
+            Std. dev. of the initial heading error, radians.
 
         Returns
         -------
         list of ndarray of shape (m,)
-            ``len(headings) + 1`` beliefs over the cells.
+            ``len(headings) + 1`` beliefs over the cells (from anywhere, the first is all
+            zeros: before its first drive the robot is on no wall).
         """
         p0 = uniform_prior(self.cells) if prior is None else prior
-        return track_beliefs(p0, self.profiles, headings, sigma, model)
+        return track_beliefs(p0, self.profiles, headings, sigma, model, start=start,
+                             initial_sigma=initial_sigma, cells=self.cells, region=region)
 
     def get(self, name: str, params: dict[str, Any]) -> dict[str, NDArray[Any]] | None:
         """Return a planner's derived arrays from the cache (the planning ``Store``), or None."""
@@ -269,17 +280,42 @@ class World:
                 s = replace(s, **overrides)
             except TypeError as exc:
                 raise InputError(f"not a planner setting: {exc}") from None
+        if s.goal is not None:
+            self.check_goal(s.goal)
         return make_plan(self.cells, self.profiles, lambda: self.geometry, s, prior=prior,
                          jobs=jobs, progress=progress, store=self, phase=phase)
+
+    def check_goal(self, point: tuple[float, float]) -> int:
+        """Return the cell a plan with this goal ends on; refuse a goal no plan can reach.
+
+        Raises
+        ------
+        InputError
+            The point lies inside an obstacle or outside the map, or farther than
+            :data:`~blindloc.planning.auto.GOAL_REACH` from every wall the robot can touch.
+        """
+        x, y = point
+        free = self.map.polygon()
+        if not free.covers(shapely.Point(x, y)):
+            raise InputError(f"--goal {x:g},{y:g} lies inside an obstacle or outside the map "
+                             f"{self.map.name!r}; a goal is a point of the free space")
+        cell, gap = nearest_cell(self.cells, (x, y))
+        if gap > GOAL_REACH:
+            raise InputError(f"--goal {x:g},{y:g} is {gap:.2f} m from the nearest wall the "
+                             f"robot's centre can touch; a plan ends against a wall, so the "
+                             f"goal must lie within {GOAL_REACH:g} m of one")
+        return cell
 
     def plan_json(self, plan: Plan) -> str:
         """Return a plan made on this world as plan-format JSON, with the map options."""
         return dumps(plan, self.map, self.epsilon, self.options.record())
 
     def simulate(self, plan: Plan | Mapping[str, Any], trials: int = 10_000, seed: int = 1, *,
-                 sigma: float | None = None, start: tuple[float, float] | None = None,
+                 sigma: float | None = None,
+                 start: tuple[float, float] | Literal["anywhere", "boundary"] | None = None,
                  independent: bool = False, keep: int = 0,
-                 progress: Progress | None = None) -> Outcome:
+                 progress: Progress | None = None, initial_sigma: float | None = None
+                 ) -> Outcome:
         """Check a plan by Monte Carlo simulation of the robot's physics in this C-space.
 
         Parameters
@@ -291,8 +327,9 @@ class World:
             Simulated robots; the random seed (the outcome depends on nothing else).
         sigma : float, optional
             Per-stage heading error std. dev., radians (default: the plan's).
-        start : tuple of float, optional
-            Start every robot here, metres (default: uniformly along the boundary of C).
+        start : tuple of float, "anywhere" or "boundary", optional
+            Start every robot here, metres; or uniformly by area in C ("anywhere"), or
+            along its boundary ("boundary"). Default: where the plan says its robot starts.
         independent : bool
             Draw each stage's error afresh from N(0, k sigma^2), as the seed's model
             assumes, instead of accumulating one error.
@@ -300,25 +337,56 @@ class World:
             Record the paths of this many robots.
         progress : callable, optional
             ``progress(stages_done, stages)``.
+        initial_sigma : float, optional
+            Std. dev. of the initial heading error, radians (default: the plan's).
 
         Returns
         -------
         Outcome
             Success within epsilon of the plan's result point, with its 95% interval.
         """
-        headings, plan_sigma, target = plan_terms(plan)
-        return run_simulation(self.cspace, headings, plan_sigma if sigma is None else sigma,
-                              target, self.epsilon, trials=trials, seed=seed, start=start,
-                              independent=independent, keep=keep, progress=progress)
+        t = plan_terms(plan)
+        where = t.start if start is None else start
+        return run_simulation(self.cspace, t.headings, t.sigma if sigma is None else sigma,
+                              t.target, self.epsilon, trials=trials, seed=seed,
+                              start=None if where == "boundary" else where,
+                              independent=independent, keep=keep, progress=progress,
+                              initial_sigma=t.initial_sigma if initial_sigma is None
+                              else initial_sigma)
 
 
-def plan_terms(plan: Plan | Mapping[str, Any]) -> tuple[list[float], float, tuple[float, float]]:
-    """Return a plan's headings, its sigma and its result point, from a Plan or a document."""
+@dataclass(frozen=True)
+class PlanTerms:
+    """What a simulation needs from a plan (a Plan or a plan document)."""
+
+    headings: list[float]
+    sigma: float
+    target: tuple[float, float]
+    start: Start = "boundary"
+    initial_sigma: float = 0.0
+
+
+def plan_terms(plan: Plan | Mapping[str, Any]) -> PlanTerms:
+    """Return a plan's headings, sigma, result point, start and initial heading error."""
     if isinstance(plan, Plan):
-        return [s.heading for s in plan.steps], plan.settings.sigma, plan.point
+        s = plan.settings
+        return PlanTerms([st.heading for st in plan.steps], s.sigma, plan.point, s.start,
+                         s.initial_sigma)
     point = plan["result"]["point"]
-    return ([float(s["heading"]) for s in plan["steps"]], float(plan["model"]["sigma"]),
-            (float(point[0]), float(point[1])))
+    return PlanTerms([float(st["heading"]) for st in plan["steps"]],
+                     float(plan["model"]["sigma"]), (float(point[0]), float(point[1])),
+                     plan_start(plan), plan_initial_sigma(plan))
+
+
+def plan_start(doc: Mapping[str, Any]) -> Start:
+    """Return where a plan document's robot starts (older plans: on the boundary)."""
+    return "anywhere" if doc.get("start") == "anywhere" else "boundary"
+
+
+def plan_initial_sigma(doc: Mapping[str, Any]) -> float:
+    """Return a plan document's initial heading error, radians (older plans: 0)."""
+    value = doc.get("initial_heading_sigma", 0.0)
+    return float(value) if isinstance(value, (int, float)) else 0.0
 
 
 def _cache_dir(cache: bool | str | Path | None) -> Path | None:
