@@ -65,6 +65,28 @@ def nearest_cell(cells: Cells, point: tuple[float, float]) -> tuple[int, float]:
     return i, float(d[i])
 
 
+def within(belief: NDArray[np.float64], cells: Cells, point: tuple[float, float],
+           radius: float) -> float:
+    """Return the chance that the robot ends within ``radius`` of ``point``.
+
+    Each cell's mass is taken as spread evenly along it (the density the belief stands
+    for): a cell counts by the part of it inside the disk. A plan's target cell lies inside
+    the disk of epsilon around its midpoint whole; a neighbour round a corner counts in part,
+    as it does in simulation.
+    """
+    a, d = cells.start, cells.end - cells.start
+    rel = a - np.asarray(point, dtype=np.float64)
+    qa = np.einsum("ij,ij->i", d, d)
+    qb = 2 * np.einsum("ij,ij->i", rel, d)
+    qc = np.einsum("ij,ij->i", rel, rel) - radius * radius
+    disc = qb * qb - 4 * qa * qc
+    root = np.sqrt(np.maximum(disc, 0.0))
+    t0 = np.clip((-qb - root) / (2 * qa), 0, 1)
+    t1 = np.clip((-qb + root) / (2 * qa), 0, 1)
+    inside = np.where(disc > 0, t1 - t0, 0.0)
+    return float(np.clip(np.asarray(belief, dtype=np.float64) @ inside, 0.0, 1.0))
+
+
 def point_prior(cells: Cells, point: tuple[float, float]) -> NDArray[np.float64]:
     """Return a prior with all mass on the cell nearest to ``point``."""
     p = np.zeros(len(cells))

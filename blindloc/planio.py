@@ -55,6 +55,9 @@ def plan_document(plan: Plan, world: Map, epsilon: float,
                    "probability": plan.probability, "entropy": plan.entropy,
                    "localized": plan.localized, "cell": plan.cell, "stages": len(plan.steps),
                    **({} if plan.goal is None else {"goal": list(plan.goal)})},
+        **({} if plan.verified is None else {"verified": {
+            "trials": plan.verified.trials, "seed": plan.verified.seed,
+            "success": plan.verified.success, "ci95": list(plan.verified.ci95)}}),
     }
 
 

@@ -197,9 +197,47 @@ def test_the_old_planner_module_still_exports_the_public_names():
     import blindloc.planner
     import blindloc.planning
 
-    names = {"Settings", "Step", "Plan", "Search", "Model", "Start", "plan", "plan_map",
+    names = {"Settings", "Step", "Plan", "Search", "Model", "Start", "Verified", "plan",
+             "plan_map",
              "adjust_action", "adjust_action_joint", "wrap", "top_pairs", "gathering_cost",
              "rooms_search", "auto_searches"}
     assert set(blindloc.planner.__all__) == set(blindloc.planning.__all__) == names
     for name in names:
         assert getattr(blindloc.planner, name) is getattr(blindloc.planning, name)
+
+
+def _lab_parts() -> tuple[object, object, object, object]:
+    world = parse_map((MAPS / "lab.yaml").read_bytes(), "lab.yaml")
+    cspace = configuration_space(world, 0.05)
+    cells = discretize(cspace)
+    return cspace, cells, visibility_profiles(cspace, cells), Geometry(cspace,
+                                                                         path_graph(cspace))
+
+
+def test_a_plan_the_physics_does_not_confirm_is_planned_further() -> None:
+    # A fake physics 0.045 worse than the model: the first plan that the model says
+    # localizes (0.991) falls short, and the planner must go on until the physics reaches
+    # 1 - delta.
+    from blindloc.belief import within
+    from blindloc.planning import Verified
+    from blindloc.track import track
+
+    _, cells, profiles, geometry = _lab_parts()
+    claims: list[tuple[int, float]] = []
+
+    def verify(headings: list[float], point: tuple[float, float]) -> Verified:
+        belief = track(uniform_prior(cells), profiles, headings, 0.01)[-1]  # type: ignore[arg-type]
+        model = within(belief, cells, point, 0.05)  # type: ignore[arg-type]
+        claims.append((len(headings), model))
+        return Verified(trials=20_000, seed=1, success=model - 0.045,
+                        ci95=(model - 0.048, model - 0.042))
+
+    made = plan(cells, profiles, geometry, Settings(), verify=verify)  # type: ignore[arg-type]
+    assert made.localized and made.verified is not None
+    assert made.verified.success >= 0.95 and made.probability >= 0.995
+    assert len(claims) >= 2 and claims[0][1] < 0.995   # the first claim was not enough
+    # A physics that never confirms: the planner stops, says so, and records the verdict.
+    never = plan(cells, profiles, geometry, Settings(search="greedy"),  # type: ignore[arg-type]
+                 verify=lambda h, q: Verified(trials=10, seed=1, success=0.0, ci95=(0.0, 0.3)))
+    assert not never.localized and never.verified is not None
+    assert never.verified.success == 0.0

@@ -15,7 +15,15 @@ from numpy.typing import NDArray
 from rich.table import Table
 from shapely.geometry import box
 
-from blindloc.belief import entropy, nearest_cell, peak, point_prior, region_prior, uniform_prior
+from blindloc.belief import (
+    entropy,
+    nearest_cell,
+    peak,
+    point_prior,
+    region_prior,
+    uniform_prior,
+    within,
+)
 from blindloc.cli.app import (
     CacheDirOpt,
     EntropyOpt,
@@ -55,6 +63,7 @@ from blindloc.cli.output import (
 )
 from blindloc.errors import InputError
 from blindloc.planning import Settings
+from blindloc.simulate import MAX_TRIALS
 from blindloc.simulate import SLACK as SUCCESS_SLACK
 
 
@@ -220,6 +229,14 @@ def plan(
         help="Worker processes (threads in the rooms search) for the candidates; the plan "
              "does not depend on it. 0: the machine's cores on a map of 2,000 cells or "
              "more, else 1.")] = 0,
+    verify: Annotated[int, typer.Option(
+        metavar="N", help="Simulate each plan the model says localizes with N robots (the "
+                          "physics, as blindloc simulate does); it counts as localized only "
+                          "if their success reaches 1 - delta too, else the search goes on. "
+                          "Recorded in the plan as \"verified\". 0: do not simulate.")
+    ] = 20_000,
+    verify_seed: Annotated[int, typer.Option(
+        metavar="S", help="Random seed of that simulation.")] = 1,
     region: RegionOpt = None,
     unknown_free: UnknownFreeOpt = False,
     simplify: SimplifyOpt = None,
@@ -233,8 +250,8 @@ def plan(
 
     Algorithms 2-4 of the paper. The plan goes to -o (stdout by default) as JSON; a summary
     and progress go to stderr. Exit 0 when the plan localizes (peak, or with --goal the goal
-    cell's mass, >= 1 - delta), 3 when the planner stopped short (the plan is still written,
-    with "localized": false).
+    cell's mass, >= 1 - delta, predicted and, unless --verify 0, simulated), 3 when the
+    planner stopped short (the plan is still written, with "localized": false).
     """
     check_sigma(sigma)
     kind = check_entropy(entropy_kind)
@@ -244,6 +261,10 @@ def plan(
     extra = tuple(parse_floats(alphas, "--alphas")) if alphas else ()
     if jobs < 0:
         raise InputError(f"--jobs must be >= 0 (0: the machine's cores), got {jobs}")
+    if not 0 <= verify <= MAX_TRIALS:
+        raise InputError(f"--verify must lie in 0..{MAX_TRIALS:,} simulated robots, got {verify}")
+    if verify_seed < 0:
+        raise InputError(f"--verify-seed must be >= 0, got {verify_seed}")
     settings = Settings(sigma=sigma, alpha=alpha, candidates=candidates, delta=delta,
                         max_steps=max_steps, initial_heading=initial_heading, entropy=kind,
                         alphas=extra, widen=widen, directions=directions, rate=rate,
@@ -273,13 +294,17 @@ def plan(
         def update_plan(stages: int, h: float, mass: float) -> None:
             show(f"planning, {now[0]}: stage {stages}, entropy {h:.3f}, peak {mass:.4f}")
 
-        result = w.plan(settings, jobs=jobs, progress=update_plan, phase=update_phase)
+        result = w.plan(settings, jobs=jobs, progress=update_plan, phase=update_phase,
+                        verify=verify, verify_seed=verify_seed)
     put_text(output, w.plan_json(result))
     if not quiet:
         x, y = result.point
         what = "peak" if result.goal is None else "goal cell"
-        err.print(f"{w.map.name}: {len(result.steps)} stages, {what} {result.probability:.4f} "
-                  f"on the cell at ({x:.3f}, {y:.3f}), "
+        v = result.verified
+        checked = "" if v is None else \
+            f" (simulated {v.success:.4f}, 95%: {v.ci95[0]:.4f} .. {v.ci95[1]:.4f})"
+        err.print(f"{w.map.name}: {len(result.steps)} stages, {what} {result.probability:.4f}"
+                  f"{checked} on the cell at ({x:.3f}, {y:.3f}), "
                   f"{'localized' if result.localized else 'NOT localized'}, "
                   f"{time.perf_counter() - t0:.1f} s"
                   + ("" if output == "-" else f"; wrote {output}"))
@@ -378,7 +403,7 @@ def simulate(
                                start=where if isinstance(where, str) else None,
                                initial_sigma=initial_sigma)[-1]
         if recompute:
-            predicted = float(belief[nearest_cell(run.world.cells, target)[0]])
+            predicted = within(belief, run.world.cells, target, run.epsilon)
     delta = float(run.doc["planner"]["delta"])
     passed = out.success >= 1 - delta
     q = np.quantile(out.distance, [0.5, 0.9, 0.99])

@@ -13,7 +13,7 @@ from blindloc.planning.auto import auto_searches, plan, plan_map
 from blindloc.planning.beam import gathering_cost
 from blindloc.planning.greedy import top_pairs
 from blindloc.planning.rooms import rooms_search
-from blindloc.planning.settings import Model, Plan, Search, Settings, Start, Step
+from blindloc.planning.settings import Model, Plan, Search, Settings, Start, Step, Verified
 
 __all__ = [
     "Model",
@@ -22,6 +22,7 @@ __all__ = [
     "Settings",
     "Start",
     "Step",
+    "Verified",
     "adjust_action",
     "adjust_action_joint",
     "auto_searches",

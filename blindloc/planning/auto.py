@@ -26,7 +26,7 @@ from blindloc.planning.beam import BEAM_DIRECTIONS, _beam_search
 from blindloc.planning.goal import to_goal
 from blindloc.planning.greedy import _greedy
 from blindloc.planning.rooms import _rooms_search, room_count
-from blindloc.planning.settings import Plan, Settings
+from blindloc.planning.settings import Plan, Settings, Verified
 from blindloc.planning.state import Store, _init_worker, _outcome, _Planner
 from blindloc.visibility import Profiles
 
@@ -62,7 +62,8 @@ def auto_searches(planner: _Planner) -> list[tuple[_Planner, Callable[..., list[
 def plan(cells: Cells, profiles: Profiles, geometry: Geometry | Callable[[], Geometry],
          settings: Settings, prior: NDArray[np.float64] | None = None, jobs: int = 0,
          progress: Callable[[int, float, float], None] | None = None,
-         store: Store | None = None, phase: Callable[[str], None] | None = None) -> Plan:
+         store: Store | None = None, phase: Callable[[str], None] | None = None,
+         verify: Callable[[list[float], tuple[float, float]], Verified] | None = None) -> Plan:
     """Plan the headings that gather the belief into one cell (Algorithm 4, or a beam search).
 
     Parameters
@@ -89,6 +90,12 @@ def plan(cells: Cells, profiles: Profiles, geometry: Geometry | Callable[[], Geo
     phase : callable, optional
         Called with one line saying what the planner is doing (the search and its phase,
         value iteration sweeps), as that changes.
+    verify : callable, optional
+        ``verify(headings, point)`` simulates a plan that ends at ``point``. Each plan that
+        the model says localizes is checked with it, and counts as localized only if its
+        simulated success reaches ``1 - delta`` too; when it falls short the search goes
+        on, aiming past ``1 - delta`` by the shortfall (the same search again, then
+        ``auto``'s next ones). The plan returned is always verified.
 
     Returns
     -------
@@ -136,29 +143,54 @@ def plan(cells: Cells, profiles: Profiles, geometry: Geometry | Callable[[], Geo
     if jobs > 1 and planner.large:
         # Only where a step is long: on a small map the threads wait on the GIL.
         planner.threads = ThreadPoolExecutor(jobs)
+    def judge(headings: list[float]) -> Plan:
+        out = _outcome(planner, p0, headings, s)
+        if verify is None or not out.localized:
+            return out
+        checked = verify(headings, out.point)
+        return replace(out, verified=checked, localized=checked.success >= 1 - s.delta)
+
+    searches = auto_searches(planner) if s.search == "auto" else \
+        [(planner, {"beam": _beam_search, "rooms": _rooms_search, "greedy": _greedy}[s.search])]
+    queue = list(searches)
+    best: Plan | None = None
+    margin, again = 0.0, set()
     try:
-        if s.search == "auto":
-            # Cheapest first; each next search only if the best plan so far falls short.
-            first, *tries = auto_searches(planner)
-            headings = prefix + run(*first)
-            best = _outcome(planner, p0, headings, s)
-            for who, search in tries:
-                if best.probability >= 1 - s.delta:
-                    break
-                other = prefix + run(who, search)
-                plan_b = _outcome(planner, p0, other, s)
-                if (plan_b.probability, -len(other)) > (best.probability, -len(headings)):
-                    headings, best = other, plan_b
-        else:
-            headings = prefix + run(planner, {"beam": _beam_search, "rooms": _rooms_search,
-                                              "greedy": _greedy}[s.search])
+        # Cheapest first (auto); each next search only if the best plan so far falls short.
+        while queue:
+            who, search = queue.pop(0)
+            if margin > 0:
+                # Aim past 1 - delta by what the physics fell short of the model before.
+                who = copy.copy(who)
+                who.s = replace(who.s, delta=max(s.delta - margin, s.delta / 10))
+            made = judge(prefix + run(who, search))
+            if best is None or _rank(made) > _rank(best):
+                best = made
+            if best.localized:
+                break
+            if made.verified is not None:
+                v = made.verified
+                margin = max(margin, made.probability - v.success + (v.ci95[1] - v.ci95[0]) / 2)
+                if search not in again:
+                    again.add(search)
+                    queue.insert(0, (who, search))
     finally:
         if pool is not None:
             pool.shutdown()
         if planner.threads is not None:
             planner.threads.shutdown()
             planner.threads = None
-    return _outcome(planner, p0, headings, s)
+    assert best is not None
+    if verify is not None and best.verified is None:
+        # Not localized: the user still learns what the physics makes of it.
+        best = replace(best, verified=verify([st.heading for st in best.steps], best.point))
+    return best
+
+
+def _rank(p: Plan) -> tuple[bool, float, int]:
+    """Order plans: localized first, then the surer (the lower of model and physics), shorter."""
+    sure = p.probability if p.verified is None else min(p.probability, p.verified.success)
+    return p.localized, sure, -len(p.steps)
 
 
 def plan_map(world: Map, epsilon: float = 0.05, settings: Settings | None = None,

@@ -145,6 +145,26 @@ class Settings:
 
 
 @dataclass(frozen=True)
+class Verified:
+    """A plan checked by simulating it: the physics' verdict beside the model's prediction.
+
+    Attributes
+    ----------
+    trials, seed : int
+        Simulated robots and the random seed.
+    success : float
+        Fraction that ended within epsilon of the plan's result point.
+    ci95 : tuple of float
+        Its Wilson 95% interval.
+    """
+
+    trials: int
+    seed: int
+    success: float
+    ci95: tuple[float, float]
+
+
+@dataclass(frozen=True)
 class Step:
     """One stage of a plan: the commanded heading and the predicted belief after it."""
 
@@ -178,10 +198,13 @@ class Plan:
     entropy : float
         Predicted entropy after the last stage.
     localized : bool
-        Whether ``probability >= 1 - delta``.
+        Whether ``probability >= 1 - delta`` (and, when verified, the simulated success).
     goal : tuple of float, optional
         The goal point the plan aims at (then ``cell`` is the cell nearest to it, whatever
         the belief's peak).
+    verified : Verified, optional
+        The plan's simulated success; with it, ``localized`` also needs that success to
+        reach ``1 - delta``.
     """
 
     settings: Settings
@@ -194,3 +217,4 @@ class Plan:
     entropy: float
     localized: bool
     goal: tuple[float, float] | None = None
+    verified: Verified | None = None

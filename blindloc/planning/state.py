@@ -16,7 +16,7 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from blindloc.belief import entropy, nearest_cell, peak, step
+from blindloc.belief import entropy, nearest_cell, peak, step, within
 from blindloc.cells import Cells
 from blindloc.interior import anywhere_belief, landing_areas
 from blindloc.joint import JointBelief, joint_prior, joint_step
@@ -236,9 +236,10 @@ def _outcome(planner: _Planner, p0: NDArray[np.float64], headings: list[float],
                           peak=mass, cell=c))
         prev = u
     p = p0 if b is None else b.p
-    c, mass = peak(p)
-    if planner.target is not None:
-        c, mass = planner.target, float(p[planner.target])
+    c = peak(p)[0] if planner.target is None else planner.target
+    # The promise is "within epsilon of the cell's midpoint": the cell, and the parts of
+    # its neighbours that the disk reaches round a corner.
+    mass = within(p, cells, (float(cells.mid[c, 0]), float(cells.mid[c, 1])), cells.epsilon)
     point = (float(cells.mid[c, 0]), float(cells.mid[c, 1]))
     segment = ((float(cells.start[c, 0]), float(cells.start[c, 1])),
                (float(cells.end[c, 0]), float(cells.end[c, 1])))

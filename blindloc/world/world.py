@@ -41,7 +41,7 @@ from blindloc.maps import Map
 from blindloc.paths import Geometry, path_graph
 from blindloc.pieces import Piece
 from blindloc.planio import dumps
-from blindloc.planning import Model, Plan, Settings, Start
+from blindloc.planning import Model, Plan, Settings, Start, Verified
 from blindloc.planning import plan as make_plan
 from blindloc.planning.auto import GOAL_REACH
 from blindloc.rosmap import Underlay
@@ -53,6 +53,10 @@ from blindloc.world.files import MapOptions, read_map_file
 
 #: ``progress(done, total)``, called as long work advances.
 Progress = Callable[[int, int], None]
+
+
+#: Simulated robots that verify a plan by default (``World.plan``, ``blindloc plan``).
+VERIFY_TRIALS = 20_000
 
 
 def _warn(message: str) -> None:
@@ -250,7 +254,8 @@ class World:
 
     def plan(self, settings: Settings | None = None, *, prior: NDArray[np.float64] | None = None,
              jobs: int = 0, progress: Callable[[int, float, float], None] | None = None,
-             phase: Callable[[str], None] | None = None, **overrides: Any) -> Plan:
+             phase: Callable[[str], None] | None = None, verify: int = VERIFY_TRIALS,
+             verify_seed: int = 1, **overrides: Any) -> Plan:
         """Plan the headings that gather the belief into one cell (active localization).
 
         Parameters
@@ -266,6 +271,11 @@ class World:
             ``progress(stages, entropy, peak)`` as the search advances.
         phase : callable, optional
             Receives one line whenever the planner enters a new phase or sweep.
+        verify : int
+            Simulated robots that check each plan the model says localizes (0: none); a
+            plan counts as localized only if their success reaches 1 - delta too.
+        verify_seed : int
+            Their random seed.
         **overrides
             Settings fields by name, e.g. ``delta=0.01, search="rooms"``.
 
@@ -282,8 +292,22 @@ class World:
                 raise InputError(f"not a planner setting: {exc}") from None
         if s.goal is not None:
             self.check_goal(s.goal)
+        if verify < 0 or verify_seed < 0:
+            raise InputError(f"verification needs trials >= 0 and a seed >= 0, got {verify} "
+                             f"and {verify_seed}")
+
+        def check(headings: list[float], point: tuple[float, float]) -> Verified:
+            if phase is not None:
+                phase(f"verifying a plan of {len(headings)} stages ({verify:,} simulated runs)")
+            out = run_simulation(self.cspace, headings, s.sigma, point, self.epsilon,
+                                 trials=verify, seed=verify_seed,
+                                 start="anywhere" if s.start == "anywhere" else None,
+                                 initial_sigma=s.initial_sigma)
+            return Verified(trials=verify, seed=verify_seed, success=out.success, ci95=out.ci95)
+
         return make_plan(self.cells, self.profiles, lambda: self.geometry, s, prior=prior,
-                         jobs=jobs, progress=progress, store=self, phase=phase)
+                         jobs=jobs, progress=progress, store=self, phase=phase,
+                         verify=check if verify else None)
 
     def check_goal(self, point: tuple[float, float]) -> int:
         """Return the cell a plan with this goal ends on; refuse a goal no plan can reach.
