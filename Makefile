@@ -41,6 +41,7 @@ bench: $(STAMP)
 results: $(STAMP)
 	$(BIN)/python -m benchmarks.paper_table
 	$(BIN)/python -m benchmarks.sim_table
+	$(BIN)/python -m benchmarks.start_table
 
 figures: $(STAMP)
 	$(BIN)/python -m benchmarks.sim_table --figures

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -26,7 +27,7 @@ from blindloc.cspace import CSpace, configuration_space
 from blindloc.joint import joint_prior, joint_step
 from blindloc.maps import Map
 from blindloc.paths import Geometry, path_graph
-from blindloc.planning import Model, Plan, Settings, plan
+from blindloc.planning import Model, Plan, Settings, Verified, plan
 from blindloc.render import Frame, render
 from blindloc.simulate import simulate
 from blindloc.visibility import Profiles, visibility_profiles
@@ -38,6 +39,8 @@ MAPS = ["square", "lab", "two-holes", "jagged", "arms", "office", "turtlebot3-wo
 RADIUS = {"turtlebot3-world/map": 0.105}
 EPSILON = 0.05
 TRIALS = 20_000
+#: The tables' simulations: another seed than the planner's verification (seed 1).
+SEED = 7
 
 
 @dataclass
@@ -90,6 +93,14 @@ def table(jobs: int) -> str:
     return intro + "\n\n" + "\n".join(lines) + "\n"
 
 
+def verifier(cspace: CSpace) -> Callable[[list[float], tuple[float, float]], Verified]:
+    """The check ``blindloc plan`` runs on each plan (20,000 robots, seed 1)."""
+    def check(headings: list[float], point: tuple[float, float]) -> Verified:
+        out = simulate(cspace, headings, 0.01, point, EPSILON, trials=TRIALS, seed=1)
+        return Verified(trials=TRIALS, seed=1, success=out.success, ci95=out.ci95)
+    return check
+
+
 def models(jobs: int) -> tuple[str, str]:
     """The paper model's plans against the joint model's, each checked by simulation.
 
@@ -110,10 +121,13 @@ def models(jobs: int) -> tuple[str, str]:
         row = [name]
         for model in ("paper", "joint"):
             t0 = time.perf_counter()
-            result = plan(cells, profiles, geometry, Settings(model=model), jobs=jobs)
+            # The default planner verifies its plans; the paper model's column shows the
+            # seed's planner, which does not (its plans would never be confirmed).
+            result = plan(cells, profiles, geometry, Settings(model=model), jobs=jobs,
+                          verify=verifier(cspace) if model == "joint" else None)
             seconds = time.perf_counter() - t0
             out = simulate(cspace, [s.heading for s in result.steps], 0.01, result.point,
-                           EPSILON, trials=TRIALS, seed=1)
+                           EPSILON, trials=TRIALS, seed=SEED)
             row += [str(len(result.steps)), f"{result.probability:.4f}",
                     f"{out.success:.4f} ± {out.half_width:.4f}", f"{seconds:.1f}"]
         lines.append("| " + " | ".join(row) + " |")
@@ -123,13 +137,15 @@ def models(jobs: int) -> tuple[str, str]:
              "search and the wider greedy search, while the plan does not localize; delta = "
              "0.05) "
              "predicting with each model, and each plan run "
-             f"{TRIALS:,} times with one accumulated heading error (seed 1). Seconds: planning "
-             f"only (profiles and paths built beforehand), {jobs_text(jobs)}, this 2-core "
-             "machine.")
+             f"{TRIALS:,} times with one accumulated heading error (seed {SEED}). The joint "
+             "model's plans are verified as `blindloc plan` verifies them (20,000 robots, "
+             "seed 1); the paper model's are not (`--verify 0`, the seed's planner). Seconds: "
+             "planning and its verification (profiles and paths built beforehand), "
+             f"{jobs_text(jobs)}, this 2-core machine.")
     short = ("The default planner (`blindloc plan MAP`: the joint model, `--search auto`, delta "
-             f"= 0.05) on every shipped map; *simulated*: {TRIALS:,} robots with one "
-             "accumulated heading error (± half the 95% interval); seconds: planning only, "
-             f"{jobs_text(jobs)}, a 2-core machine.")
+             f"= 0.05, verified) on every shipped map; *simulated*: {TRIALS:,} robots with one "
+             f"accumulated heading error (seed {SEED}, ± half the 95% interval); seconds: "
+             f"planning and verification, {jobs_text(jobs)}, a 2-core machine.")
     return (intro + "\n\n" + "\n".join(lines) + "\n",
             short + "\n\n" + "\n".join(summary) + "\n")
 

@@ -215,9 +215,9 @@ def _lab_parts() -> tuple[object, object, object, object]:
 
 
 def test_a_plan_the_physics_does_not_confirm_is_planned_further() -> None:
-    # A fake physics 0.045 worse than the model: the first plan that the model says
-    # localizes (0.991) falls short, and the planner must go on until the physics reaches
-    # 1 - delta.
+    # A fake physics 0.045 worse than the model for plans it gives less than 0.995: the
+    # first plan that the model says localizes (0.991) falls short, and the planner must
+    # go on until the physics reaches 1 - delta.
     from blindloc.belief import within
     from blindloc.planning import Verified
     from blindloc.track import track
@@ -229,8 +229,9 @@ def test_a_plan_the_physics_does_not_confirm_is_planned_further() -> None:
         belief = track(uniform_prior(cells), profiles, headings, 0.01)[-1]  # type: ignore[arg-type]
         model = within(belief, cells, point, 0.05)  # type: ignore[arg-type]
         claims.append((len(headings), model))
-        return Verified(trials=20_000, seed=1, success=model - 0.045,
-                        ci95=(model - 0.048, model - 0.042))
+        short = 0.045 if model < 0.995 else 0.002
+        return Verified(trials=20_000, seed=1, success=model - short,
+                        ci95=(model - short - 0.003, model - short + 0.003))
 
     made = plan(cells, profiles, geometry, Settings(), verify=verify)  # type: ignore[arg-type]
     assert made.localized and made.verified is not None

@@ -3,15 +3,12 @@
 from __future__ import annotations
 
 import json
-import math
 import sys
 import time
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any
 
-import numpy as np
 import typer
-from numpy.typing import NDArray
 from rich.table import Table
 from shapely.geometry import box
 
@@ -22,7 +19,6 @@ from blindloc.belief import (
     point_prior,
     region_prior,
     uniform_prior,
-    within,
 )
 from blindloc.cli.app import (
     CacheDirOpt,
@@ -47,7 +43,6 @@ from blindloc.cli.app import (
     check_search,
     check_sigma,
     map_options,
-    open_plan,
     open_world,
     parse_floats,
     parse_start,
@@ -59,12 +54,10 @@ from blindloc.cli.output import (
     progress_bar,
     put_text,
     status_line,
-    write_bytes,
 )
 from blindloc.errors import InputError
 from blindloc.planning import Settings
 from blindloc.simulate import MAX_TRIALS
-from blindloc.simulate import SLACK as SUCCESS_SLACK
 
 
 @app.command(epilog="Example: blindloc track maps/lab.yaml --headings 1.57,0,-1.57 --json")
@@ -310,160 +303,3 @@ def plan(
                   + ("" if output == "-" else f"; wrote {output}"))
     if not result.localized:
         raise typer.Exit(ExitCode.NOT_REACHED)
-
-
-@app.command(epilog="Example: blindloc simulate lab-plan.json --map maps/lab.yaml --json | "
-                    "jq .success")
-def simulate(
-    plan_file: Annotated[str, typer.Argument(
-        metavar="PLAN", help="Plan file (JSON, the plan format), or - for stdin.",
-        show_default=False)],
-    map_file: Annotated[str, typer.Option(
-        "--map", "-m", metavar="MAP", show_default=False,
-        help="The map the plan was made for (its SHA-256 must match the plan's).")],
-    trials: Annotated[int, typer.Option(metavar="N", help="Simulated robots.")] = 10_000,
-    seed: Annotated[int, typer.Option(
-        metavar="S", help="Random seed: the same seed gives the same numbers.")] = 1,
-    sigma: Annotated[float | None, typer.Option(
-        metavar="RAD", show_default="the plan's",
-        help="Per-stage heading error std. dev., radians.")] = None,
-    noise_scale: Annotated[float, typer.Option(
-        metavar="X", help="Multiply the heading error's std. dev. by X (robustness).")] = 1.0,
-    start: Annotated[str | None, typer.Option(
-        metavar="boundary|anywhere|X,Y", show_default="the plan's",
-        help="Where the robots start: uniformly along the boundary of the configuration "
-             "space, uniformly by area anywhere in it, or all at the point X,Y (metres).")
-    ] = None,
-    initial_sigma: Annotated[float | None, typer.Option(
-        "--initial-heading-sigma", metavar="RAD", show_default="the plan's",
-        help="Std. dev. of each robot's initial heading error, radians, 0..0.5.")] = None,
-    independent: Annotated[bool, typer.Option(
-        "--independent-errors",
-        help="Draw each stage's error afresh from N(0, k sigma^2), as the seed's model "
-             "assumes, instead of accumulating one error.")] = False,
-    as_json: Annotated[bool, typer.Option(
-        "--json", help="Print one JSON object on stdout instead of a table.")] = False,
-    plot: Annotated[str | None, typer.Option(
-        metavar="FILE", help="Also draw predicted vs observed final distances (PNG or SVG).")
-    ] = None,
-    model: Annotated[str | None, typer.Option(
-        "--model", metavar="joint|paper", show_default="the plan's",
-        help="Recompute the prediction with this belief model at the simulated sigma "
-             "(also done when --sigma or --noise-scale is given).")] = None,
-    region: RegionOpt = None,
-    unknown_free: UnknownFreeOpt = False,
-    simplify: SimplifyOpt = None,
-    min_hole_area: MinHoleOpt = None,
-
-    cache_dir: CacheDirOpt = None,
-    no_cache: NoCacheOpt = False,
-    quiet: QuietOpt = False,
-) -> None:
-    """Check a plan by Monte Carlo simulation of the robot's physics.
-
-    Each stage adds r_k ~ N(0, sigma^2) to the robot's accumulated heading error, turns to
-    the planned heading plus that error and drives to the first wall (a heading into its own
-    wall leaves it where it is). A trial succeeds when it ends within epsilon of the plan's
-    result point. Exit 0 when the observed success is >= 1 - delta (the plan's delta), 3
-    when it is not.
-    """
-    if not (math.isfinite(noise_scale) and noise_scale >= 0):
-        raise InputError(f"--noise-scale must be a number >= 0, got {noise_scale:g}")
-    if plot is not None:
-        if Path(plot).suffix.lower() not in (".png", ".svg"):
-            raise InputError(f"--plot {plot}: the file name must end in .png or .svg")
-        check_output(Path(plot))
-        if not Path(plot).resolve().parent.is_dir():
-            raise InputError(f"--plot {plot}: no such directory")
-    chosen = None if model is None else check_model(model)
-    run = open_plan(plan_file, map_file, cache_dir, no_cache,
-                    map_options(region, unknown_free, simplify, min_hole_area), quiet)
-    base = run.sigma if sigma is None else sigma
-    check_sigma(base)
-    noise = base * noise_scale
-    if not noise <= 10:
-        raise InputError(f"sigma x --noise-scale must be at most 10 radians, got {noise:g}")
-    where = parse_start(start)
-    if initial_sigma is not None:
-        check_initial_sigma(initial_sigma)
-    target = run.target
-    with progress_bar("simulating", quiet) as update:
-        out = run.world.simulate(run.doc, trials, seed, sigma=noise, start=where,
-                                 independent=independent, progress=update,
-                                 initial_sigma=initial_sigma)
-    # The plan's own claim, unless asked to predict for other conditions.
-    recompute = chosen is not None or sigma is not None or noise_scale != 1.0 or \
-        (isinstance(where, str) and where != run.start) or \
-        (initial_sigma is not None and initial_sigma != run.initial_sigma)
-    predictor = chosen or run.model
-    predicted = float(run.doc["result"]["probability"])
-    belief = None
-    if recompute or plot is not None:
-        belief = run.predicted(noise if recompute else run.sigma, predictor,
-                               start=where if isinstance(where, str) else None,
-                               initial_sigma=initial_sigma)[-1]
-        if recompute:
-            predicted = within(belief, run.world.cells, target, run.epsilon)
-    delta = float(run.doc["planner"]["delta"])
-    passed = out.success >= 1 - delta
-    q = np.quantile(out.distance, [0.5, 0.9, 0.99])
-    report = {
-        "trials": out.trials, "seed": seed, "stages": len(run.headings),
-        "success": out.success, "ci95": out.half_width,
-        "ci95_interval": [round(v, 12) for v in out.ci95],
-        "predicted": predicted, "difference": out.success - predicted,
-        "stuck": [round(float(v), 6) for v in out.stuck],
-        "sigma": noise, "noise_scale": noise_scale, "independent_errors": independent,
-        "start": list(where) if isinstance(where, tuple) else (where or run.start),
-        "initial_heading_sigma": run.initial_sigma if initial_sigma is None else initial_sigma,
-        "radius": run.epsilon,
-        "delta": delta, "passed": passed,
-        "prediction": {"model": predictor, "recomputed": recompute},
-        "distance": {"p50": float(q[0]), "p90": float(q[1]), "p99": float(q[2]),
-                     "max": float(out.distance.max()), "mean": float(out.distance.mean())},
-    }
-    if plot is not None and belief is not None:
-        from blindloc.render import distance_plot
-
-        cells_d = np.hypot(*(run.world.cells.mid - np.asarray(target)).T)
-        fmt: Literal["png", "svg"] = "svg" if plot.lower().endswith(".svg") else "png"
-        # The legend counts successes as the report does, the corner at epsilon included.
-        image = distance_plot(cells_d, belief, out.distance, run.epsilon + SUCCESS_SLACK,
-                              fmt=fmt, title=f"{run.world.map.name}: final distance")
-        write_bytes(plot, image)
-    if as_json:
-        emit(json.dumps(report))
-    else:
-        emit(_report_table(report, run.world.map.name, out.ci95, out.stuck, recompute))
-    if plot is not None and not quiet:
-        err.print(f"wrote {plot}")
-    if not passed:
-        raise typer.Exit(ExitCode.NOT_REACHED)
-
-
-def _report_table(report: dict[str, Any], name: str, ci95: tuple[float, float],
-                  stuck: NDArray[np.float64], recompute: bool) -> Table:
-    r = report
-    table = Table(title=f"{name}: {r['trials']} simulated runs of {r['stages']} stages "
-                        f"(sigma {r['sigma']:g} rad, "
-                        f"{'independent' if r['independent_errors'] else 'accumulated'} errors)")
-    table.add_column("quantity")
-    table.add_column("value", justify="right")
-    lo, hi = ci95
-    table.add_row("success (within epsilon of the target)",
-                  f"{r['success']:.4f}  (95%: {lo:.4f} .. {hi:.4f})")
-    table.add_row("predicted by the plan" if not recompute else
-                  f"predicted ({r['prediction']['model']} model, sigma {r['sigma']:g})",
-                  f"{r['predicted']:.4f}")
-    table.add_row("difference", f"{r['difference']:+.4f}")
-    d = r["distance"]
-    table.add_row("final distance p50 / p90 / p99 / max (m)",
-                  " / ".join(f"{v:.3f}" for v in (d["p50"], d["p90"], d["p99"], d["max"])))
-    if len(stuck):
-        worst = int(np.argmax(stuck))
-        table.add_row("drives that failed to leave the wall",
-                      f"mean {stuck.mean():.3f}, most {stuck[worst]:.3f} (stage {worst + 1})")
-        table.add_row("  per stage", " ".join(f"{v:.2f}" for v in stuck))
-    table.add_row("result", "PASS" if r["passed"] else
-                  f"FAIL (below 1 - delta = {1 - r['delta']:g})")
-    return table

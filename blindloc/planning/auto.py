@@ -92,10 +92,10 @@ def plan(cells: Cells, profiles: Profiles, geometry: Geometry | Callable[[], Geo
         value iteration sweeps), as that changes.
     verify : callable, optional
         ``verify(headings, point)`` simulates a plan that ends at ``point``. Each plan that
-        the model says localizes is checked with it, and counts as localized only if its
-        simulated success reaches ``1 - delta`` too; when it falls short the search goes
-        on, aiming past ``1 - delta`` by the shortfall (the same search again, then
-        ``auto``'s next ones). The plan returned is always verified.
+        the model says localizes is checked with it, and counts as localized only if the
+        simulation confirms it (:func:`holds`); when the first such plan falls short the
+        same search runs once more, aiming past ``1 - delta`` by the shortfall, then
+        ``auto``'s next searches. The plan returned is always verified.
 
     Returns
     -------
@@ -148,32 +148,34 @@ def plan(cells: Cells, profiles: Profiles, geometry: Geometry | Callable[[], Geo
         if verify is None or not out.localized:
             return out
         checked = verify(headings, out.point)
-        return replace(out, verified=checked, localized=checked.success >= 1 - s.delta)
+        return replace(out, verified=checked, localized=holds(checked, s.delta))
 
     searches = auto_searches(planner) if s.search == "auto" else \
         [(planner, {"beam": _beam_search, "rooms": _rooms_search, "greedy": _greedy}[s.search])]
     queue = list(searches)
     best: Plan | None = None
-    margin, again = 0.0, set()
+    margin, retried = 0.0, False
     try:
         # Cheapest first (auto); each next search only if the best plan so far falls short.
         while queue:
             who, search = queue.pop(0)
+            aim = who
             if margin > 0:
                 # Aim past 1 - delta by what the physics fell short of the model before.
-                who = copy.copy(who)
-                who.s = replace(who.s, delta=max(s.delta - margin, s.delta / 10))
-            made = judge(prefix + run(who, search))
+                aim = copy.copy(who)
+                aim.s = replace(who.s, delta=max(s.delta - margin, s.delta / 10))
+                margin = 0.0
+            made = judge(prefix + run(aim, search))
             if best is None or _rank(made) > _rank(best):
                 best = made
             if best.localized:
                 break
-            if made.verified is not None:
-                v = made.verified
-                margin = max(margin, made.probability - v.success + (v.ci95[1] - v.ci95[0]) / 2)
-                if search not in again:
-                    again.add(search)
-                    queue.insert(0, (who, search))
+            if made.verified is not None and not retried:
+                # Once: the same search again, aiming past 1 - delta by enough that the
+                # next plan's interval clears it; then auto's next searches, as they are.
+                retried = True
+                margin = made.probability - made.verified.ci95[0]
+                queue.insert(0, (who, search))
     finally:
         if pool is not None:
             pool.shutdown()
@@ -185,6 +187,16 @@ def plan(cells: Cells, profiles: Profiles, geometry: Geometry | Callable[[], Geo
         # Not localized: the user still learns what the physics makes of it.
         best = replace(best, verified=verify([st.heading for st in best.steps], best.point))
     return best
+
+
+def holds(checked: Verified, delta: float) -> bool:
+    """Whether a simulation confirms a plan: its success's whole 95% interval reaches 1 - delta.
+
+    The whole interval, so that another seed's simulation reaches it too. How far the
+    prediction is from it is the model's accuracy, reported beside it, not a reason to
+    refuse a plan that holds.
+    """
+    return checked.ci95[0] >= 1 - delta
 
 
 def _rank(p: Plan) -> tuple[bool, float, int]:

@@ -6,12 +6,14 @@ and its cells, and returns a :class:`World` that serves the visibility profiles 
 geometry lazily, from the cache when a sound entry exists. Every command, the benchmarks and
 the Python API get them from here; with the CLI, this is the only part of blindloc that
 touches files (:mod:`~blindloc.world.files` reads them, :mod:`~blindloc.world.world` keeps
-the caches, :mod:`~blindloc.world.plans` pairs a plan file with its map).
+the caches, :mod:`~blindloc.world.plans` pairs a plan file with its map,
+:mod:`~blindloc.world.terms` reads what a simulation needs from a plan).
 """
 
 from blindloc.world.files import MapOptions, convert_ros_map, read_map, read_ros_map, read_text
 from blindloc.world.plans import PlanRun, load_plan, plan
-from blindloc.world.world import World, load, plan_terms
+from blindloc.world.terms import plan_terms
+from blindloc.world.world import World, load
 
 __all__ = ["MapOptions", "PlanRun", "World", "convert_ros_map", "load", "load_plan", "plan",
            "plan_terms", "read_map", "read_ros_map", "read_text"]

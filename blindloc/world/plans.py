@@ -14,7 +14,8 @@ from blindloc.errors import InputError
 from blindloc.planio import parse_plan
 from blindloc.planning import Model, Plan, Settings, Start
 from blindloc.world.files import MapOptions, read_text
-from blindloc.world.world import World, load, plan_initial_sigma, plan_start
+from blindloc.world.terms import plan_initial_sigma, plan_start
+from blindloc.world.world import World, load
 
 
 def plan(world: World, settings: Settings | None = None, **kwargs: Any) -> Plan:

@@ -50,6 +50,7 @@ from blindloc.simulate import simulate as run_simulation
 from blindloc.track import track as track_beliefs
 from blindloc.visibility import Profiles, visibility_profiles
 from blindloc.world.files import MapOptions, read_map_file
+from blindloc.world.terms import plan_terms
 
 #: ``progress(done, total)``, called as long work advances.
 Progress = Callable[[int, int], None]
@@ -377,40 +378,6 @@ class World:
                               independent=independent, keep=keep, progress=progress,
                               initial_sigma=t.initial_sigma if initial_sigma is None
                               else initial_sigma)
-
-
-@dataclass(frozen=True)
-class PlanTerms:
-    """What a simulation needs from a plan (a Plan or a plan document)."""
-
-    headings: list[float]
-    sigma: float
-    target: tuple[float, float]
-    start: Start = "boundary"
-    initial_sigma: float = 0.0
-
-
-def plan_terms(plan: Plan | Mapping[str, Any]) -> PlanTerms:
-    """Return a plan's headings, sigma, result point, start and initial heading error."""
-    if isinstance(plan, Plan):
-        s = plan.settings
-        return PlanTerms([st.heading for st in plan.steps], s.sigma, plan.point, s.start,
-                         s.initial_sigma)
-    point = plan["result"]["point"]
-    return PlanTerms([float(st["heading"]) for st in plan["steps"]],
-                     float(plan["model"]["sigma"]), (float(point[0]), float(point[1])),
-                     plan_start(plan), plan_initial_sigma(plan))
-
-
-def plan_start(doc: Mapping[str, Any]) -> Start:
-    """Return where a plan document's robot starts (older plans: on the boundary)."""
-    return "anywhere" if doc.get("start") == "anywhere" else "boundary"
-
-
-def plan_initial_sigma(doc: Mapping[str, Any]) -> float:
-    """Return a plan document's initial heading error, radians (older plans: 0)."""
-    value = doc.get("initial_heading_sigma", 0.0)
-    return float(value) if isinstance(value, (int, float)) else 0.0
 
 
 def _cache_dir(cache: bool | str | Path | None) -> Path | None:

@@ -1,0 +1,105 @@
+"""Robots put down anywhere, facing roughly the right way, and plans that end at a goal.
+
+``make results`` runs this after the other tables. For every shipped map the default planner
+(``blindloc plan MAP``: verified by 20,000 simulated robots, seed 1) plans for a robot put
+down anywhere (``--start anywhere``), for one against a wall whose heading is known to
+within 0.05 rad (``--initial-heading-sigma 0.05``), and for both at once; each plan is then
+simulated afresh (20,000 robots, seed 7: not the planner's own check) under the conditions
+it was made for. The goal table plans the office with one goal per room and the lab with
+two. docs/results.md holds both (``start`` and ``goals`` markers); README.md the first
+(``anywhere`` markers).
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from benchmarks.markers import fill
+from blindloc.planning import Plan, Settings
+from blindloc.world import World, load
+
+ROOT = Path(__file__).resolve().parent.parent
+MAPS = ["square", "lab", "two-holes", "jagged", "arms", "office", "turtlebot3-world/map"]
+#: (start, initial heading sigma) of each condition.
+CONDITIONS = [("anywhere", 0.0), ("boundary", 0.05), ("anywhere", 0.05)]
+TRIALS = 20_000
+SEED = 7
+#: The goals: map, what the place is, the point (metres).
+GOALS = [
+    ("office", "west room: the south-west corner", (0.1, 0.1)),
+    ("office", "SE room: mid-wall, between the cabinet and the east wall", (11.7, 0.05)),
+    ("office", "NE room: beside door 2, east of the opening", (8.95, 4.6)),
+    ("lab", "the south-west corner", (0.1, 0.1)),
+    ("lab", "the corner at the foot of the L-shaped block", (4.9, 2.5)),
+]
+
+
+def _row(world: World, made: Plan, seconds: float) -> list[str]:
+    out = world.simulate(made, TRIALS, SEED)
+    v = made.verified
+    checked = "-" if v is None else f"{v.success:.4f}"
+    return [str(len(made.steps)), f"{made.probability:.4f}", checked,
+            f"{out.success:.4f} ± {out.half_width:.4f}",
+            f"{out.success - made.probability:+.4f}", "yes" if made.localized else "no",
+            f"{seconds:.1f}"]
+
+
+def starts() -> tuple[str, str]:
+    """The start-anywhere and rough-heading table, and the README's copy of it."""
+    head = ("| map | start | initial sigma | stages | predicted | verified | simulated "
+            "| difference | localized | seconds |")
+    lines = [head, "|---|---|---:|---:|---:|---:|---:|---:|---|---:|"]
+    short = ["| map | start | initial sigma | stages | predicted | verified | simulated |",
+             "|---|---|---:|---:|---:|---:|---:|"]
+    for name in MAPS:
+        world = load(ROOT / "maps" / f"{name}.yaml",
+                     robot_radius=0.105 if name.startswith("turtlebot") else None)
+        world.visibility()
+        for start, initial in CONDITIONS:
+            t0 = time.perf_counter()
+            made = world.plan(Settings(start=start, initial_sigma=initial))  # type: ignore[arg-type]
+            row = _row(world, made, time.perf_counter() - t0)
+            lines.append(f"| {name} | {start} | {initial:g} | " + " | ".join(row) + " |")
+            short.append(f"| {name} | {start} | {initial:g} | " + " | ".join(row[:4]) + " |")
+            print(lines[-1], flush=True)
+    intro = ("The default planner for a robot put down anywhere in the free space (uniformly "
+             "by area), for one against a wall whose initial heading is off by N(0, 0.05^2) "
+             "(about 3 degrees), and for both. *verified*: the planner's own simulation "
+             "(20,000 robots, seed 1; a plan counts as localized only if it confirms the "
+             f"prediction); *simulated*: {TRIALS:,} robots afresh (seed {SEED}) under the "
+             "plan's conditions, ± half the 95% interval; *difference*: simulated minus "
+             "predicted. Seconds: planning and its verification, the default --jobs, this "
+             "2-core machine (`python -m benchmarks.start_table`).")
+    return intro + "\n\n" + "\n".join(lines) + "\n", "\n".join(short) + "\n"
+
+
+def goals() -> str:
+    """The goal table: stages and success per goal."""
+    lines = ["| map | goal | point | cell | stages | predicted | verified | simulated "
+             "| difference | localized | seconds |",
+             "|---|---|---|---:|---:|---:|---:|---:|---:|---|---:|"]
+    for name, what, point in GOALS:
+        world = load(ROOT / "maps" / f"{name}.yaml")
+        world.visibility()
+        t0 = time.perf_counter()
+        made = world.plan(Settings(goal=point))
+        row = _row(world, made, time.perf_counter() - t0)
+        lines.append(f"| {name} | {what} | ({point[0]:g}, {point[1]:g}) | {made.cell} | "
+                     + " | ".join(row) + " |")
+        print(lines[-1], flush=True)
+    intro = ("`blindloc plan MAP --goal X,Y` (the default planner, verified): each plan "
+             "localizes the robot wherever the search gathers it best, then carries it into "
+             "the cell nearest to the goal. Columns as above.")
+    return intro + "\n\n" + "\n".join(lines) + "\n"
+
+
+def main() -> None:
+    full, short = starts()
+    fill(ROOT / "docs" / "results.md", "start", full)
+    fill(ROOT / "README.md", "anywhere", short)
+    fill(ROOT / "docs" / "results.md", "goals", goals())
+
+
+if __name__ == "__main__":
+    main()
