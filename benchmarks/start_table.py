@@ -12,6 +12,7 @@ two. docs/results.md holds both (``start`` and ``goals`` markers); README.md the
 
 from __future__ import annotations
 
+import argparse
 import time
 from pathlib import Path
 
@@ -30,6 +31,7 @@ GOALS = [
     ("office", "west room: the south-west corner", (0.1, 0.1)),
     ("office", "SE room: mid-wall, between the cabinet and the east wall", (11.7, 0.05)),
     ("office", "NE room: beside door 2, east of the opening", (8.95, 4.6)),
+    ("office", "NE room: its south-west corner, 1.45 m from door 3", (5.1, 4.6)),
     ("lab", "the south-west corner", (0.1, 0.1)),
     ("lab", "the corner at the foot of the L-shaped block", (4.9, 2.5)),
 ]
@@ -95,10 +97,15 @@ def goals() -> str:
 
 
 def main() -> None:
-    full, short = starts()
-    fill(ROOT / "docs" / "results.md", "start", full)
-    fill(ROOT / "README.md", "anywhere", short)
-    fill(ROOT / "docs" / "results.md", "goals", goals())
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--only", choices=("starts", "goals"), help="one of the two tables")
+    args = parser.parse_args()
+    if args.only != "goals":
+        full, short = starts()
+        fill(ROOT / "docs" / "results.md", "start", full)
+        fill(ROOT / "README.md", "anywhere", short)
+    if args.only != "starts":
+        fill(ROOT / "docs" / "results.md", "goals", goals())
 
 
 if __name__ == "__main__":
