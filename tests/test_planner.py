@@ -242,3 +242,25 @@ def test_a_plan_the_physics_does_not_confirm_is_planned_further() -> None:
                  verify=lambda h, q: Verified(trials=10, seed=1, success=0.0, ci95=(0.0, 0.3)))
     assert not never.localized and never.verified is not None
     assert never.verified.success == 0.0
+
+
+def test_a_start_from_anywhere_tries_other_first_drives() -> None:
+    # A physics that fails every plan starting with the least-entropy first drive: the
+    # planner must find one that starts with another candidate and holds.
+    from blindloc.planning import Verified
+    from blindloc.planning.state import _Planner
+
+    _, cells, profiles, geometry = _lab_parts()
+    s = Settings(start="anywhere")
+    ranked = _Planner(cells, profiles, geometry, s).first_headings()  # type: ignore[arg-type]
+    firsts: list[float] = []
+
+    def verify(headings: list[float], point: tuple[float, float]) -> Verified:
+        firsts.append(headings[0])
+        ok = headings[0] != ranked[0]
+        return Verified(trials=100, seed=1, success=0.99 if ok else 0.5,
+                        ci95=(0.98, 1.0) if ok else (0.4, 0.6))
+
+    made = plan(cells, profiles, geometry, s, verify=verify)  # type: ignore[arg-type]
+    assert made.localized and made.steps[0].heading == ranked[1]
+    assert firsts[0] == ranked[0] and ranked[1] in firsts

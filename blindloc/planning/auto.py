@@ -33,6 +33,9 @@ from blindloc.visibility import Profiles
 #: A goal farther than this (metres) from every cell is refused: the plan ends on a wall.
 GOAL_REACH = 0.5
 
+#: A plan from anywhere tries this many first drives (by :meth:`_Planner.first_headings`).
+FIRST_TRIES = 4
+
 #: The extra alphas the last resort of ``--search auto`` tries for every candidate pair.
 WIDER_ALPHAS = (0.02, 0.05, 0.2, 0.3, 0.5)
 
@@ -139,7 +142,6 @@ def plan(cells: Cells, profiles: Profiles, geometry: Geometry | Callable[[], Geo
         if gap > GOAL_REACH:
             raise InputError(f"the goal is {gap:.2f} m from the nearest wall the robot can "
                              f"touch; it must lie within {GOAL_REACH:g} m of one")
-    prefix = [planner.first_heading()] if planner.k0 else []
     if jobs > 1 and planner.large:
         # Only where a step is long: on a small map the threads wait on the GIL.
         planner.threads = ThreadPoolExecutor(jobs)
@@ -152,13 +154,28 @@ def plan(cells: Cells, profiles: Profiles, geometry: Geometry | Callable[[], Geo
 
     searches = auto_searches(planner) if s.search == "auto" else \
         [(planner, {"beam": _beam_search, "rooms": _rooms_search, "greedy": _greedy}[s.search])]
-    queue = list(searches)
+    # From anywhere the first drive is a free choice, and it matters (the office with a
+    # rough heading: 0.95 from the least-entropy one, 0.986 from the fourth): the first
+    # search runs from each of FIRST_TRIES of them before the others run from the best.
+    firsts: list[float | None] = [*planner.first_headings()[:FIRST_TRIES]] if planner.k0 \
+        else [None]
+    queue: list[tuple[_Planner, Callable[..., list[float]], float | None]] = \
+        [(searches[0][0], searches[0][1], f) for f in firsts]
+    queue += [(who, search, None) for who, search in searches[1:]]
     best: Plan | None = None
     margin, retried = 0.0, False
     try:
         # Cheapest first (auto); each next search only if the best plan so far falls short.
         while queue:
-            who, search = queue.pop(0)
+            who, search, first = queue.pop(0)
+            prefix: list[float] = []
+            if planner.k0:
+                # None: from the first drive of the best plan so far.
+                pick = first if first is not None else \
+                    firsts[0] if best is None else best.steps[0].heading
+                assert pick is not None
+                planner.use_first(pick)
+                prefix = [planner.first_heading()]
             aim = who
             if margin > 0:
                 # Aim past 1 - delta by what the physics fell short of the model before.
@@ -175,7 +192,7 @@ def plan(cells: Cells, profiles: Profiles, geometry: Geometry | Callable[[], Geo
                 # next plan's interval clears it; then auto's next searches, as they are.
                 retried = True
                 margin = made.probability - made.verified.ci95[0]
-                queue.insert(0, (who, search))
+                queue.insert(0, (who, search, prefix[0] if prefix else None))
     finally:
         if pool is not None:
             pool.shutdown()

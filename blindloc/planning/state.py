@@ -162,20 +162,33 @@ class _Planner:
         return b
 
     def first_heading(self) -> float:
-        """Return the heading of the first drive from anywhere.
+        """Return the heading of the first drive from anywhere (the one the searches use).
 
-        Of the initial heading and ``FIRST_HEADINGS`` evenly spaced ones, the one whose
-        landing belief (without heading error) has the least entropy; the first on ties.
+        The first of :meth:`first_headings` unless a caller chose another (``use_first``).
         """
         if "first" not in self.derived:
-            s = self.s
-            circle = [wrap(2 * math.pi * d / FIRST_HEADINGS) for d in range(FIRST_HEADINGS)]
-            tried = list(dict.fromkeys([wrap(s.initial_heading), *circle]))
-            areas = landing_areas(self.cells, tried)
-            scores = [self.entropy(a / a.sum()) for a in areas.T]
-            self.derived["first"] = tried[int(np.argmin(scores))]
+            self.derived["first"] = self.first_headings()[0]
         u: float = self.derived["first"]
         return u
+
+    def first_headings(self) -> list[float]:
+        """Return the candidate first drives from anywhere, best first.
+
+        The initial heading and ``FIRST_HEADINGS`` evenly spaced ones, by the entropy of
+        their landing belief (without heading error), least first; ties keep that order.
+        """
+        if "firsts" not in self.derived:
+            circle = [wrap(2 * math.pi * d / FIRST_HEADINGS) for d in range(FIRST_HEADINGS)]
+            tried = list(dict.fromkeys([wrap(self.s.initial_heading), *circle]))
+            areas = landing_areas(self.cells, tried)
+            scores = [self.entropy(a / a.sum()) for a in areas.T]
+            self.derived["firsts"] = [tried[i] for i in np.argsort(scores, kind="stable")]
+        found: list[float] = self.derived["firsts"]
+        return found
+
+    def use_first(self, u: float) -> None:
+        """Plan from a first drive at heading u (for this planner and its copies)."""
+        self.derived["first"] = u
 
     def replay_one(self, b: _Belief | None, u: float, k: int) -> _Belief:
         """Return the belief after the plan's stage k (counted from the plan's first).
