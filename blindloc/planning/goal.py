@@ -2,8 +2,9 @@
 
 With ``Settings.goal`` every search first localizes the robot wherever it gathers best, then
 :func:`to_goal` continues the plan into the goal's cell. From a known cell the drives toward
-the goal can be chosen for that cell alone, which is far surer than gathering a spread belief
-at the goal directly (on the lab's corner goal, 0.995 against 0.93).
+the goal can be chosen for that cell alone, which is surer than gathering a spread belief
+at the goal directly (the lab's south-west corner: 0.952 simulated in 26 stages, against
+0.934 and not localized).
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ def to_goal(planner: _Planner, start: Sequence[float], b: _Belief,
     that keep a robot on it ("stay"), through any heading, and (not on a large map) by the
     shortest-path distance to it, at beam widths w, 2w and 3w until one reaches the goal;
     the plan of the goal cell's highest mass wins (ties: fewer stages). Localizing first
-    and then driving to the goal is far surer than gathering at the goal directly: from a
+    and then driving to the goal is surer than gathering at the goal directly: from a
     known cell the drives toward it can be chosen for that cell alone.
 
     Returns
