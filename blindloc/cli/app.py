@@ -19,6 +19,7 @@ from blindloc.belief import EntropyKind
 from blindloc.cli.output import PipeClosed, err, warn
 from blindloc.errors import BlindlocError, InputError
 from blindloc.interior import MAX_INITIAL_SIGMA
+from blindloc.interior import check_initial_sigma as interior_sigma
 from blindloc.planning import Model, Search
 from blindloc.world import MapOptions, PlanRun, World, load, load_plan
 
@@ -110,10 +111,12 @@ InitialSigmaOpt = Annotated[float, typer.Option(
 
 def check_initial_sigma(value: float) -> float:
     """Reject an initial heading sigma outside [0, MAX_INITIAL_SIGMA] radians (one line)."""
-    if not (math.isfinite(value) and 0 <= value <= MAX_INITIAL_SIGMA):
+    try:
+        return interior_sigma(value)
+    except InputError:
         raise InputError(f"--initial-heading-sigma must be a number of radians in "
-                         f"[0, {MAX_INITIAL_SIGMA:g}] (0.05 is about 3 degrees), got {value:g}")
-    return float(value)
+                         f"[0, {MAX_INITIAL_SIGMA:g}] (0.05 is about 3 degrees), "
+                         f"got {value:g}") from None
 
 
 def parse_start(text: str | None, points: bool = True

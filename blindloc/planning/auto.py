@@ -137,14 +137,17 @@ def plan(cells: Cells, profiles: Profiles, geometry: Geometry | Callable[[], Geo
         # Localized wherever the search likes: now carry the robot on to the goal.
         return to_goal(who, headings, who.replay(p0, headings), progress)[0]
 
-    if planner.target is not None:
-        _, gap = nearest_cell(cells, s.goal or (0.0, 0.0))
+    if s.goal is not None:
+        _, gap = nearest_cell(cells, s.goal)
         if gap > GOAL_REACH:
-            raise InputError(f"the goal is {gap:.2f} m from the nearest wall the robot can "
-                             f"touch; it must lie within {GOAL_REACH:g} m of one")
+            x, y = s.goal
+            raise InputError(f"the goal {x:g},{y:g} is {gap:.2f} m from the nearest wall the "
+                             f"robot's centre can touch; a plan ends against a wall, so the "
+                             f"goal must lie within {GOAL_REACH:g} m of one")
     if jobs > 1 and planner.large:
         # Only where a step is long: on a small map the threads wait on the GIL.
         planner.threads = ThreadPoolExecutor(jobs)
+
     def judge(headings: list[float]) -> Plan:
         out = _outcome(planner, p0, headings, s)
         if verify is None or not out.localized:

@@ -10,9 +10,10 @@ at the goal directly (the lab's south-west corner: 0.952 simulated in 26 stages,
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from functools import partial
 
 from blindloc.planning.beam import _beam
-from blindloc.planning.rooms import CORNER_GAIN, CORNER_PATIENCE, _data
+from blindloc.planning.rooms import CORNER_GAIN, CORNER_PATIENCE, _data, place_score
 from blindloc.planning.state import _Belief, _Planner
 
 
@@ -45,15 +46,10 @@ def to_goal(planner: _Planner, start: Sequence[float], b: _Belief,
         for kind in kinds:
             if best[0] >= 1 - s.delta / 2:
                 break
-            key = f"{kind}:goal"
-            if kind == "gather":
-                planner.prepare_beam()
-                key = "goal"
-            elif key not in planner.scores:
-                values = data.goal_stages(kind, target)
-                if values is None:
-                    continue
-                planner.scores[key] = (values, False)
+            key = place_score(planner, kind, f"{kind}:goal", "goal",
+                              partial(data.goal_stages, kind, target))
+            if key is None:
+                continue
             planner.say(f"to the goal: {kind}, beam width {width}")
             headings, q = _beam(planner, b, None, progress, key=key, start=tuple(start),
                                 width=width, goal=1 - s.delta / 2, patience=CORNER_PATIENCE,

@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -286,6 +287,25 @@ class _RoomData:
         return v if v.shape[1] else None
 
 
+def place_score(planner: _Planner, kind: str, key: str, gather: str,
+                values: Callable[[], NDArray[np.float64] | None]) -> str | None:
+    """Prepare the beam score that leads to a place; return its key (None: no such place).
+
+    ``kind`` "gather" is the shortest-path score ``gather`` ("gather" for any meeting place,
+    "goal" for the goal's cell); "stay" and "any" are expected stages, computed by
+    ``values`` once and kept under ``key``.
+    """
+    if kind == "gather":
+        planner.prepare_beam()
+        return gather
+    if key not in planner.scores:
+        found = values()
+        if found is None:
+            return None
+        planner.scores[key] = (found, False)
+    return key
+
+
 def _data(planner: _Planner) -> _RoomData:
     if "rooms" not in planner.derived:
         planner.derived["rooms"] = _RoomData(planner)
@@ -372,16 +392,12 @@ def rooms_search(planner: _Planner, p0: _Belief,
                                            goal=fill, patience=ROOM_PATIENCE)
         start, b = first[width, fill]
         room = int(np.argmax(np.bincount(label, b.p, minlength=count))) if aim is None else aim
-        key = f"{kind}:{room}"
         if kind == "gather":
             planner.say("rooms search: gathering the mass (shortest paths)")
-            planner.prepare_beam()
-            key = "gather"
-        elif key not in planner.scores:
-            values = data.corner_stages(kind, room)
-            if values is None:
-                continue
-            planner.scores[key] = (values, False)
+        key = place_score(planner, kind, f"{kind}:{room}", "gather",
+                          partial(data.corner_stages, kind, room))
+        if key is None:
+            continue
         planner.say(f"rooms search: into a corner of room {room + 1} of {count} "
                     f"({kind}, beam width {width})")
         # Aim past 1 - delta: the cell model's prediction is a little optimistic (robots

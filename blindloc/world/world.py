@@ -21,7 +21,7 @@ import numpy as np
 import shapely
 from numpy.typing import NDArray
 
-from blindloc.belief import nearest_cell, uniform_prior
+from blindloc.belief import uniform_prior
 from blindloc.cache import (
     cache_key,
     cache_path,
@@ -43,7 +43,6 @@ from blindloc.pieces import Piece
 from blindloc.planio import dumps
 from blindloc.planning import Model, Plan, Settings, Start, Verified
 from blindloc.planning import plan as make_plan
-from blindloc.planning.auto import GOAL_REACH
 from blindloc.rosmap import Underlay
 from blindloc.simulate import Outcome
 from blindloc.simulate import simulate as run_simulation
@@ -310,26 +309,21 @@ class World:
                          jobs=jobs, progress=progress, store=self, phase=phase,
                          verify=check if verify else None)
 
-    def check_goal(self, point: tuple[float, float]) -> int:
-        """Return the cell a plan with this goal ends on; refuse a goal no plan can reach.
+    def check_goal(self, point: tuple[float, float]) -> None:
+        """Refuse a goal inside an obstacle or outside the map.
+
+        The planner refuses one too far from every wall
+        (:data:`~blindloc.planning.auto.GOAL_REACH`).
 
         Raises
         ------
         InputError
-            The point lies inside an obstacle or outside the map, or farther than
-            :data:`~blindloc.planning.auto.GOAL_REACH` from every wall the robot can touch.
+            The point is not in the map's free space.
         """
         x, y = point
-        free = self.map.polygon()
-        if not free.covers(shapely.Point(x, y)):
+        if not self.map.polygon().covers(shapely.Point(x, y)):
             raise InputError(f"--goal {x:g},{y:g} lies inside an obstacle or outside the map "
                              f"{self.map.name!r}; a goal is a point of the free space")
-        cell, gap = nearest_cell(self.cells, (x, y))
-        if gap > GOAL_REACH:
-            raise InputError(f"--goal {x:g},{y:g} is {gap:.2f} m from the nearest wall the "
-                             f"robot's centre can touch; a plan ends against a wall, so the "
-                             f"goal must lie within {GOAL_REACH:g} m of one")
-        return cell
 
     def plan_json(self, plan: Plan) -> str:
         """Return a plan made on this world as plan-format JSON, with the map options."""
