@@ -219,7 +219,7 @@ def bench_planning(lines: list[str]) -> None:
         cols = []
         for model in ("paper", "joint"):
             result, seconds = _timed_plan(cells, profiles, geometry, Settings(model=model))
-            out = simulate(w.cspace, [st.heading for st in result.steps], result.settings.sigma,
+            out = simulate(w.physics, [st.heading for st in result.steps], result.settings.sigma,
                            result.point, 0.05, trials=TRIALS, seed=1)
             cols.append(f"{len(result.steps)} | {result.probability:.4f} | "
                         f"{out.success:.4f} | {seconds:.2f} s")

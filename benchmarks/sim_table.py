@@ -27,6 +27,7 @@ from blindloc.cspace import CSpace, configuration_space
 from blindloc.joint import joint_prior, joint_step
 from blindloc.maps import Map
 from blindloc.paths import Geometry, path_graph
+from blindloc.physics import physics_space
 from blindloc.planning import Model, Plan, Settings, Verified, plan
 from blindloc.render import Frame, render
 from blindloc.simulate import simulate
@@ -51,6 +52,8 @@ class Planned:
     cells: Cells
     profiles: Profiles
     plans: dict[str, Plan]
+    #: The C-space the simulated robots move in (fine arcs).
+    physics: CSpace
 
 
 def plans(world: Map, jobs: int, model: Model = "paper") -> Planned:
@@ -62,7 +65,7 @@ def plans(world: Map, jobs: int, model: Model = "paper") -> Planned:
     return Planned(cspace, cells, profiles, {
         search: plan(cells, profiles, geometry, Settings(search=search, model=model),
                      jobs=jobs)
-        for search in ("greedy", "beam", "rooms")})
+        for search in ("greedy", "beam", "rooms")}, physics_space(world))
 
 
 def table(jobs: int) -> str:
@@ -76,7 +79,7 @@ def table(jobs: int) -> str:
             headings = [s.heading for s in result.steps]
             cells = []
             for independent, scale in ((False, 1.0), (True, 1.0), (False, 2.0)):
-                out = simulate(planned.cspace, headings, 0.01 * scale, result.point, EPSILON,
+                out = simulate(planned.physics, headings, 0.01 * scale, result.point, EPSILON,
                                trials=TRIALS, seed=1, independent=independent)
                 cells.append(f"{out.success:.4f} ± {out.half_width:.4f}")
             lines.append(f"| {name} | {search} | {len(result.steps)} "
@@ -118,15 +121,16 @@ def models(jobs: int) -> tuple[str, str]:
         cells = discretize(cspace)
         profiles = visibility_profiles(cspace, cells)
         geometry = Geometry(cspace, path_graph(cspace))
+        physics = physics_space(world)
         row = [name]
         for model in ("paper", "joint"):
             t0 = time.perf_counter()
             # The default planner verifies its plans; the paper model's column shows the
             # seed's planner, which does not (its plans would never be confirmed).
             result = plan(cells, profiles, geometry, Settings(model=model), jobs=jobs,
-                          verify=verifier(cspace) if model == "joint" else None)
+                          verify=verifier(physics) if model == "joint" else None)
             seconds = time.perf_counter() - t0
-            out = simulate(cspace, [s.heading for s in result.steps], 0.01, result.point,
+            out = simulate(physics, [s.heading for s in result.steps], 0.01, result.point,
                            EPSILON, trials=TRIALS, seed=SEED)
             row += [str(len(result.steps)), f"{result.probability:.4f}",
                     f"{out.success:.4f} ± {out.half_width:.4f}", f"{seconds:.1f}"]
@@ -172,7 +176,7 @@ def figures(jobs: int) -> list[str]:
             beliefs.append(joint.marginal())
         frames = [Frame(stage=s, belief=beliefs[s], heading=headings[s - 1] if s else None)
                   for s in chosen]
-        paths = simulate(cspace, headings, 0.01, result.point, EPSILON, trials=4, seed=1,
+        paths = simulate(planned.physics, headings, 0.01, result.point, EPSILON, trials=4, seed=1,
                          keep=4).paths
         data = render(world, cspace, cells, frames, trajectories=paths, dpi=60,
                       title=f"{name}: {search} plan, {k} stages, predicted "

@@ -13,6 +13,7 @@ from blindloc.errors import InputError
 from blindloc.interior import MAX_INITIAL_SIGMA
 from blindloc.maps import Map
 from blindloc.planning import Plan
+from blindloc.robustness import Robustness
 
 FORMAT = "blindloc.plan/1"
 REQUIRED = {
@@ -58,7 +59,14 @@ def plan_document(plan: Plan, world: Map, epsilon: float,
         **({} if plan.verified is None else {"verified": {
             "trials": plan.verified.trials, "seed": plan.verified.seed,
             "success": plan.verified.success, "ci95": list(plan.verified.ci95)}}),
+        **({} if plan.robustness is None else {"robustness": _robustness(plan.robustness)}),
     }
+
+
+def _robustness(r: Robustness) -> dict[str, Any]:
+    return {"trials": r.trials, "seed": r.seed, "threshold": r.threshold,
+            "noise_scale": r.noise_scale, "bias": r.bias,
+            "noise": [list(p) for p in r.noise], "bias_line": [list(p) for p in r.bias_line]}
 
 
 def dumps(plan: Plan, world: Map, epsilon: float, options: dict[str, Any] | None = None) -> str:

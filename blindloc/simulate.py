@@ -91,9 +91,12 @@ class Simulator:
 
     ``cell`` is the side of the grid's cells in metres (default: see
     :func:`blindloc._edgegrid.edge_grid`); it changes the speed of a drive, not its result.
+    A start point outside C but within ``snap`` metres of its boundary starts on it: a
+    point on the boundary of another C of the same map (the model's chords) is one here.
     """
 
-    def __init__(self, cspace: CSpace, cell: float | None = None) -> None:
+    def __init__(self, cspace: CSpace, cell: float | None = None, snap: float = 1e-6) -> None:
+        self.snap = max(snap, 1e-6)
         a, b, ring = cspace.edges()
         self.a = np.ascontiguousarray(a)
         self.e = np.ascontiguousarray(b - a)
@@ -138,17 +141,19 @@ class Simulator:
         """Place a start point: on its wall (snapped, with the edge) or inside C (edge -1).
 
         A point within 1 um of the boundary is on it: a typed coordinate rounded a hair
-        outside C must not cost the robot its first drive. A point outside C is refused.
+        outside C must not cost the robot its first drive. So is a point outside C within
+        ``snap`` of it. Any other point outside C is refused.
         """
         q = np.asarray(point, dtype=np.float64)
         rel = q - self.a
         t = np.clip(np.einsum("ij,ij->i", rel, self.e) / self.length**2, 0, 1)
         foot = self.a + t[:, None] * self.e
         gap = np.hypot(*(foot - q).T)
-        if gap.min() <= 1e-6:
-            edge = int(np.argmin(gap))
+        edge = int(np.argmin(gap))
+        inside = bool(self.polygon.contains(shapely.Point(q)))
+        if gap[edge] <= 1e-6 or (not inside and gap[edge] <= self.snap):
             return np.asarray(foot[edge], dtype=np.float64), edge
-        if not self.polygon.contains(shapely.Point(q)):
+        if not inside:
             raise InputError(f"the start point ({q[0]:g}, {q[1]:g}) lies outside the free "
                              f"space of the robot's centre (the configuration space)")
         return q, -1
@@ -169,12 +174,25 @@ class Simulator:
                                 CORNER), dtype=bool)
 
 
+def turns(headings: Sequence[float] | NDArray[np.float64],
+          initial: float = 0.0) -> NDArray[np.float64]:
+    """Return the turns a plan commands, radians in (-pi, pi].
+
+    Each heading is turned to from the previous one the shorter way, the first from the
+    ``initial`` heading (as the planner writes a plan's ``turn`` fields).
+    """
+    d = np.diff(np.r_[initial, np.asarray(headings, dtype=np.float64)])
+    r = np.remainder(d, 2 * math.pi)
+    return np.asarray(np.where(r > math.pi, r - 2 * math.pi, r), dtype=np.float64)
+
+
 def simulate(cspace: CSpace, headings: Sequence[float], sigma: float, target: tuple[float, float],
              radius: float, trials: int = 10_000, seed: int = 1,
              start: tuple[float, float] | Literal["anywhere"] | None = None,
              independent: bool = False, keep: int = 0,
              progress: Callable[[int, int], None] | None = None,
-             initial_sigma: float = 0.0) -> Outcome:
+             initial_sigma: float = 0.0, bias: float = 0.0,
+             turned: Sequence[float] | None = None, snap: float = 1e-6) -> Outcome:
     """Run a plan ``trials`` times with random starts and heading errors.
 
     Parameters
@@ -203,6 +221,14 @@ def simulate(cspace: CSpace, headings: Sequence[float], sigma: float, target: tu
     initial_sigma : float
         Std. dev. of the initial heading error, radians: each robot starts facing the
         initial heading plus N(0, initial_sigma^2), and keeps that error.
+    bias : float
+        Spin-rate bias: every turn is ``1 + bias`` times the commanded one, so after
+        stage k the heading is off by ``bias`` times the turns so far.
+    turned : sequence of float, optional
+        The commanded turns, radians (the plan's ``turn`` fields); by default
+        :func:`turns` of the headings from heading 0.
+    snap : float
+        A ``start`` point outside ``cspace`` but this close to it (metres) starts on it.
 
     Returns
     -------
@@ -222,7 +248,9 @@ def simulate(cspace: CSpace, headings: Sequence[float], sigma: float, target: tu
         raise InputError(f"sigma must be a finite number >= 0 (radians), got {sigma}")
     if not (math.isfinite(radius) and radius > 0):
         raise InputError(f"the success radius must be > 0 metres, got {radius}")
-    sim = Simulator(cspace)
+    if not (math.isfinite(bias) and bias > -1):
+        raise InputError(f"the spin-rate bias must be a number > -1, got {bias:g}")
+    sim = Simulator(cspace, snap=snap)
     rng = np.random.default_rng(seed)
     k = len(headings)
     u = np.asarray(headings, dtype=np.float64)
@@ -244,6 +272,11 @@ def simulate(cspace: CSpace, headings: Sequence[float], sigma: float, target: tu
     if initial_sigma > 0:
         # Drawn after the stages' errors, so a plan's other draws do not change with it.
         error += rng.standard_normal((trials, 1)) * initial_sigma
+    if bias != 0:
+        spins = turns(u) if turned is None else np.asarray(turned, dtype=np.float64)
+        if spins.shape != u.shape:
+            raise InputError(f"{len(spins)} turns for {k} headings")
+        error = error + bias * np.cumsum(spins)
     keep = min(keep, trials)
     paths = np.empty((keep, k + 1, 2))
     paths[:, 0] = q[:keep]

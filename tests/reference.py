@@ -229,3 +229,38 @@ def literal_joint_step(mass: NDArray[np.float64], width: float, centre: int, cir
                 left -= x * covered / width
             out[i, g] += left
     return out
+
+
+def disk_contact(q: NDArray[np.float64], heading: float, walls: NDArray[np.float64],
+                 rho: float) -> float:
+    """How far a disk of radius ``rho`` centred at ``q`` drives along ``heading`` (metres).
+
+    Exact: the first point of the ray at distance ``rho`` from a wall segment, over the two
+    circles round the segment's ends and its two offset lines. ``walls`` holds the
+    segments of W as an array of shape (S, 2, 2); ``q`` is at least ``rho`` from all of them.
+    """
+    d = np.array([math.cos(heading), math.sin(heading)])
+    a, b = walls[:, 0], walls[:, 1]
+    best = math.inf
+    for p in (a, b):
+        w = q - p
+        wd = w @ d
+        disc = wd * wd - (w * w).sum(axis=1) + rho * rho
+        t = -wd - np.sqrt(np.maximum(disc, 0.0))
+        ok = (disc >= 0) & (t >= 0)
+        if ok.any():
+            best = min(best, float(t[ok].min()))
+    e = b - a
+    length = np.hypot(e[:, 0], e[:, 1])
+    e = e / length[:, None]
+    n = np.column_stack([-e[:, 1], e[:, 0]])
+    s0 = np.einsum("ij,ij->i", q - a, n)
+    dn = n @ d
+    side = np.where(s0 > 0, rho, -rho)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (side - s0) / dn
+    foot = np.einsum("ij,ij->i", q + t[:, None] * d - a, e)
+    ok = (np.sign(dn) == -np.sign(s0)) & (t >= 0) & (foot >= 0) & (foot <= length)
+    if ok.any():
+        best = min(best, float(t[ok].min()))
+    return best

@@ -305,3 +305,49 @@ def test_simulate_plot_agrees_with_the_report(capsys: pytest.CaptureFixture[str]
                        1000, "--json")
     stored = json.loads(lab_plan.read_text())["result"]["probability"]
     assert json.loads(out)["predicted"] == stored
+
+
+def test_a_sweep_is_the_grid_of_single_simulations_and_the_plan_records_its_lines(
+        capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    plan = tmp_path / "lab.json"
+    code, _, err = run(capsys, "plan", MAPS / "lab.yaml", "-o", plan, "--verify", 2000)
+    assert code == 0 and "robustness: success stays >= 0.9" in err
+    doc = json.loads(plan.read_text())
+    r = doc["robustness"]
+    assert (r["trials"], r["seed"], r["threshold"]) == (2000, 1, pytest.approx(0.9))
+    code, out, _ = run(capsys, "simulate", plan, "--map", MAPS / "lab.yaml", "--trials", 2000,
+                       "--sweep", "--json")
+    grid = json.loads(out)
+    assert grid["noise_scales"] == [0.5, 1.0, 1.5, 2.0, 3.0]
+    assert grid["biases"] == [-0.03, -0.01, 0.0, 0.01, 0.03]
+    # The same seed and trials: the grid's lines are the plan's, point for point.
+    column = grid["biases"].index(0.0)
+    assert [[s, row[column]] for s, row in zip(grid["noise_scales"], grid["success"],
+                                                strict=True)] == r["noise"]
+    assert [[b, p] for b, p in zip(grid["biases"], grid["success"][1], strict=True)] == \
+        r["bias_line"]
+    assert (grid["noise_scale"], grid["bias"]) == (r["noise_scale"], r["bias"])
+    assert code == (0 if grid["success"][1][column] >= 0.95 else 3)
+    # One point of the grid by hand: a robot that turns 3% too far.
+    code, out, _ = run(capsys, "simulate", plan, "--map", MAPS / "lab.yaml", "--trials", 2000,
+                       "--bias", 0.03, "--json")
+    single = json.loads(out)
+    assert single["success"] == grid["success"][1][-1] and single["bias"] == 0.03
+    # The lab's default plan leans on shallow drives that a 3% bias spoils.
+    assert single["success"] < 0.9 and code == 3
+    code, out, _ = run(capsys, "simulate", plan, "--map", MAPS / "lab.yaml", "--trials", 500,
+                       "--sweep")
+    assert "bias +3%" in out and "noise scale" in out
+
+
+@pytest.mark.parametrize(("args", "says"), [
+    (["--bias", "0.7"], "--bias must be a fraction in -0.5..0.5"),
+    (["--bias", "nan"], "--bias must be a fraction"),
+    (["--sweep", "--bias", "0.01"], "--sweep sets the noise scale and the bias itself"),
+    (["--sweep", "--noise-scale", "2"], "--sweep sets the noise scale"),
+])
+def test_bias_and_sweep_mistakes_are_one_line(capsys: pytest.CaptureFixture[str],
+                                               lab_plan: Path, args: list[str],
+                                               says: str) -> None:
+    code, _, err = run(capsys, "simulate", lab_plan, "--map", MAPS / "lab.yaml", *args)
+    assert code == 1 and says in err and "Traceback" not in err

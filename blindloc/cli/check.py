@@ -32,7 +32,11 @@ from blindloc.cli.app import (
 )
 from blindloc.cli.output import check_output, emit, err, progress_bar, write_bytes
 from blindloc.errors import InputError
+from blindloc.robustness import summarize
+from blindloc.robustness import sweep as robust_sweep
 from blindloc.simulate import SLACK as SUCCESS_SLACK
+from blindloc.simulate import Outcome
+from blindloc.world import PlanRun
 
 
 @app.command(epilog="Example: blindloc simulate lab-plan.json --map maps/lab.yaml --json | "
@@ -52,6 +56,15 @@ def simulate(
         help="Per-stage heading error std. dev., radians.")] = None,
     noise_scale: Annotated[float, typer.Option(
         metavar="X", help="Multiply the heading error's std. dev. by X (robustness).")] = 1.0,
+    bias: Annotated[float, typer.Option(
+        metavar="B", help="Spin-rate bias, a fraction: every turn is (1 + B) times the "
+                          "commanded one (0.02: 2% too far), as an uncalibrated robot "
+                          "turns. The prediction does not model it.")] = 0.0,
+    sweep: Annotated[bool, typer.Option(
+        "--sweep", help="Simulate the plan at noise scales 0.5, 1, 1.5, 2, 3 times each "
+                        "bias -3%, -1%, 0, +1%, +3% (--trials robots each, the same seed) "
+                        "and print the grid of success; with --json, as one object.")
+    ] = False,
     start: Annotated[str | None, typer.Option(
         metavar="boundary|anywhere|X,Y", show_default="the plan's",
         help="Where the robots start: uniformly along the boundary of the configuration "
@@ -92,6 +105,11 @@ def simulate(
     """
     if not (math.isfinite(noise_scale) and noise_scale >= 0):
         raise InputError(f"--noise-scale must be a number >= 0, got {noise_scale:g}")
+    if not (math.isfinite(bias) and -0.5 <= bias <= 0.5):
+        raise InputError(f"--bias must be a fraction in -0.5..0.5, got {bias:g}")
+    if sweep and (bias != 0 or noise_scale != 1 or plot is not None or model is not None):
+        raise InputError("--sweep sets the noise scale and the bias itself: drop --bias, "
+                         "--noise-scale, --plot and --model")
     if plot is not None:
         if Path(plot).suffix.lower() not in (".png", ".svg"):
             raise InputError(f"--plot {plot}: the file name must end in .png or .svg")
@@ -110,10 +128,13 @@ def simulate(
     if initial_sigma is not None:
         check_initial_sigma(initial_sigma)
     target = run.target
+    if sweep:
+        _sweep(run, trials, seed, base, where, independent, initial_sigma, as_json, quiet)
+        return
     with progress_bar("simulating", quiet) as update:
         out = run.world.simulate(run.doc, trials, seed, sigma=noise, start=where,
                                  independent=independent, progress=update,
-                                 initial_sigma=initial_sigma)
+                                 initial_sigma=initial_sigma, bias=bias)
     # The plan's own claim, unless asked to predict for other conditions.
     recompute = chosen is not None or sigma is not None or noise_scale != 1.0 or \
         (isinstance(where, str) and where != run.start) or \
@@ -136,7 +157,8 @@ def simulate(
         "ci95_interval": [round(v, 12) for v in out.ci95],
         "predicted": predicted, "difference": out.success - predicted,
         "stuck": [round(float(v), 6) for v in out.stuck],
-        "sigma": noise, "noise_scale": noise_scale, "independent_errors": independent,
+        "sigma": noise, "noise_scale": noise_scale, "bias": bias,
+        "independent_errors": independent,
         "start": list(where) if isinstance(where, tuple) else (where or run.start),
         "initial_heading_sigma": run.initial_sigma if initial_sigma is None else initial_sigma,
         "radius": run.epsilon,
@@ -161,6 +183,51 @@ def simulate(
     if plot is not None and not quiet:
         err.print(f"wrote {plot}")
     if not passed:
+        raise typer.Exit(ExitCode.NOT_REACHED)
+
+
+def _sweep(run: PlanRun, trials: int, seed: int, sigma: float,
+           where: tuple[float, float] | Literal["anywhere", "boundary"] | None,
+           independent: bool, initial_sigma: float | None, as_json: bool, quiet: bool) -> None:
+    # A table or one JSON object; exit 3 when short of 1 - delta at the plan's conditions.
+    delta = float(run.doc["planner"]["delta"])
+
+    def trial(scale: float, b: float) -> Outcome:
+        return run.world.simulate(run.doc, trials, seed, sigma=sigma * scale, start=where,
+                                  independent=independent, initial_sigma=initial_sigma, bias=b)
+
+    with progress_bar("sweeping", quiet) as update:
+        grid = robust_sweep(trial, trials, seed, progress=update)
+    own = grid.success[grid.noise_scales.index(1.0)][grid.biases.index(0.0)]
+    summary = summarize(grid, delta)
+    if as_json:
+        emit(json.dumps({
+            "trials": trials, "seed": seed, "stages": len(run.headings), "sigma": sigma,
+            "delta": delta, "threshold": summary.threshold,
+            "noise_scales": list(grid.noise_scales), "biases": list(grid.biases),
+            "success": [list(r) for r in grid.success],
+            "ci95": [list(r) for r in grid.half_width],
+            "noise_scale": summary.noise_scale, "bias": summary.bias,
+            "passed": own >= 1 - delta}))
+    else:
+        table = Table(title=f"{run.world.map.name}: simulated success, {trials} runs of "
+                            f"{len(run.headings)} stages per point (sigma {sigma:g} rad x "
+                            "noise scale; every turn 1 + bias times the commanded one)")
+        table.add_column("noise scale", justify="right")
+        for b in grid.biases:
+            table.add_column(f"bias {100 * b:+g}%", justify="right")
+        for scale, row in zip(grid.noise_scales, grid.success, strict=True):
+            table.add_row(f"{scale:g}", *[
+                f"[bold]{p:.4f}[/bold]" if p >= summary.threshold else f"[dim]{p:.4f}[/dim]"
+                for p in row])
+        emit(table)
+        if not quiet:
+            noise = "-" if summary.noise_scale is None else f"x{summary.noise_scale:g}"
+            most = "-" if summary.bias is None else f"+-{100 * summary.bias:g}%"
+            err.print(f"success stays >= 1 - 2 delta = {summary.threshold:g} up to noise "
+                      f"{noise} (no bias) and bias {most} (the plan's noise); 95% intervals "
+                      f"+-{max(max(r) for r in grid.half_width):.4f} at most", highlight=False)
+    if own < 1 - delta:
         raise typer.Exit(ExitCode.NOT_REACHED)
 
 

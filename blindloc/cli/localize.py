@@ -226,7 +226,9 @@ def plan(
         metavar="N", help="Simulate each plan the model says localizes with N robots (the "
                           "physics, as blindloc simulate does); it counts as localized only "
                           "if their success reaches 1 - delta too, else the search goes on. "
-                          "Recorded in the plan as \"verified\". 0: do not simulate.")
+                          "Recorded in the plan as \"verified\"; a plan that localizes is "
+                          "then simulated 8 more times under more heading noise and spin-rate "
+                          "biases (\"robustness\"). 0: do not simulate.")
     ] = 20_000,
     verify_seed: Annotated[int, typer.Option(
         metavar="S", help="Random seed of that simulation.")] = 1,
@@ -301,5 +303,13 @@ def plan(
                   f"{'localized' if result.localized else 'NOT localized'}, "
                   f"{time.perf_counter() - t0:.1f} s"
                   + ("" if output == "-" else f"; wrote {output}"))
+        r = result.robustness
+        if r is not None:
+            noise = "not even half the noise" if r.noise_scale is None else \
+                f"noise up to x{r.noise_scale:g}"
+            bias = "no spin-rate bias" if r.bias is None else \
+                f"a spin-rate bias up to +-{100 * r.bias:g}%"
+            err.print(f"robustness: success stays >= {r.threshold:g} with {noise} and {bias} "
+                      "(blindloc simulate --sweep for the grid)", highlight=False)
     if not result.localized:
         raise typer.Exit(ExitCode.NOT_REACHED)

@@ -309,7 +309,7 @@ def emulate(
     if start is None:
         from blindloc.simulate import Simulator
 
-        q, _ = Simulator(w.cspace).uniform_starts(1, np.random.default_rng(seed))
+        q, _ = Simulator(w.physics).uniform_starts(1, np.random.default_rng(seed))
         x0, y0 = float(q[0, 0]), float(q[0, 1])
     else:
         values = parse_floats(start, "--start")
@@ -318,8 +318,8 @@ def emulate(
         x0, y0 = values[0], values[1]
         if len(values) == 3:
             heading = values[2]
-    emu = Emulator(w.cspace, Pose(x0, y0, heading), robot_model, sigma=sigma,
-                   rate_error=rate_error, seed=seed)
+    emu = Emulator(w.physics, Pose(x0, y0, heading), robot_model, sigma=sigma,
+                   rate_error=rate_error, seed=seed, snap=w.snap)
     clock = SystemClock()
     server = PtyServer(emu, clock.now, robot_model.baud).start()
     emit(server.path)

@@ -13,6 +13,7 @@ from blindloc.belief import EntropyKind
 from blindloc.errors import InputError
 from blindloc.interior import check_initial_sigma
 from blindloc.joint import BINS_PER_SIGMA
+from blindloc.robustness import Robustness
 
 Search = Literal["greedy", "beam", "rooms", "auto"]
 Model = Literal["paper", "joint"]
@@ -205,6 +206,9 @@ class Plan:
     verified : Verified, optional
         The plan's simulated success; with it, ``localized`` also needs that success to
         reach ``1 - delta``.
+    robustness : Robustness, optional
+        How much more heading noise and spin-rate bias the plan survives (a verified,
+        localized plan).
     """
 
     settings: Settings
@@ -218,3 +222,4 @@ class Plan:
     localized: bool
     goal: tuple[float, float] | None = None
     verified: Verified | None = None
+    robustness: Robustness | None = None

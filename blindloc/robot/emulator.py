@@ -2,7 +2,8 @@
 
 It is the test double for ``execute`` and lets a user rehearse a run.
 
-The robot's centre moves in the configuration space C (a disk in the map is a point in C).
+The robot's centre moves in the configuration space C (a disk in the map is a point in C),
+built with arcs far finer than the planner's (:func:`blindloc.physics.physics_space`).
 A straight drive runs until it meets C's boundary, then the robot pushes against the wall
 with its bumper pressed. Arcs and Drive Direct are accepted but not modelled (the robot
 stays put): ``execute`` uses only straight drives and spins in place. Every straight drive
@@ -64,6 +65,7 @@ class Emulator:
     sigma: float = 0.0
     rate_error: float = 0.0
     seed: int = 1
+    snap: float = 1e-6
     bumper: bool = True
     mode: int = 0
     velocity: int = 0
@@ -76,7 +78,7 @@ class Emulator:
     log: list[dict[str, float]] = field(default_factory=list)
 
     def __post_init__(self) -> None:
-        self.sim = Simulator(self.cspace)
+        self.sim = Simulator(self.cspace, snap=self.snap)
         self.rng = np.random.default_rng(self.seed)
         self.pending = bytearray()
         # A start on a wall stands on that wall (refused outside C).

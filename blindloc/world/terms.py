@@ -1,12 +1,19 @@
-"""What a simulation needs from a plan, read alike from a Plan or from a plan document."""
+"""What a simulation needs from a plan, and the simulations a world runs of one.
+
+The terms read alike from a Plan or from a plan document; the simulations are a check
+(``World.simulate``), a plan's verification and its robustness.
+"""
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal
 
+from blindloc.cspace import CSpace
 from blindloc.planning import Plan, Start
+from blindloc.robustness import Robustness, tolerance
+from blindloc.simulate import Outcome, simulate
 
 
 @dataclass(frozen=True)
@@ -18,6 +25,7 @@ class PlanTerms:
     target: tuple[float, float]
     start: Start = "boundary"
     initial_sigma: float = 0.0
+    turns: list[float] | None = None
 
 
 def plan_terms(plan: Plan | Mapping[str, Any]) -> PlanTerms:
@@ -25,11 +33,12 @@ def plan_terms(plan: Plan | Mapping[str, Any]) -> PlanTerms:
     if isinstance(plan, Plan):
         s = plan.settings
         return PlanTerms([st.heading for st in plan.steps], s.sigma, plan.point, s.start,
-                         s.initial_sigma)
+                         s.initial_sigma, [st.turn for st in plan.steps])
     point = plan["result"]["point"]
     return PlanTerms([float(st["heading"]) for st in plan["steps"]],
                      float(plan["model"]["sigma"]), (float(point[0]), float(point[1])),
-                     plan_start(plan), plan_initial_sigma(plan))
+                     plan_start(plan), plan_initial_sigma(plan),
+                     [float(st["turn"]) for st in plan["steps"]])
 
 
 def plan_start(doc: Mapping[str, Any]) -> Start:
@@ -41,3 +50,28 @@ def plan_initial_sigma(doc: Mapping[str, Any]) -> float:
     """Return a plan document's initial heading error, radians (older plans: 0)."""
     value = doc.get("initial_heading_sigma", 0.0)
     return float(value) if isinstance(value, (int, float)) else 0.0
+
+
+def simulate_terms(physics: CSpace, epsilon: float, snap: float, t: PlanTerms, trials: int,
+                   seed: int, *, sigma: float | None = None,
+                   start: tuple[float, float] | Literal["anywhere", "boundary"] | None = None,
+                   independent: bool = False, keep: int = 0,
+                   progress: Callable[[int, int], None] | None = None,
+                   initial_sigma: float | None = None, bias: float = 0.0) -> Outcome:
+    """Simulate a plan in ``physics`` (see :meth:`blindloc.world.World.simulate`)."""
+    where = t.start if start is None else start
+    return simulate(physics, t.headings, t.sigma if sigma is None else sigma, t.target,
+                    epsilon, trials=trials, seed=seed,
+                    start=None if where == "boundary" else where, independent=independent,
+                    keep=keep, progress=progress,
+                    initial_sigma=t.initial_sigma if initial_sigma is None else initial_sigma,
+                    bias=bias, turned=t.turns, snap=snap)
+
+
+def robustness(physics: CSpace, epsilon: float, snap: float, plan: Plan, trials: int,
+               seed: int) -> Robustness:
+    """Simulate a plan along the noise and bias lines of the sweep: its robustness."""
+    t = plan_terms(plan)
+    return tolerance(lambda scale, bias: simulate_terms(physics, epsilon, snap, t, trials, seed,
+                                                        sigma=t.sigma * scale, bias=bias),
+                     plan.settings.delta, trials, seed)

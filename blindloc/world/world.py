@@ -39,17 +39,17 @@ from blindloc.cspace import CSpace, configuration_space
 from blindloc.errors import BlindlocWarning, CacheError, InputError
 from blindloc.maps import Map
 from blindloc.paths import Geometry, path_graph
+from blindloc.physics import boundary_gap, physics_space
 from blindloc.pieces import Piece
 from blindloc.planio import dumps
 from blindloc.planning import Model, Plan, Settings, Start, Verified
 from blindloc.planning import plan as make_plan
 from blindloc.rosmap import Underlay
 from blindloc.simulate import Outcome
-from blindloc.simulate import simulate as run_simulation
 from blindloc.track import track as track_beliefs
 from blindloc.visibility import Profiles, visibility_profiles
 from blindloc.world.files import MapOptions, read_map_file
-from blindloc.world.terms import plan_terms
+from blindloc.world.terms import PlanTerms, plan_terms, robustness, simulate_terms
 
 #: ``progress(done, total)``, called as long work advances.
 Progress = Callable[[int, int], None]
@@ -106,6 +106,21 @@ class World:
     def epsilon(self) -> float:
         """Cell half-length, metres (also the success radius of a plan)."""
         return float(self.cells.epsilon)
+
+    @property
+    def physics(self) -> CSpace:
+        """The C-space simulated robots move in: arcs in 4 mm chords, whatever epsilon.
+
+        See :func:`blindloc.physics.physics_space`; built when first asked for, and kept.
+        """
+        if "physics" not in self._memo:
+            self._memo["physics"] = physics_space(self.map, self.options.region)
+        return self._memo["physics"]  # type: ignore[no-any-return]
+
+    @property
+    def snap(self) -> float:
+        """How far (metres) a point of C may lie outside :attr:`physics` and start on it."""
+        return boundary_gap(self.epsilon, self.map.robot_radius)
 
     @property
     def dropped(self) -> tuple[Piece, ...]:
@@ -299,15 +314,20 @@ class World:
         def check(headings: list[float], point: tuple[float, float]) -> Verified:
             if phase is not None:
                 phase(f"verifying a plan of {len(headings)} stages ({verify:,} simulated runs)")
-            out = run_simulation(self.cspace, headings, s.sigma, point, self.epsilon,
-                                 trials=verify, seed=verify_seed,
-                                 start="anywhere" if s.start == "anywhere" else None,
-                                 initial_sigma=s.initial_sigma)
+            t = PlanTerms(headings, s.sigma, point, s.start, s.initial_sigma)
+            out = simulate_terms(self.physics, self.epsilon, self.snap, t, verify, verify_seed)
             return Verified(trials=verify, seed=verify_seed, success=out.success, ci95=out.ci95)
 
-        return make_plan(self.cells, self.profiles, lambda: self.geometry, s, prior=prior,
+        made = make_plan(self.cells, self.profiles, lambda: self.geometry, s, prior=prior,
                          jobs=jobs, progress=progress, store=self, phase=phase,
                          verify=check if verify else None)
+        if not (verify and made.localized):
+            return made
+        if phase is not None:
+            phase(f"robustness: the plan under other noise and spin rates ({verify:,} runs "
+                  "each)")
+        return replace(made, robustness=robustness(self.physics, self.epsilon, self.snap, made,
+                                                   verify, verify_seed))
 
     def check_goal(self, point: tuple[float, float]) -> None:
         """Refuse a goal inside an obstacle or outside the map.
@@ -333,9 +353,11 @@ class World:
                  sigma: float | None = None,
                  start: tuple[float, float] | Literal["anywhere", "boundary"] | None = None,
                  independent: bool = False, keep: int = 0,
-                 progress: Progress | None = None, initial_sigma: float | None = None
-                 ) -> Outcome:
-        """Check a plan by Monte Carlo simulation of the robot's physics in this C-space.
+                 progress: Progress | None = None, initial_sigma: float | None = None,
+                 bias: float = 0.0) -> Outcome:
+        """Check a plan by Monte Carlo simulation of the robot's physics.
+
+        The robots move in :attr:`physics`, whose arcs are far finer than the model's.
 
         Parameters
         ----------
@@ -358,20 +380,18 @@ class World:
             ``progress(stages_done, stages)``.
         initial_sigma : float, optional
             Std. dev. of the initial heading error, radians (default: the plan's).
+        bias : float
+            Spin-rate bias: every turn is ``1 + bias`` times the plan's.
 
         Returns
         -------
         Outcome
             Success within epsilon of the plan's result point, with its 95% interval.
         """
-        t = plan_terms(plan)
-        where = t.start if start is None else start
-        return run_simulation(self.cspace, t.headings, t.sigma if sigma is None else sigma,
-                              t.target, self.epsilon, trials=trials, seed=seed,
-                              start=None if where == "boundary" else where,
-                              independent=independent, keep=keep, progress=progress,
-                              initial_sigma=t.initial_sigma if initial_sigma is None
-                              else initial_sigma)
+        return simulate_terms(self.physics, self.epsilon, self.snap, plan_terms(plan), trials,
+                              seed, sigma=sigma, start=start, independent=independent,
+                              keep=keep, progress=progress, initial_sigma=initial_sigma,
+                              bias=bias)
 
 
 def _cache_dir(cache: bool | str | Path | None) -> Path | None:
