@@ -42,6 +42,7 @@ results: $(STAMP)
 	$(BIN)/python -m benchmarks.paper_table
 	$(BIN)/python -m benchmarks.sim_table
 	$(BIN)/python -m benchmarks.start_table
+	$(BIN)/python -m benchmarks.robust_table
 
 figures: $(STAMP)
 	$(BIN)/python -m benchmarks.sim_table --figures

@@ -44,10 +44,11 @@ def _world(name: str) -> World:
     return world
 
 
-def _plans(worlds: dict[str, World]) -> dict[tuple[str, float], tuple[Plan, float]]:
+def _plans(worlds: dict[str, World], deltas: tuple[float, ...]
+           ) -> dict[tuple[str, float], tuple[Plan, float]]:
     made = {}
     for name, world in worlds.items():
-        for delta in DELTAS:
+        for delta in deltas:
             t0 = time.perf_counter()
             made[(name, delta)] = (world.plan(delta=delta), time.perf_counter() - t0)
             print(name, delta, len(made[(name, delta)][0].steps), flush=True)
@@ -126,12 +127,42 @@ def sweeps(worlds: dict[str, World], made: dict[tuple[str, float], tuple[Plan, f
     return intro + "\n\n" + "\n\n".join(parts) + "\n"
 
 
+def robust(worlds: dict[str, World], made: dict[tuple[str, float], tuple[Plan, float]]) -> str:
+    """Plans for a biased spin rate against the default plans, at fixed biases."""
+    lines = ["| map | plan | stages | predicted | " + " | ".join(
+        f"bias {100 * b:+g}%" for b in CHECKED) + " | worst | seconds |",
+             "|---|---|---:|---:|" + "---:|" * len(CHECKED) + "---:|---:|"]
+    for name, world in worlds.items():
+        t0 = time.perf_counter()
+        biased = world.plan(bias_sigma=BIAS_SIGMA)
+        seconds = time.perf_counter() - t0
+        default, took = made[(name, DELTAS[0])]
+        for label, plan, spent in (("default", default, took),
+                                   (f"--bias-sigma {BIAS_SIGMA:g}", biased, seconds)):
+            got = [world.simulate(plan, TRIALS, SEED, bias=b, bias_sigma=0.0).success
+                   for b in CHECKED]
+            worst = min(got)
+            mark = "" if plan.localized else " (not localized)"
+            lines.append(f"| {name} | {label}{mark} | {len(plan.steps)} "
+                         f"| {plan.probability:.4f} | "
+                         + " | ".join(f"{p:.4f}" for p in got)
+                         + f" | {'**' if worst < 0.95 else ''}{worst:.4f}"
+                         f"{'**' if worst < 0.95 else ''} | {spent:.1f} |")
+            print(lines[-1], flush=True)
+    intro = (f"The default plan (delta 0.05) against `blindloc plan MAP --bias-sigma "
+             f"{BIAS_SIGMA:g}`, each simulated with {TRIALS:,} robots (seed {SEED}) that all "
+             "turn 1 + bias times the commanded angle; *worst*: the lowest of the three, in "
+             "bold below 0.95; *predicted*: the plan's own claim (for the biased plan, over "
+             f"B ~ N(0, {BIAS_SIGMA:g}^2)). Seconds: planning, verification and robustness.")
+    return intro + "\n\n" + "\n".join(lines) + "\n"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--only", choices=["promise", "arcs", "sweep"], default=None)
+    parser.add_argument("--only", choices=["promise", "arcs", "sweep", "robust"], default=None)
     args = parser.parse_args()
     worlds = {name: _world(name) for name in MAPS}
-    made = _plans(worlds)
+    made = _plans(worlds, DELTAS if args.only in (None, "promise") else DELTAS[:1])
     docs = ROOT / "docs" / "results.md"
     if args.only in (None, "promise"):
         fill(docs, "promise", promise(worlds, made))
@@ -139,6 +170,8 @@ def main() -> None:
         fill(docs, "arcs", arcs(worlds, made))
     if args.only in (None, "sweep"):
         fill(docs, "sweep", sweeps(worlds, made))
+    if args.only in (None, "robust"):
+        fill(docs, "robust", robust(worlds, made))
 
 
 if __name__ == "__main__":

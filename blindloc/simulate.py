@@ -191,7 +191,7 @@ def simulate(cspace: CSpace, headings: Sequence[float], sigma: float, target: tu
              start: tuple[float, float] | Literal["anywhere"] | None = None,
              independent: bool = False, keep: int = 0,
              progress: Callable[[int, int], None] | None = None,
-             initial_sigma: float = 0.0, bias: float = 0.0,
+             initial_sigma: float = 0.0, bias: float = 0.0, bias_sigma: float = 0.0,
              turned: Sequence[float] | None = None, snap: float = 1e-6) -> Outcome:
     """Run a plan ``trials`` times with random starts and heading errors.
 
@@ -224,6 +224,8 @@ def simulate(cspace: CSpace, headings: Sequence[float], sigma: float, target: tu
     bias : float
         Spin-rate bias: every turn is ``1 + bias`` times the commanded one, so after
         stage k the heading is off by ``bias`` times the turns so far.
+    bias_sigma : float
+        Std. dev. of a spin-rate bias drawn for each robot and added to ``bias``.
     turned : sequence of float, optional
         The commanded turns, radians (the plan's ``turn`` fields); by default
         :func:`turns` of the headings from heading 0.
@@ -250,6 +252,8 @@ def simulate(cspace: CSpace, headings: Sequence[float], sigma: float, target: tu
         raise InputError(f"the success radius must be > 0 metres, got {radius}")
     if not (math.isfinite(bias) and bias > -1):
         raise InputError(f"the spin-rate bias must be a number > -1, got {bias:g}")
+    if not (math.isfinite(bias_sigma) and bias_sigma >= 0):
+        raise InputError(f"the spin-rate bias sigma must be >= 0, got {bias_sigma:g}")
     sim = Simulator(cspace, snap=snap)
     rng = np.random.default_rng(seed)
     k = len(headings)
@@ -272,11 +276,13 @@ def simulate(cspace: CSpace, headings: Sequence[float], sigma: float, target: tu
     if initial_sigma > 0:
         # Drawn after the stages' errors, so a plan's other draws do not change with it.
         error += rng.standard_normal((trials, 1)) * initial_sigma
-    if bias != 0:
+    if bias != 0 or bias_sigma > 0:
         spins = turns(u) if turned is None else np.asarray(turned, dtype=np.float64)
         if spins.shape != u.shape:
             raise InputError(f"{len(spins)} turns for {k} headings")
-        error = error + bias * np.cumsum(spins)
+        # Drawn last, so that a plan's other draws do not change with it.
+        rate = bias + (rng.standard_normal((trials, 1)) * bias_sigma if bias_sigma > 0 else 0)
+        error = error + rate * np.cumsum(spins)
     keep = min(keep, trials)
     paths = np.empty((keep, k + 1, 2))
     paths[:, 0] = q[:keep]

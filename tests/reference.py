@@ -148,22 +148,32 @@ def brute_force_hits(cspace: CSpace, cells: Cells, i: int,
 
 
 def particle_joint(profiles: Profiles, prior: NDArray[np.float64], headings: list[float],
-                   sigma: float, n: int, seed: int) -> NDArray[np.float64]:
+                   sigma: float, n: int, seed: int,
+                   biases: tuple[tuple[float, float], ...] = ()) -> NDArray[np.float64]:
     """The cell model with one accumulated error, by particles: the joint belief's reference.
 
     Each particle stands on a cell midpoint (the model's approximation), carries its own
     error E_k = r_1 + ... + r_k and moves to the target of the profile interval its heading
-    falls in, or stays. Returns the fraction of particles on each cell at the end.
+    falls in, or stays. With ``biases`` ((bias, weight), ...) each particle also draws a
+    spin-rate bias B and heads B times the turns so far further round (each turn the
+    shorter way from the previous heading, the first from 0). Returns the fraction of
+    particles on each cell at the end.
     """
     rng = np.random.default_rng(seed)
     cell = rng.choice(len(prior), size=n, p=prior)
     error = np.zeros(n)
+    bias = np.zeros(n)
+    if biases:
+        bias = rng.choice([b for b, _ in biases], size=n, p=[w for _, w in biases])
+    turned, prev = 0.0, 0.0
     for u in headings:
+        turned += math.remainder(u - prev, 2 * math.pi)
+        prev = u
         error += rng.normal(0.0, sigma, n)
         for t in range(n):
             lo, hi, tgt = profiles.intervals(int(cell[t]))
             phi = profiles.normal_angle[cell[t]]
-            rel = math.remainder(u + error[t] - phi, 2 * math.pi)
+            rel = math.remainder(u + error[t] + bias[t] * turned - phi, 2 * math.pi)
             hit = np.flatnonzero((lo - phi <= rel) & (rel < hi - phi))
             if len(hit):
                 cell[t] = tgt[hit[0]]

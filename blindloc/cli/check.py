@@ -37,6 +37,7 @@ from blindloc.robustness import sweep as robust_sweep
 from blindloc.simulate import SLACK as SUCCESS_SLACK
 from blindloc.simulate import Outcome
 from blindloc.world import PlanRun
+from blindloc.world.terms import plan_bias_sigma
 
 
 @app.command(epilog="Example: blindloc simulate lab-plan.json --map maps/lab.yaml --json | "
@@ -60,6 +61,10 @@ def simulate(
         metavar="B", help="Spin-rate bias, a fraction: every turn is (1 + B) times the "
                           "commanded one (0.02: 2% too far), as an uncalibrated robot "
                           "turns. The prediction does not model it.")] = 0.0,
+    bias_sigma: Annotated[float | None, typer.Option(
+        metavar="F", show_default="the plan's",
+        help="Std. dev. of a spin-rate bias drawn for each robot, a fraction, added to "
+             "--bias (a plan made with --bias-sigma is simulated with its own).")] = None,
     sweep: Annotated[bool, typer.Option(
         "--sweep", help="Simulate the plan at noise scales 0.5, 1, 1.5, 2, 3 times each "
                         "bias -3%, -1%, 0, +1%, +3% (--trials robots each, the same seed) "
@@ -107,6 +112,8 @@ def simulate(
         raise InputError(f"--noise-scale must be a number >= 0, got {noise_scale:g}")
     if not (math.isfinite(bias) and -0.5 <= bias <= 0.5):
         raise InputError(f"--bias must be a fraction in -0.5..0.5, got {bias:g}")
+    if bias_sigma is not None and not (math.isfinite(bias_sigma) and 0 <= bias_sigma <= 0.5):
+        raise InputError(f"--bias-sigma must be a fraction in 0..0.5, got {bias_sigma:g}")
     if sweep and (bias != 0 or noise_scale != 1 or plot is not None or model is not None):
         raise InputError("--sweep sets the noise scale and the bias itself: drop --bias, "
                          "--noise-scale, --plot and --model")
@@ -134,7 +141,8 @@ def simulate(
     with progress_bar("simulating", quiet) as update:
         out = run.world.simulate(run.doc, trials, seed, sigma=noise, start=where,
                                  independent=independent, progress=update,
-                                 initial_sigma=initial_sigma, bias=bias)
+                                 initial_sigma=initial_sigma, bias=bias,
+                                 bias_sigma=bias_sigma)
     # The plan's own claim, unless asked to predict for other conditions.
     recompute = chosen is not None or sigma is not None or noise_scale != 1.0 or \
         (isinstance(where, str) and where != run.start) or \
@@ -158,6 +166,7 @@ def simulate(
         "predicted": predicted, "difference": out.success - predicted,
         "stuck": [round(float(v), 6) for v in out.stuck],
         "sigma": noise, "noise_scale": noise_scale, "bias": bias,
+        "bias_sigma": plan_bias_sigma(run.doc) if bias_sigma is None else bias_sigma,
         "independent_errors": independent,
         "start": list(where) if isinstance(where, tuple) else (where or run.start),
         "initial_heading_sigma": run.initial_sigma if initial_sigma is None else initial_sigma,
@@ -193,8 +202,10 @@ def _sweep(run: PlanRun, trials: int, seed: int, sigma: float,
     delta = float(run.doc["planner"]["delta"])
 
     def trial(scale: float, b: float) -> Outcome:
+        # Robots of exactly this bias: the grid asks what a given calibration residual does.
         return run.world.simulate(run.doc, trials, seed, sigma=sigma * scale, start=where,
-                                  independent=independent, initial_sigma=initial_sigma, bias=b)
+                                  independent=independent, initial_sigma=initial_sigma, bias=b,
+                                  bias_sigma=0.0)
 
     with progress_bar("sweeping", quiet) as update:
         grid = robust_sweep(trial, trials, seed, progress=update)

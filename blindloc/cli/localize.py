@@ -176,6 +176,12 @@ def plan(
     initial_heading: Annotated[float, typer.Option(
         metavar="RAD", help="The heading the robot faces at the start, radians.")] = 0.0,
     initial_sigma: InitialSigmaOpt = 0.0,
+    bias_sigma: Annotated[float, typer.Option(
+        metavar="F", help="Plan for a robot whose spin rate is off by a calibration residual "
+                          "B ~ N(0, F^2), a fraction (0.02: each turn 1 + B times the "
+                          "commanded one, B typically within 2%), 0..0.1; the plan prefers "
+                          "drives that survive it. The joint model only; its verification "
+                          "draws a B for each simulated robot.")] = 0.0,
     start: Annotated[str, typer.Option(
         metavar="boundary|anywhere",
         help="Where the robot is put down. boundary: against any wall (the paper's eq. 2). "
@@ -265,7 +271,7 @@ def plan(
                         alphas=extra, widen=widen, directions=directions, rate=rate,
                         settle=settle, search=check_search(search),
                         beam_width=beam_width, model=check_model(model),
-                        initial_sigma=initial_sigma,
+                        initial_sigma=initial_sigma, bias_sigma=bias_sigma,
                         start="anywhere" if where == "anywhere" else "boundary",
                         goal=None if aim is None else (aim[0], aim[1]))
     if output != "-":

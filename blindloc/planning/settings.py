@@ -19,6 +19,9 @@ Search = Literal["greedy", "beam", "rooms", "auto"]
 Model = Literal["paper", "joint"]
 Start = Literal["boundary", "anywhere"]
 
+#: The largest spin-rate bias std. dev. a plan can be made for (a fraction of each turn).
+MAX_BIAS_SIGMA = 0.1
+
 
 @dataclass(frozen=True)
 class Settings:
@@ -89,6 +92,11 @@ class Settings:
     goal : tuple of float, optional
         A point (metres): the plan must end on the cell nearest to it, not on the cell the
         search likes best.
+    bias_sigma : float
+        Std. dev. of the robot's spin-rate bias, a fraction (joint model): every turn is
+        ``1 + B`` times the commanded one, B ~ N(0, bias_sigma^2) fixed for the run. The
+        planner predicts over three values of B (Gauss-Hermite), so it prefers drives that
+        survive a calibration residual.
     """
 
     sigma: float = 0.01
@@ -111,6 +119,7 @@ class Settings:
     initial_sigma: float = 0.0
     start: Start = "boundary"
     goal: tuple[float, float] | None = None
+    bias_sigma: float = 0.0
 
     def __post_init__(self) -> None:
         for a in (self.alpha, *self.alphas):
@@ -135,6 +144,12 @@ class Settings:
         if not math.isfinite(self.initial_heading):
             raise InputError(f"initial heading must be finite, got {self.initial_heading}")
         check_initial_sigma(self.initial_sigma)
+        if not (math.isfinite(self.bias_sigma) and 0 <= self.bias_sigma <= MAX_BIAS_SIGMA):
+            raise InputError(f"the spin-rate bias sigma must lie in 0..{MAX_BIAS_SIGMA:g} "
+                             f"(a fraction of each turn), got {self.bias_sigma}")
+        if self.bias_sigma > 0 and self.model != "joint":
+            raise InputError("planning for a spin-rate bias needs the joint model "
+                             "(--model joint)")
         if self.start not in ("boundary", "anywhere"):
             raise InputError(f"start must be boundary or anywhere, got {self.start!r}")
         if self.start == "anywhere" and self.max_steps < 2:

@@ -46,12 +46,25 @@ class Store(Protocol):
         """Keep ``arrays`` as ``name`` with these parameters."""
 
 
+#: A spin-rate bias B ~ N(0, bias_sigma^2) as three values: Gauss-Hermite nodes (in std.
+#: devs.) and weights, exact for the moments of B up to the fifth.
+BIAS_NODES = ((-math.sqrt(3), 1 / 6), (0.0, 2 / 3), (math.sqrt(3), 1 / 6))
+
+
 @dataclass(frozen=True)
 class _Belief:
-    """A belief in either model: the position marginal, and the joint belief if it is one."""
+    """A belief in either model: the position marginal, and the joint belief if it is one.
+
+    With a spin-rate bias (``Settings.bias_sigma``) ``parts`` holds one joint belief per
+    value of the bias (:data:`BIAS_NODES`; ``joint`` is the unbiased one), ``turned`` the
+    commanded turns so far and ``heading`` the last commanded heading, radians.
+    """
 
     p: NDArray[np.float64]
     joint: JointBelief | None
+    parts: tuple[JointBelief, ...] = ()
+    turned: float = 0.0
+    heading: float = 0.0
 
 
 class _Planner:
@@ -83,6 +96,9 @@ class _Planner:
         #: ``min(p @ D)``, or its gathering cost when "with entropy"
         #: (:func:`blindloc.planning.beam._score`).
         self.scores: dict[str, tuple[NDArray[np.float64], bool]] = {}
+        #: The spin-rate biases the belief is predicted over, with their weights (none: 0).
+        self.biases = [(z * settings.bias_sigma, w) for z, w in BIAS_NODES] \
+            if settings.bias_sigma > 0 else []
 
     @property
     def geometry(self) -> Geometry:
@@ -126,7 +142,16 @@ class _Planner:
         off stays off); the marginal formula assumes N(0, stage sigma^2) for it.
         """
         normal = float(self.normals[cell])
-        if b.joint is not None:
+        if b.parts:
+            # Each bias value shifts its robots' error by the bias times the turns so far.
+            turned = b.turned + wrap(u - b.heading)
+            errors = np.concatenate([j.errors() + bias * turned
+                                     for j, (bias, _) in zip(b.parts, self.biases, strict=True)])
+            weights = np.concatenate([w * j.mass[cell]
+                                      for j, (_, w) in zip(b.parts, self.biases, strict=True)])
+            if weights.sum() > 1e-12:
+                return adjust_action_joint(u, normal, errors, weights, self.s.sigma, alpha)
+        elif b.joint is not None:
             weights = b.joint.mass[cell]
             if weights.sum() > 1e-12:
                 return adjust_action_joint(u, normal, b.joint.errors(), weights, self.s.sigma,
@@ -146,8 +171,11 @@ class _Planner:
         if self.k0:
             return self.first(self.first_heading())
         if self.s.model == "joint":
-            return _Belief(p0, joint_prior(p0, self.s.sigma, self.s.max_steps,
-                                           self.s.bins_per_sigma, self.s.initial_sigma))
+            j = joint_prior(p0, self.s.sigma, self.s.max_steps, self.s.bins_per_sigma,
+                            self.s.initial_sigma)
+            if self.biases:
+                return _Belief(p0, j, (j,) * len(self.biases), 0.0, self.s.initial_heading)
+            return _Belief(p0, j)
         return _Belief(p0, None)
 
     def first(self, u: float) -> _Belief:
@@ -155,9 +183,16 @@ class _Planner:
         known = self.derived.get("first-belief")
         if known is not None and known[0] == u:
             return known[1]  # type: ignore[no-any-return]
-        j = anywhere_belief(self.cells, u, self.s.sigma, self.s.initial_sigma,
-                            self.s.max_steps, self.s.bins_per_sigma)
-        b = _Belief(j.marginal(), j if self.s.model == "joint" else None)
+        if self.biases:
+            turned = wrap(u - self.s.initial_heading)
+            parts = tuple(anywhere_belief(self.cells, u + bias * turned, self.s.sigma,
+                                          self.s.initial_sigma, self.s.max_steps,
+                                          self.s.bins_per_sigma) for bias, _ in self.biases)
+            b = self._mixed(parts, turned, u)
+        else:
+            j = anywhere_belief(self.cells, u, self.s.sigma, self.s.initial_sigma,
+                                self.s.max_steps, self.s.bins_per_sigma)
+            b = _Belief(j.marginal(), j if self.s.model == "joint" else None)
         self.derived["first-belief"] = (u, b)
         return b
 
@@ -210,10 +245,21 @@ class _Planner:
 
     def advance(self, b: _Belief, u: float, k: int) -> _Belief:
         """Return the belief after the searches' stage k at heading u."""
+        if b.parts:
+            turned = b.turned + wrap(u - b.heading)
+            return self._mixed(tuple(
+                joint_step(j, self.profiles, u + bias * turned, k + self.k0, self.s.sigma)
+                for j, (bias, _) in zip(b.parts, self.biases, strict=True)), turned, u)
         if b.joint is not None:
             j = joint_step(b.joint, self.profiles, u, k + self.k0, self.s.sigma)
             return _Belief(j.marginal(), j)
         return _Belief(self.paper_step(b.p, u, k), None)
+
+
+    def _mixed(self, parts: tuple[JointBelief, ...], turned: float, heading: float) -> _Belief:
+        p = sum(w * j.marginal() for j, (_, w) in zip(parts, self.biases, strict=True))
+        return _Belief(np.asarray(p, dtype=np.float64), parts[len(parts) // 2], parts, turned,
+                       heading)
 
 
 # One module owns the worker's planner, so that the greedy and the beam searches' worker

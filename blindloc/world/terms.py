@@ -11,9 +11,9 @@ from dataclasses import dataclass
 from typing import Any, Literal
 
 from blindloc.cspace import CSpace
-from blindloc.planning import Plan, Start
+from blindloc.planning import Plan, Settings, Start
 from blindloc.robustness import Robustness, tolerance
-from blindloc.simulate import Outcome, simulate
+from blindloc.simulate import Outcome, simulate, turns
 
 
 @dataclass(frozen=True)
@@ -26,6 +26,7 @@ class PlanTerms:
     start: Start = "boundary"
     initial_sigma: float = 0.0
     turns: list[float] | None = None
+    bias_sigma: float = 0.0
 
 
 def plan_terms(plan: Plan | Mapping[str, Any]) -> PlanTerms:
@@ -33,12 +34,19 @@ def plan_terms(plan: Plan | Mapping[str, Any]) -> PlanTerms:
     if isinstance(plan, Plan):
         s = plan.settings
         return PlanTerms([st.heading for st in plan.steps], s.sigma, plan.point, s.start,
-                         s.initial_sigma, [st.turn for st in plan.steps])
+                         s.initial_sigma, [st.turn for st in plan.steps], s.bias_sigma)
     point = plan["result"]["point"]
     return PlanTerms([float(st["heading"]) for st in plan["steps"]],
                      float(plan["model"]["sigma"]), (float(point[0]), float(point[1])),
                      plan_start(plan), plan_initial_sigma(plan),
-                     [float(st["turn"]) for st in plan["steps"]])
+                     [float(st["turn"]) for st in plan["steps"]], plan_bias_sigma(plan))
+
+
+def settings_terms(s: Settings, headings: list[float], point: tuple[float, float]
+                   ) -> PlanTerms:
+    """Return the terms of a plan still being made: its headings, to end at ``point``."""
+    return PlanTerms(headings, s.sigma, point, s.start, s.initial_sigma,
+                     list(turns(headings, s.initial_heading)), s.bias_sigma)
 
 
 def plan_start(doc: Mapping[str, Any]) -> Start:
@@ -52,12 +60,19 @@ def plan_initial_sigma(doc: Mapping[str, Any]) -> float:
     return float(value) if isinstance(value, (int, float)) else 0.0
 
 
+def plan_bias_sigma(doc: Mapping[str, Any]) -> float:
+    """Return the spin-rate bias std. dev. a plan document was made for (older plans: 0)."""
+    value = doc["model"].get("bias_sigma", 0.0)
+    return float(value) if isinstance(value, (int, float)) else 0.0
+
+
 def simulate_terms(physics: CSpace, epsilon: float, snap: float, t: PlanTerms, trials: int,
                    seed: int, *, sigma: float | None = None,
                    start: tuple[float, float] | Literal["anywhere", "boundary"] | None = None,
                    independent: bool = False, keep: int = 0,
                    progress: Callable[[int, int], None] | None = None,
-                   initial_sigma: float | None = None, bias: float = 0.0) -> Outcome:
+                   initial_sigma: float | None = None, bias: float = 0.0,
+                   bias_sigma: float | None = None) -> Outcome:
     """Simulate a plan in ``physics`` (see :meth:`blindloc.world.World.simulate`)."""
     where = t.start if start is None else start
     return simulate(physics, t.headings, t.sigma if sigma is None else sigma, t.target,
@@ -65,13 +80,19 @@ def simulate_terms(physics: CSpace, epsilon: float, snap: float, t: PlanTerms, t
                     start=None if where == "boundary" else where, independent=independent,
                     keep=keep, progress=progress,
                     initial_sigma=t.initial_sigma if initial_sigma is None else initial_sigma,
-                    bias=bias, turned=t.turns, snap=snap)
+                    bias=bias, bias_sigma=t.bias_sigma if bias_sigma is None else bias_sigma,
+                    turned=t.turns, snap=snap)
 
 
 def robustness(physics: CSpace, epsilon: float, snap: float, plan: Plan, trials: int,
                seed: int) -> Robustness:
-    """Simulate a plan along the noise and bias lines of the sweep: its robustness."""
+    """Simulate a plan along the noise and bias lines of the sweep: its robustness.
+
+    Each point is a robot of that one bias (none drawn at random, whatever the plan was
+    made for).
+    """
     t = plan_terms(plan)
     return tolerance(lambda scale, bias: simulate_terms(physics, epsilon, snap, t, trials, seed,
-                                                        sigma=t.sigma * scale, bias=bias),
+                                                        sigma=t.sigma * scale, bias=bias,
+                                                        bias_sigma=0.0),
                      plan.settings.delta, trials, seed)

@@ -49,7 +49,7 @@ from blindloc.simulate import Outcome
 from blindloc.track import track as track_beliefs
 from blindloc.visibility import Profiles, visibility_profiles
 from blindloc.world.files import MapOptions, read_map_file
-from blindloc.world.terms import PlanTerms, plan_terms, robustness, simulate_terms
+from blindloc.world.terms import plan_terms, robustness, settings_terms, simulate_terms
 
 #: ``progress(done, total)``, called as long work advances.
 Progress = Callable[[int, int], None]
@@ -109,10 +109,7 @@ class World:
 
     @property
     def physics(self) -> CSpace:
-        """The C-space simulated robots move in: arcs in 4 mm chords, whatever epsilon.
-
-        See :func:`blindloc.physics.physics_space`; built when first asked for, and kept.
-        """
+        """The C-space simulated robots move in (:func:`blindloc.physics.physics_space`)."""
         if "physics" not in self._memo:
             self._memo["physics"] = physics_space(self.map, self.options.region)
         return self._memo["physics"]  # type: ignore[no-any-return]
@@ -314,8 +311,8 @@ class World:
         def check(headings: list[float], point: tuple[float, float]) -> Verified:
             if phase is not None:
                 phase(f"verifying a plan of {len(headings)} stages ({verify:,} simulated runs)")
-            t = PlanTerms(headings, s.sigma, point, s.start, s.initial_sigma)
-            out = simulate_terms(self.physics, self.epsilon, self.snap, t, verify, verify_seed)
+            out = simulate_terms(self.physics, self.epsilon, self.snap,
+                                 settings_terms(s, headings, point), verify, verify_seed)
             return Verified(trials=verify, seed=verify_seed, success=out.success, ci95=out.ci95)
 
         made = make_plan(self.cells, self.profiles, lambda: self.geometry, s, prior=prior,
@@ -324,8 +321,7 @@ class World:
         if not (verify and made.localized):
             return made
         if phase is not None:
-            phase(f"robustness: the plan under other noise and spin rates ({verify:,} runs "
-                  "each)")
+            phase(f"robustness: the plan under other noise and spin rates ({verify:,} each)")
         return replace(made, robustness=robustness(self.physics, self.epsilon, self.snap, made,
                                                    verify, verify_seed))
 
@@ -354,7 +350,7 @@ class World:
                  start: tuple[float, float] | Literal["anywhere", "boundary"] | None = None,
                  independent: bool = False, keep: int = 0,
                  progress: Progress | None = None, initial_sigma: float | None = None,
-                 bias: float = 0.0) -> Outcome:
+                 bias: float = 0.0, bias_sigma: float | None = None) -> Outcome:
         """Check a plan by Monte Carlo simulation of the robot's physics.
 
         The robots move in :attr:`physics`, whose arcs are far finer than the model's.
@@ -382,6 +378,8 @@ class World:
             Std. dev. of the initial heading error, radians (default: the plan's).
         bias : float
             Spin-rate bias: every turn is ``1 + bias`` times the plan's.
+        bias_sigma : float, optional
+            Std. dev. of a spin-rate bias drawn per robot and added (default: the plan's).
 
         Returns
         -------
@@ -391,7 +389,7 @@ class World:
         return simulate_terms(self.physics, self.epsilon, self.snap, plan_terms(plan), trials,
                               seed, sigma=sigma, start=start, independent=independent,
                               keep=keep, progress=progress, initial_sigma=initial_sigma,
-                              bias=bias)
+                              bias=bias, bias_sigma=bias_sigma)
 
 
 def _cache_dir(cache: bool | str | Path | None) -> Path | None:
