@@ -21,6 +21,7 @@ from blindloc.robot import oi
 from blindloc.robot.emulator import Emulator, Pose
 from blindloc.robustness import summarize, sweep, tolerance
 from blindloc.simulate import Outcome, Simulator, simulate, turns
+from blindloc.world.terms import plan_terms, simulate_terms, verify_terms
 from tests.reference import disk_contact
 from tests.strategies import grid_rooms, map_text, star_rooms
 
@@ -196,3 +197,19 @@ def test_the_emulator_turns_as_the_simulated_biased_robot_does() -> None:
         out = simulate(world.physics, headings, 0.0, made.point, 0.05, trials=1,
                        start=(1.0, 0.17), bias=b, turned=spins, snap=world.snap)
         assert np.allclose(out.final[0], [emu.pose.x, emu.pose.y], atol=1e-9)
+
+
+def test_a_verification_close_to_its_threshold_runs_on_until_its_interval_is_clear() -> None:
+    world = bl.load(MAPS / "lab.yaml", cache=False)
+    made = world.plan(verify=0)
+    t = plan_terms(made)
+    first = simulate_terms(world.physics, world.epsilon, world.snap, t, 2000, 1)
+    # A threshold inside the first interval: more robots are needed to decide.
+    close = 1 - (first.ci95[0] + first.success) / 2
+    out = verify_terms(world.physics, world.epsilon, world.snap, t, 2000, 1, close)
+    assert out.trials > 2000
+    assert not out.ci95[0] < 1 - close <= out.success or out.trials == 2000 * 16
+    # Clear either way: one run.
+    for delta in (0.5, 1e-4):
+        assert verify_terms(world.physics, world.epsilon, world.snap, t, 2000, 1,
+                            delta).trials == 2000

@@ -314,6 +314,7 @@ def plan(
             noise = "not even half the noise" if r.noise_scale is None else \
                 f"noise up to x{r.noise_scale:g}"
             bias = "no spin-rate bias" if r.bias is None else \
+                "no spin-rate bias of 1%" if r.bias == 0 else \
                 f"a spin-rate bias up to +-{100 * r.bias:g}%"
             err.print(f"robustness: success stays >= {r.threshold:g} with {noise} and {bias} "
                       "(blindloc simulate --sweep for the grid)", highlight=False)

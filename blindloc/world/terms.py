@@ -84,6 +84,27 @@ def simulate_terms(physics: CSpace, epsilon: float, snap: float, t: PlanTerms, t
                     turned=t.turns, snap=snap)
 
 
+#: A verification whose interval straddles 1 - delta is rerun with 4 times the robots, up to
+#: this many times the trials asked for: a plan 0.0006 above 0.99 then passes at 20,000.
+MOST_TRIALS_FACTOR = 16
+
+
+def verify_terms(physics: CSpace, epsilon: float, snap: float, t: PlanTerms, trials: int,
+                 seed: int, delta: float) -> Outcome:
+    """Simulate a plan until its success's 95% interval is clear of ``1 - delta``.
+
+    ``trials`` robots first; while the success is at least ``1 - delta`` but the interval
+    reaches below it, four times as many (the same seed), up to
+    :data:`MOST_TRIALS_FACTOR` times ``trials``. A plan that falls short stops at once.
+    """
+    n = trials
+    while True:
+        out = simulate_terms(physics, epsilon, snap, t, n, seed)
+        if not out.ci95[0] < 1 - delta <= out.success or n * 4 > trials * MOST_TRIALS_FACTOR:
+            return out
+        n *= 4
+
+
 def robustness(physics: CSpace, epsilon: float, snap: float, plan: Plan, trials: int,
                seed: int) -> Robustness:
     """Simulate a plan along the noise and bias lines of the sweep: its robustness.

@@ -49,7 +49,13 @@ from blindloc.simulate import Outcome
 from blindloc.track import track as track_beliefs
 from blindloc.visibility import Profiles, visibility_profiles
 from blindloc.world.files import MapOptions, read_map_file
-from blindloc.world.terms import plan_terms, robustness, settings_terms, simulate_terms
+from blindloc.world.terms import (
+    plan_terms,
+    robustness,
+    settings_terms,
+    simulate_terms,
+    verify_terms,
+)
 
 #: ``progress(done, total)``, called as long work advances.
 Progress = Callable[[int, int], None]
@@ -311,9 +317,10 @@ class World:
         def check(headings: list[float], point: tuple[float, float]) -> Verified:
             if phase is not None:
                 phase(f"verifying a plan of {len(headings)} stages ({verify:,} simulated runs)")
-            out = simulate_terms(self.physics, self.epsilon, self.snap,
-                                 settings_terms(s, headings, point), verify, verify_seed)
-            return Verified(trials=verify, seed=verify_seed, success=out.success, ci95=out.ci95)
+            out = verify_terms(self.physics, self.epsilon, self.snap,
+                               settings_terms(s, headings, point), verify, verify_seed, s.delta)
+            return Verified(trials=out.trials, seed=verify_seed, success=out.success,
+                            ci95=out.ci95)
 
         made = make_plan(self.cells, self.profiles, lambda: self.geometry, s, prior=prior,
                          jobs=jobs, progress=progress, store=self, phase=phase,
