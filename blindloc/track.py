@@ -16,7 +16,9 @@ Examples
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
@@ -25,6 +27,7 @@ from numpy.typing import NDArray
 
 from blindloc.belief import step
 from blindloc.cells import Cells
+from blindloc.clock import DriveClock, timed_paper_step, timed_step
 from blindloc.errors import InputError
 from blindloc.interior import anywhere_belief, landing_areas
 from blindloc.joint import JointBelief, joint_prior, joint_step
@@ -93,3 +96,86 @@ def track(prior: NDArray[np.float64], profiles: Profiles, headings: Sequence[flo
         else:
             beliefs.append(step(beliefs[-1], profiles, u, k, sigma, initial_sigma))
     return beliefs
+
+
+#: A measured duration whose density under the belief is below this (per second) cannot
+#: have happened: the robot was carried elsewhere, or the map is wrong.
+INCONSISTENT = 1e-9
+
+
+@dataclass(frozen=True)
+class Timed:
+    """Passive localization with the drives' measured durations.
+
+    Attributes
+    ----------
+    beliefs : list of ndarray of shape (m,)
+        The belief before the first stage and after each stage it could follow.
+    evidence : list of float
+        Per stage, the density (per second) of its measured duration under the belief
+        before it; NaN where the stage was not timed (the first drive from anywhere).
+    inconsistent : int or None
+        The first stage whose duration could not have happened (evidence below
+        :data:`INCONSISTENT`); the beliefs stop before it. None: every stage was possible.
+    """
+
+    beliefs: list[NDArray[np.float64]]
+    evidence: list[float]
+    inconsistent: int | None
+
+
+def track_timed(prior: NDArray[np.float64], profiles: Profiles, cells: Cells,
+                headings: Sequence[float], durations: Sequence[float], clock: DriveClock,
+                sigma: float = 0.01, model: Literal["joint", "paper"] = "joint", *,
+                start: Literal["boundary", "anywhere"] = "boundary",
+                initial_sigma: float = 0.0) -> Timed:
+    """Follow the belief through headings and the measured duration of each drive.
+
+    As :func:`track`, each stage also weighted by the density of its measured duration
+    (:mod:`blindloc.clock`). From anywhere the first drive's duration is not used (the
+    robot's distance to the first wall is not modelled).
+
+    Parameters
+    ----------
+    durations : sequence of float
+        Seconds, one per heading (the execute log's ``drive_s``).
+    clock : DriveClock
+        The drive-time model.
+
+    Returns
+    -------
+    Timed
+        The beliefs, each stage's evidence, and the first impossible stage, if any.
+    """
+    if len(durations) != len(headings):
+        raise InputError(f"{len(durations)} drive durations for {len(headings)} headings: "
+                         "give one per stage")
+    if not (sigma > 0):
+        raise InputError("tracking with the clock needs sigma > 0 radians")
+    m = len(profiles)
+    beliefs = [np.asarray(prior, dtype=np.float64) if start == "boundary" else np.zeros(m)]
+    evidence: list[float] = []
+    rest = list(zip(headings, durations, strict=True))
+    joint: JointBelief | None = None
+    if start == "anywhere" and rest:
+        first = anywhere_belief(cells, rest[0][0], sigma, initial_sigma, len(rest))
+        beliefs.append(first.marginal())
+        evidence.append(math.nan)
+        joint = first if model == "joint" else None
+        rest = rest[1:]
+    elif model == "joint":
+        joint = joint_prior(beliefs[0], sigma, len(rest), initial=initial_sigma)
+    for k, (u, seconds) in enumerate(rest, start=len(beliefs)):
+        if joint is not None:
+            moved, ev = timed_step(joint, profiles, cells, u, sigma, seconds, clock)
+            p = moved.marginal()
+        else:
+            p, ev = timed_paper_step(beliefs[-1], profiles, cells, u, k, sigma, seconds, clock,
+                                     initial_sigma)
+        evidence.append(ev)
+        if ev < INCONSISTENT:
+            return Timed(beliefs, evidence, k)
+        if joint is not None:
+            joint = moved
+        beliefs.append(p)
+    return Timed(beliefs, evidence, None)
