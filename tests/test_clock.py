@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import io
+import json
 import math
 from pathlib import Path
 
@@ -15,6 +17,7 @@ from scipy.interpolate import RegularGridInterpolator
 
 import blindloc as bl
 from blindloc.belief import uniform_prior
+from blindloc.cli import main
 from blindloc.clock import SUBHEADINGS, WEIGHTS, DriveClock, _length, ray_targets, timed_step
 from blindloc.errors import InputError
 from blindloc.joint import joint_prior, joint_step
@@ -177,3 +180,47 @@ def test_an_impossible_duration_is_an_inconsistency_not_a_belief() -> None:
                     DriveClock())
     with pytest.raises(InputError, match="speed must be > 0"):
         DriveClock(speed=0)
+
+
+def test_track_with_durations_follows_a_timed_robot_and_flags_an_impossible_drive(
+        capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> None:
+    # A seeded robot in the lab, its drives timed by the drive-time model: the command's
+    # last belief is on the robot's cell; the same durations as execute --log lines on
+    # stdin give the same rows; a drive of 900 s in the lab is an inconsistency (exit 6).
+    world = bl.load(MAPS / "lab.yaml", cache=False)
+    headings = [-1.767, 2.749, -1.374, 0.393]
+    plan = {"steps": [{"heading": u, "turn": 0.0} for u in headings],
+            "model": {"sigma": 0.01}, "result": {"point": [0.0, 0.0]}}
+    path = world.simulate(plan, 1, 9, keep=1).paths[0]
+    seconds = DriveClock().sample(np.hypot(*np.diff(path, axis=0).T), np.random.default_rng(2))
+    args = ["track", str(MAPS / "lab.yaml"), "--headings", ",".join(map(str, headings)),
+            "--json"]
+    assert main([*args, "--durations", ",".join(f"{t:.4f}" for t in seconds)]) == 0
+    rows = [json.loads(line) for line in capsys.readouterr()[0].splitlines()]
+    assert [r["duration"] for r in rows] == [round(float(t), 4) for t in seconds]
+    assert np.hypot(*(np.asarray(rows[-1]["point"]) - path[-1])) <= 2 * world.epsilon
+    assert rows[-1]["peak"] > 0.5 and all(r["evidence"] > 0 for r in rows)
+    log = "".join(json.dumps({"stage": k, "drive_s": round(float(t), 4), "bumps": 3}) + "\n"
+                  for k, t in enumerate(seconds, start=1))
+    monkeypatch.setattr("sys.stdin", io.StringIO(log))
+    assert main([*args, "--durations", "-"]) == 0
+    assert [json.loads(line) for line in capsys.readouterr()[0].splitlines()] == rows
+    bad = ",".join(f"{t:.4f}" for t in seconds[:2]) + ",900,3"
+    assert main([*args, "--durations", bad]) == 6
+    out, err = capsys.readouterr()
+    assert len(out.splitlines()) == 2 and "stage 3: a drive of 900 s" in err
+    assert "Traceback" not in err
+
+
+@pytest.mark.parametrize(("extra", "says"), [
+    (["--durations", "1,2"], "2 durations for 3 headings"),
+    (["--durations", "1,-2,3"], "stage 2's duration must be >= 0"),
+    (["--durations", "1,2,3", "--speed-sigma", "0.9"], "--speed-sigma must be a fraction"),
+    (["--durations", "1,2,3", "--drive-speed", "0"], "--drive-speed must lie in"),
+    (["--durations", "1,2,3", "--latency", "-1"], "--latency must be a number of seconds"),
+])
+def test_track_duration_mistakes_are_one_line(capsys: pytest.CaptureFixture[str],
+                                              extra: list[str], says: str) -> None:
+    code = main(["track", str(MAPS / "square.yaml"), "--headings", "0.3,1,2", *extra])
+    err = capsys.readouterr()[1]
+    assert code == 1 and says in err and "Traceback" not in err

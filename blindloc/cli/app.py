@@ -38,6 +38,8 @@ class ExitCode(IntEnum):
     SAFETY_ABORT = 4
     #: The serial link to the robot failed.
     LINK_ERROR = 5
+    #: A measured drive could not have happened on this map (a moved robot, a wrong map).
+    INCONSISTENT = 6
     INTERRUPTED = 130
     #: The reader of stdout went away (128 + SIGPIPE).
     BROKEN_PIPE = 141

@@ -6,7 +6,7 @@ import json
 import sys
 import time
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 import typer
 from rich.table import Table
@@ -55,9 +55,19 @@ from blindloc.cli.output import (
     put_text,
     status_line,
 )
+from blindloc.cli.timing import (
+    DriveSpeedOpt,
+    LatencyOpt,
+    LatencySigmaOpt,
+    ResolutionOpt,
+    SpeedSigmaOpt,
+    make_clock,
+    read_durations,
+)
 from blindloc.errors import InputError
 from blindloc.planning import Settings
 from blindloc.simulate import MAX_TRIALS
+from blindloc.track import track_timed
 
 
 @app.command(epilog="Example: blindloc track maps/lab.yaml --headings 1.57,0,-1.57 --json")
@@ -81,6 +91,17 @@ def track(
         help="Start region box X0,Y0,X1,Y1 in metres: uniform along the walls inside it, "
              "or with --start anywhere uniformly by area inside it.")] = None,
     initial_sigma: InitialSigmaOpt = 0.0,
+    durations: Annotated[str | None, typer.Option(
+        metavar="T1,T2,...|-",
+        help="The measured duration of each stage's drive, seconds, comma-separated, one per "
+             "heading; - reads JSON lines from stdin (numbers, or the objects execute --log "
+             "writes, by their drive_s). The belief then weighs where each drive could have "
+             "ended by how long it took.")] = None,
+    drive_speed: DriveSpeedOpt = 0.2,
+    speed_sigma: SpeedSigmaOpt = 0.03,
+    latency: LatencyOpt = 0.1,
+    latency_sigma: LatencySigmaOpt = 0.02,
+    clock_resolution: ResolutionOpt = 0.015,
     entropy_kind: EntropyOpt = "true",
     model: ModelOpt = "joint",
     region: RegionOpt = None,
@@ -97,13 +118,20 @@ def track(
 
     For an external decision maker: after each stage, print the entropy, the most probable
     cell, its mass (peak) and its midpoint. From --start anywhere the belief after stage 1
-    is the exact push-forward of the uniform area density along the first heading.
+    is the exact push-forward of the uniform area density along the first heading. With
+    --durations, exit 6 at the first drive that could not have happened on this map.
     """
+    if "-" in (map_file, headings, durations) and \
+            [map_file, headings, durations].count("-") > 1:
+        raise InputError("only one of the map, --headings and --durations can come from stdin")
     if headings == "-":
-        if map_file == "-":
-            raise InputError("the map and --headings cannot both come from stdin")
         headings = sys.stdin.read().replace("\n", ",")
     us = parse_floats(headings, "--headings")
+    clock = make_clock(drive_speed, speed_sigma, latency, latency_sigma, clock_resolution)
+    seconds = None if durations is None else read_durations(durations)
+    if seconds is not None and len(seconds) != len(us):
+        raise InputError(f"--durations: {len(seconds)} durations for {len(us)} headings; "
+                         "give one per stage")
     check_sigma(sigma)
     kind = check_entropy(entropy_kind)
     w = open_world(map_file, epsilon, robot_radius, cache_dir, no_cache,
@@ -128,16 +156,28 @@ def track(
         prior = region_prior(w.cells, box_region)
     with progress_bar("visibility", quiet) as update:
         w.visibility(progress=update)
-    beliefs = w.track(us, sigma, check_model(model), prior,
-                      start="anywhere" if where == "anywhere" else "boundary",
-                      initial_sigma=initial_sigma, region=box_region)
+    begin: Literal["boundary", "anywhere"] = "anywhere" if where == "anywhere" else "boundary"
+    timed = None
+    if seconds is None:
+        beliefs = w.track(us, sigma, check_model(model), prior, start=begin,
+                          initial_sigma=initial_sigma, region=box_region)
+    else:
+        if box_region is not None and where == "anywhere":
+            raise InputError("--durations does not take --start-region with --start anywhere")
+        timed = track_timed(prior, w.profiles, w.cells, us, seconds, clock, sigma,
+                            check_model(model), start=begin, initial_sigma=initial_sigma)
+        beliefs = timed.beliefs
     rows: list[dict[str, Any]] = []
-    for k, (u, belief) in enumerate(zip(us, beliefs[1:], strict=True), start=1):
+    for k, (u, belief) in enumerate(zip(us, beliefs[1:], strict=False), start=1):
         cell, mass = peak(belief)
         row = {"stage": k, "heading": u,
                "entropy": round(entropy(belief, w.cells, kind), 9),
                "peak": round(mass, 12), "cell": cell,
                "point": [round(float(v), 9) for v in w.cells.mid[cell]]}
+        if timed is not None and seconds is not None:
+            row["duration"] = seconds[k - 1]
+            row["evidence"] = None if timed.evidence[k - 1] != timed.evidence[k - 1] else \
+                float(f"{timed.evidence[k - 1]:.6g}")
         rows.append(row)
         if as_json:
             emit(json.dumps(row))
@@ -150,6 +190,14 @@ def track(
                           f"{r['peak']:.4f}", str(r["cell"]),
                           f"({r['point'][0]:.3f}, {r['point'][1]:.3f})")
         emit(table)
+    if timed is not None and timed.inconsistent is not None and seconds is not None:
+        k = timed.inconsistent
+        err.print(f"stage {k}: a drive of {seconds[k - 1]:g} s at heading {us[k - 1]:g} could "
+                  f"not have happened (its density under the belief is "
+                  f"{timed.evidence[k - 1]:.3g} per second): the robot was moved, or the map "
+                  "or the clock options are wrong; the belief stops at stage "
+                  f"{k - 1}", highlight=False)
+        raise typer.Exit(ExitCode.INCONSISTENT)
 
 
 @app.command(epilog="Example: blindloc plan maps/lab.yaml -o lab-plan.json; echo $?  "
