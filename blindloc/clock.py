@@ -150,6 +150,14 @@ def _length(cells: Cells, source: NDArray[np.int64], target: NDArray[np.int64],
     with np.errstate(divide="ignore", invalid="ignore"):
         ok = np.abs(den) > 1e-12
         dist = np.where(ok, num / den, np.hypot(*w.T))
+        # The ray meets the target cell itself, so its length lies between the cell's
+        # nearest and farthest points (a ray nearly along the cell's line would otherwise
+        # meet the line far beyond its ends).
+        far = np.maximum(np.hypot(*w.T), np.hypot(*(w + e).T))
+        along = np.clip(-np.einsum("ij,ij->i", w, e) / np.maximum(np.einsum("ij,ij->i", e, e),
+                                                                     1e-300), 0, 1)
+        near = np.hypot(*(w + along[:, None] * e).T)
+        dist = np.clip(dist, near, far)
         # Grazing a wall, the length varies by more than the cell's own length: capped.
         spread = np.where(ok, np.minimum(np.abs(slide / den), 20 * np.hypot(*t.T)), 0.0)
     return np.asarray(np.maximum(dist, 0.0)), np.asarray(spread)
@@ -187,23 +195,41 @@ def ray_targets(profiles: Profiles, cells: Cells, source: NDArray[np.int64],
     return target, d
 
 
-def _drive_timed(mass: NDArray[np.float64], offsets: NDArray[np.float64], width: float,
-                 profiles: Profiles, cells: Cells, measured: float, clock: DriveClock
-                 ) -> tuple[NDArray[np.float64], float]:
-    """Drive mass[i, b] at headings uniform over bin b, weighted by the clock.
+@dataclass(frozen=True)
+class Pieces:
+    """Where the mass of a belief's (cell, heading bin) drives go, one row per traced ray.
+
+    Attributes
+    ----------
+    source, target, column : ndarray of int
+        The cell a ray starts on, the cell it reaches (the source itself: it stays), and
+        the heading bin it belongs to.
+    weight : ndarray of float
+        The mass the ray carries.
+    distance, within : ndarray of float
+        The ray's length from the source's midpoint, and how much it changes (+-) as the
+        start moves along the source cell, metres (both 0 for a robot that stays).
+    """
+
+    source: NDArray[np.int64]
+    target: NDArray[np.int64]
+    column: NDArray[np.int64]
+    weight: NDArray[np.float64]
+    distance: NDArray[np.float64]
+    within: NDArray[np.float64]
+
+
+def pieces(mass: NDArray[np.float64], offsets: NDArray[np.float64], width: float,
+           profiles: Profiles, cells: Cells) -> Pieces:
+    """Trace the drives of mass[i, b] at headings uniform over bin b.
 
     Bin b spans ``offsets[b] +- width / 2``. Each bin is cut where the source's profile
     intervals start and end, as the joint model cuts it; each piece goes to its interval's
-    target with its share of the bin, weighted by the duration's density at three headings
-    of the piece (the ray's length varies along it), the robot anywhere along its cell
-    (the length uniform over the range that spans). The rest of the bin (headings into the
-    source's own wall) stays. Returns the unnormalized mass after the drive and its total
-    (the evidence).
+    target with its share of the bin, traced at three headings of the piece (the ray's
+    length varies along it). The rest of the bin (headings into the source's own wall)
+    stays.
     """
     rows, cols = np.nonzero(mass)
-    out = np.zeros_like(mass)
-    if len(rows) == 0:
-        return out, 0.0
     w = mass[rows, cols]
     phi = profiles.normal_angle[rows]
     # The bin in the source's frame: headings relative to its normal, plus pi.
@@ -222,32 +248,38 @@ def _drive_timed(mass: NDArray[np.float64], offsets: NDArray[np.float64], width:
     hi = np.minimum(profiles.hi[k], base + right[pair])
     share = np.maximum(hi - lo, 0.0) / width
     src, tgt = rows[pair], profiles.target[k].astype(np.int64)
+    parts = []
     for x, q in zip(SUBHEADINGS, WEIGHTS, strict=True):
         dist, within = _length(cells, src, tgt, (lo + hi) / 2 + x * (hi - lo))
-        np.add.at(out, (tgt, cols[pair]),
-                  w[pair] * share * q * clock.density(measured, dist, within))
+        parts.append((src, tgt, cols[pair], w[pair] * share * q, dist, within))
     stays = np.maximum(1.0 - np.bincount(pair, weights=share, minlength=len(rows)), 0.0)
-    np.add.at(out, (rows, cols), w * stays * clock.density(measured, np.zeros(1)))
+    zero = np.zeros(len(rows))
+    parts.append((rows, rows, cols, w * stays, zero, zero))
+    return Pieces(*(np.concatenate([p[f] for p in parts]) for f in range(6)))
+
+
+def _drive_timed(mass: NDArray[np.float64], offsets: NDArray[np.float64], width: float,
+                 profiles: Profiles, cells: Cells, measured: float, clock: DriveClock
+                 ) -> tuple[NDArray[np.float64], float]:
+    """Drive mass[i, b] over bin b (:func:`pieces`), each ray weighted by the clock.
+
+    Returns the unnormalized mass after the drive and its total (the evidence).
+    """
+    out = np.zeros_like(mass)
+    if not mass.any():
+        return out, 0.0
+    p = pieces(mass, offsets, width, profiles, cells)
+    np.add.at(out, (p.target, p.column),
+              p.weight * clock.density(measured, p.distance, p.within))
     return out, float(out.sum())
 
 
-def timed_step(belief: JointBelief, profiles: Profiles, cells: Cells, heading: float,
-               sigma: float, measured: float, clock: DriveClock
-               ) -> tuple[JointBelief, float]:
-    """One stage of the joint model with the drive's measured duration.
-
-    Diffuses the heading error by N(0, sigma^2), drives every (cell, error bin) at
-    ``heading`` plus its error, and weights each by the duration's density at the drive's
-    length. Returns the normalized belief and the evidence (the duration's density under
-    the belief, per second); with zero evidence the belief is returned undriven.
-    """
-    if not (math.isfinite(measured) and measured >= 0):
-        raise InputError(f"a drive's duration must be a number of seconds >= 0, got {measured}")
+def diffuse(belief: JointBelief, sigma: float) -> tuple[NDArray[np.float64], int]:
+    """Add N(0, sigma^2) to every robot's heading error: the mass, and its first grid bin."""
     kernel = _kernel(sigma, belief.width, belief.exact_zero)
     reach = (len(kernel) - 1) // 2
     if belief.circular:
-        n = belief.bins
-        full = np.zeros((belief.mass.shape[0], n))
+        full = np.zeros((belief.mass.shape[0], belief.bins))
         full[:, belief.first:belief.first + belief.mass.shape[1]] = belief.mass
         spread = np.zeros_like(full)
         for d, k in zip(range(-reach, reach + 1), kernel, strict=True):
@@ -264,6 +296,22 @@ def timed_step(belief: JointBelief, profiles: Profiles, cells: Cells, heading: f
             np.add.at(spread.T, dest, k * belief.mass.T)
         first = lo
     spread[spread < PRUNE] = 0.0
+    return spread, first
+
+
+def timed_step(belief: JointBelief, profiles: Profiles, cells: Cells, heading: float,
+               sigma: float, measured: float, clock: DriveClock
+               ) -> tuple[JointBelief, float]:
+    """One stage of the joint model with the drive's measured duration.
+
+    Diffuses the heading error by N(0, sigma^2), drives every (cell, error bin) at
+    ``heading`` plus its error, and weights each by the duration's density at the drive's
+    length. Returns the normalized belief and the evidence (the duration's density under
+    the belief, per second); with zero evidence the belief is returned undriven.
+    """
+    if not (math.isfinite(measured) and measured >= 0):
+        raise InputError(f"a drive's duration must be a number of seconds >= 0, got {measured}")
+    spread, first = diffuse(belief, sigma)
     errors = (first + np.arange(spread.shape[1]) - belief.centre) * belief.width
     moved, evidence = _drive_timed(spread, np.asarray(heading + errors, dtype=np.float64),
                                    belief.width, profiles, cells, measured, clock)

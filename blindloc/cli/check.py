@@ -31,11 +31,21 @@ from blindloc.cli.app import (
     parse_start,
 )
 from blindloc.cli.output import check_output, emit, err, progress_bar, write_bytes
+from blindloc.cli.timing import (
+    DriveSpeedOpt,
+    LatencyOpt,
+    LatencySigmaOpt,
+    ResolutionOpt,
+    SpeedSigmaOpt,
+    make_clock,
+)
+from blindloc.clock import DriveClock
 from blindloc.errors import InputError
+from blindloc.online import Policy, simulate_online
 from blindloc.robustness import summarize
 from blindloc.robustness import sweep as robust_sweep
+from blindloc.simulate import MAX_TRIALS, Outcome
 from blindloc.simulate import SLACK as SUCCESS_SLACK
-from blindloc.simulate import Outcome
 from blindloc.world import PlanRun
 from blindloc.world.terms import plan_bias_sigma
 
@@ -49,7 +59,9 @@ def simulate(
     map_file: Annotated[str, typer.Option(
         "--map", "-m", metavar="MAP", show_default=False,
         help="The map the plan was made for (its SHA-256 must match the plan's).")],
-    trials: Annotated[int, typer.Option(metavar="N", help="Simulated robots.")] = 10_000,
+    trials: Annotated[int | None, typer.Option(
+        metavar="N", show_default="10000; 100 with --online",
+        help="Simulated robots.")] = None,
     seed: Annotated[int, typer.Option(
         metavar="S", help="Random seed: the same seed gives the same numbers.")] = 1,
     sigma: Annotated[float | None, typer.Option(
@@ -91,6 +103,18 @@ def simulate(
         "--model", metavar="joint|paper", show_default="the plan's",
         help="Recompute the prediction with this belief model at the simulated sigma "
              "(also done when --sigma or --noise-scale is given).")] = None,
+    online: Annotated[bool, typer.Option(
+        "--online",
+        help="Instead of the plan's headings, choose each stage's heading from the belief "
+             "that the measured drive durations have sharpened (one-step lookahead over 32 "
+             "headings), until its peak reaches 1 - delta (the plan's delta): the closed "
+             "loop blindloc execute --online runs. Reports the stages it took beside the "
+             "plan's.")] = False,
+    drive_speed: DriveSpeedOpt = 0.2,
+    speed_sigma: SpeedSigmaOpt = 0.03,
+    latency: LatencyOpt = 0.1,
+    latency_sigma: LatencySigmaOpt = 0.02,
+    clock_resolution: ResolutionOpt = 0.015,
     region: RegionOpt = None,
     unknown_free: UnknownFreeOpt = False,
     simplify: SimplifyOpt = None,
@@ -110,6 +134,15 @@ def simulate(
     """
     if not (math.isfinite(noise_scale) and noise_scale >= 0):
         raise InputError(f"--noise-scale must be a number >= 0, got {noise_scale:g}")
+    clock = make_clock(drive_speed, speed_sigma, latency, latency_sigma, clock_resolution)
+    if online and (sweep or plot is not None or bias != 0 or independent or start is not None
+                   or initial_sigma is not None or model is not None):
+        raise InputError("--online starts robots along the walls with the plan's sigma: drop "
+                         "--sweep, --plot, --bias, --independent-errors, --start, "
+                         "--initial-heading-sigma and --model")
+    trials = trials if trials is not None else (100 if online else 10_000)
+    if not 1 <= trials <= MAX_TRIALS:
+        raise InputError(f"--trials must lie in 1..{MAX_TRIALS:,}, got {trials}")
     if not (math.isfinite(bias) and -0.5 <= bias <= 0.5):
         raise InputError(f"--bias must be a fraction in -0.5..0.5, got {bias:g}")
     if bias_sigma is not None and not (math.isfinite(bias_sigma) and 0 <= bias_sigma <= 0.5):
@@ -135,6 +168,9 @@ def simulate(
     if initial_sigma is not None:
         check_initial_sigma(initial_sigma)
     target = run.target
+    if online:
+        _online(run, trials, seed, base * noise_scale, clock, as_json, quiet)
+        return
     if sweep:
         _sweep(run, trials, seed, base, where, independent, initial_sigma, as_json, quiet)
         return
@@ -192,6 +228,40 @@ def simulate(
     if plot is not None and not quiet:
         err.print(f"wrote {plot}")
     if not passed:
+        raise typer.Exit(ExitCode.NOT_REACHED)
+
+
+def _online(run: PlanRun, trials: int, seed: int, sigma: float, clock: DriveClock,
+            as_json: bool, quiet: bool) -> None:
+    # The closed loop on simulated robots; exit 3 when its success is below 1 - delta.
+    delta = float(run.doc["planner"]["delta"])
+    policy = Policy(delta=delta)
+    w = run.world
+    w.visibility()
+    with progress_bar("closed loop", quiet) as update:
+        out = simulate_online(w.physics, w.cells, w.profiles, sigma, clock, policy, trials,
+                              seed, progress=update)
+    p50, p95 = (float(v) for v in np.percentile(out.stages, [50, 95]))
+    lo, hi = out.ci95
+    report = {"trials": trials, "seed": seed, "sigma": sigma, "delta": delta,
+              "speed_sigma": clock.speed_sigma, "stages_median": p50, "stages_p95": p95,
+              "open_loop_stages": len(run.headings), "localized": float(out.localized.mean()),
+              "success": out.rate, "ci95_interval": [lo, hi],
+              "passed": out.rate >= 1 - delta}
+    if as_json:
+        emit(json.dumps(report))
+    else:
+        table = Table(title=f"{w.map.name}: closed loop, {trials} simulated robots (speed "
+                            f"error {clock.speed_sigma:g}, sigma {sigma:g} rad)")
+        table.add_column("quantity")
+        table.add_column("value", justify="right")
+        table.add_row("stages to 1 - delta: median / 95th percentile", f"{p50:g} / {p95:g}")
+        table.add_row("the plan's open-loop stages", str(len(run.headings)))
+        table.add_row("localized (peak reached 1 - delta)", f"{out.localized.mean():.4f}")
+        table.add_row("success (within epsilon of the peak cell)",
+                      f"{out.rate:.4f}  (95%: {lo:.4f} .. {hi:.4f})")
+        emit(table)
+    if out.rate < 1 - delta:
         raise typer.Exit(ExitCode.NOT_REACHED)
 
 

@@ -1,0 +1,224 @@
+"""Closing the loop: choose each drive from the belief that the clock has sharpened.
+
+An open-loop plan fixes every heading before the robot moves. With the clock each drive's
+duration narrows the belief, so the next heading can be chosen for the robot it now
+describes: a one-step lookahead over evenly spaced headings that maximizes the expected peak
+of the next belief (or minimizes its expected entropy) over the durations the drive could
+measure, estimated from a fixed number of sampled outcomes. The loop stops when the peak
+reaches ``1 - delta``. :func:`simulate_online` runs that policy on simulated robots of the
+physics, each timed by the drive-time model.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from blindloc.belief import uniform_prior
+from blindloc.cells import Cells
+from blindloc.clock import DriveClock, diffuse, pieces, timed_step
+from blindloc.cspace import CSpace
+from blindloc.errors import InputError
+from blindloc.joint import JointBelief, joint_prior
+from blindloc.simulate import Simulator, wilson
+from blindloc.track import INCONSISTENT
+from blindloc.visibility import Profiles
+
+#: Masses below this share of the largest are left out of the lookahead (not the belief).
+LOOKAHEAD_FLOOR = 1e-6
+
+#: A peak that grew by less than this in two stages has stalled.
+STALL = 1e-3
+
+
+@dataclass(frozen=True)
+class Policy:
+    """The closed-loop policy's settings.
+
+    Attributes
+    ----------
+    delta : float
+        Stop when the belief's peak reaches ``1 - delta``.
+    max_stages : int
+        Stop after this many stages whatever the peak.
+    headings : int
+        Evenly spaced candidate headings per stage.
+    samples : int
+        Sampled durations per candidate that estimate its expected score.
+    score : {"peak", "entropy"}
+        Maximize the next belief's expected peak, or minimize its expected entropy.
+    """
+
+    delta: float = 0.01
+    max_stages: int = 40
+    headings: int = 32
+    samples: int = 64
+    score: Literal["peak", "entropy"] = "peak"
+
+    def __post_init__(self) -> None:
+        if not 0 < self.delta < 1:
+            raise InputError(f"delta must lie in (0, 1), got {self.delta}")
+        if self.max_stages < 1 or self.headings < 1 or self.samples < 1:
+            raise InputError("max stages, headings and samples must each be >= 1")
+        if self.score not in ("peak", "entropy"):
+            raise InputError(f"the lookahead score must be peak or entropy, got {self.score!r}")
+
+
+def choose(belief: JointBelief, profiles: Profiles, cells: Cells, sigma: float,
+           clock: DriveClock, policy: Policy, rng: np.random.Generator,
+           identify: bool = False) -> float:
+    """Return the heading whose drive is expected to sharpen the belief most.
+
+    For each candidate heading the next belief is predicted for ``policy.samples``
+    durations drawn from the drive's predictive law (a ray drawn by its mass, its length
+    and duration by the clock); the candidate's score is the mean peak (or entropy) of
+    the beliefs those durations give. With ``identify`` the belief scored is the one over
+    where the drive started: the drive that best tells the hypotheses apart, wherever it
+    ends. Ties go to the first candidate.
+    """
+    spread, first = diffuse(belief, sigma)
+    top = spread.max()
+    if top > 0:
+        spread = np.where(spread >= LOOKAHEAD_FLOOR * top, spread, 0.0)
+    errors = (first + np.arange(spread.shape[1]) - belief.centre) * belief.width
+    best, best_score = 0.0, -math.inf
+    for c in range(policy.headings):
+        u = 2 * math.pi * c / policy.headings - math.pi
+        p = pieces(spread, np.asarray(u + errors, dtype=np.float64), belief.width, profiles,
+                   cells)
+        total = p.weight.sum()
+        if not total > 0:
+            continue
+        pick = rng.choice(len(p.weight), size=policy.samples, p=p.weight / total)
+        length = p.distance[pick] + p.within[pick] * (2 * rng.random(policy.samples) - 1)
+        seconds = clock.sample(length, rng)
+        # Rays to the same cell at lengths within a millimetre say the same: merged.
+        # By where the rays start instead, to score how well a drive tells them apart.
+        key = (p.source if identify else p.target) * 100_000 + \
+            np.round(p.distance * 1000).astype(np.int64)
+        groups, inverse = np.unique(key, return_inverse=True)
+        weight = np.bincount(inverse, weights=p.weight)
+        dist = np.bincount(inverse, weights=p.weight * p.distance) / np.maximum(weight, 1e-300)
+        within = np.bincount(inverse, weights=p.weight * p.within) / np.maximum(weight, 1e-300)
+        target = groups // 100_000
+        score = 0.0
+        for t in seconds:
+            post = np.asarray(np.bincount(target, minlength=len(cells),
+                                          weights=weight * clock.density(float(t), dist, within)),
+                              dtype=np.float64)
+            mass = post.sum()
+            if not mass > 0:
+                continue
+            post /= mass
+            if policy.score == "peak":
+                score += float(post.max())
+            else:
+                nz = post > 0
+                score -= float(-np.sum(post[nz] * np.log(post[nz] / cells.length[nz])))
+        if score > best_score + 1e-12:
+            best, best_score = u, score
+    return best
+
+
+@dataclass(frozen=True)
+class OnlineOutcome:
+    """Simulated robots localized by the closed-loop policy.
+
+    Attributes
+    ----------
+    stages : ndarray of int
+        Stages each robot drove before its belief's peak reached ``1 - delta`` (or it
+        stopped: ``max_stages``, or an inconsistent drive).
+    localized : ndarray of bool
+        Whether its peak reached ``1 - delta``.
+    success : ndarray of bool
+        Whether it then stood within epsilon of its peak cell's midpoint.
+    trials, seed : int
+        Simulated robots and the seed.
+    """
+
+    stages: NDArray[np.int64]
+    localized: NDArray[np.bool_]
+    success: NDArray[np.bool_]
+    trials: int
+    seed: int
+
+    @property
+    def rate(self) -> float:
+        """Fraction of robots that localized and stood where their belief said."""
+        return float(self.success.mean())
+
+    @property
+    def ci95(self) -> tuple[float, float]:
+        """Wilson 95% interval of :attr:`rate`."""
+        return wilson(int(self.success.sum()), self.trials)
+
+
+def simulate_online(physics: CSpace, cells: Cells, profiles: Profiles, sigma: float,
+                    clock: DriveClock, policy: Policy, trials: int = 200, seed: int = 1,
+                    progress: Callable[[int, int], None] | None = None,
+                    log: Callable[[int, dict[str, float | int]], None] | None = None
+                    ) -> OnlineOutcome:
+    """Localize simulated robots with the closed-loop policy.
+
+    Each robot starts uniformly along the boundary of ``physics`` facing heading 0; at each
+    stage it adds N(0, sigma^2) to the heading error it carries, drives at the policy's
+    heading plus that error to the wall, and its drive is timed by ``clock``. Its belief
+    is a joint belief over ``cells`` updated with the duration.
+
+    Parameters
+    ----------
+    log : callable, optional
+        ``log(robot, row)`` after each stage: the heading, the duration, the peak and
+        its cell.
+    """
+    if trials < 1 or seed < 0:
+        raise InputError(f"needs trials >= 1 and a seed >= 0, got {trials} and {seed}")
+    rng = np.random.default_rng(seed)
+    sim = Simulator(physics)
+    starts, edges = sim.uniform_starts(trials, rng)
+    prior = joint_prior(uniform_prior(cells), sigma, policy.max_stages)
+    # Every robot's first choice is made from the same prior: once.
+    first = choose(prior, profiles, cells, sigma, clock, policy, np.random.default_rng(seed))
+    stages = np.zeros(trials, dtype=np.int64)
+    localized = np.zeros(trials, dtype=bool)
+    success = np.zeros(trials, dtype=bool)
+    for r in range(trials):
+        q, edge = starts[r:r + 1].copy(), edges[r:r + 1].copy()
+        belief, error = prior, 0.0
+        plan_rng = np.random.default_rng([seed, r])
+        peaks: list[float] = []
+        for k in range(1, policy.max_stages + 1):
+            # A peak that has stopped growing for two stages: the next drive should tell
+            # the remaining hypotheses apart instead (the myopic score hops in a corner).
+            stalled = len(peaks) >= 3 and peaks[-1] <= max(peaks[-3:-1]) + STALL
+            u = first if k == 1 else choose(belief, profiles, cells, sigma, clock, policy,
+                                            plan_rng, identify=stalled)
+            error += sigma * float(rng.standard_normal())
+            before = q.copy()
+            sim.drive(q, edge, np.array([u + error]))
+            seconds = float(clock.sample(np.array([float(np.hypot(*(q - before)[0]))]),
+                                         rng)[0])
+            belief, evidence = timed_step(belief, profiles, cells, u, sigma, seconds, clock)
+            stages[r] = k
+            p = belief.marginal()
+            cell = int(np.argmax(p))
+            peaks.append(float(p[cell]))
+            if log is not None:
+                log(r, {"stage": k, "heading": u, "duration": seconds,
+                        "peak": float(p[cell]), "cell": cell})
+            if evidence < INCONSISTENT:
+                break
+            if p[cell] >= 1 - policy.delta:
+                localized[r] = True
+                gap = float(np.hypot(*(q[0] - cells.mid[cell])))
+                success[r] = gap <= cells.epsilon + 1e-9
+                break
+        if progress is not None:
+            progress(r + 1, trials)
+    return OnlineOutcome(stages, localized, success, trials, seed)
