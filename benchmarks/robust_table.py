@@ -16,8 +16,11 @@ plan is simulated afresh (20,000 robots, seed 7) in the physics' C-space:
 from __future__ import annotations
 
 import argparse
+import math
 import time
 from pathlib import Path
+
+import numpy as np
 
 from benchmarks.markers import fill
 from blindloc.physics import PHYSICS_ARC, physics_space
@@ -84,7 +87,8 @@ def promise(worlds: dict[str, World], made: dict[tuple[str, float], tuple[Plan, 
 def arcs(worlds: dict[str, World], made: dict[tuple[str, float], tuple[Plan, float]]) -> str:
     """Each delta-0.05 plan simulated with the physics' arcs, and with chords half as long."""
     lines = [f"| map | edges of C: model | physics ({PHYSICS_ARC * 1000:g} mm) | half "
-             "| success | half the chord | difference |", "|---|---:|---:|---:|---:|---:|---:|"]
+             "| success | half the chord | difference | robots that changed | 95% of the "
+             "difference |", "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for name, world in worlds.items():
         plan = made[(name, DELTAS[0])][0]
         finer = physics_space(world.map, world.options.region, PHYSICS_ARC / 2)
@@ -92,13 +96,21 @@ def arcs(worlds: dict[str, World], made: dict[tuple[str, float], tuple[Plan, flo
         a = world.simulate(plan, TRIALS, SEED)
         b = simulate(finer, headings, plan.settings.sigma, plan.point, world.epsilon,
                      trials=TRIALS, seed=SEED)
+        win_a, win_b = a.distance <= world.epsilon + 1e-9, b.distance <= world.epsilon + 1e-9
+        changed = float(np.mean(win_a != win_b))
+        # The same draws: only the robots whose outcome changed make the difference, so its
+        # standard error is that of their signed count.
+        half = 1.96 * math.sqrt(changed / TRIALS)
         count = [len(c.vertices) for c in (world.cspace, world.physics, finer)]
         lines.append(f"| {name} | {count[0]} | {count[1]} | {count[2]} | {a.success:.4f} "
-                     f"| {b.success:.4f} | {b.success - a.success:+.4f} |")
+                     f"| {b.success:.4f} | {b.success - a.success:+.4f} | {changed:.4f} "
+                     f"| ±{half:.4f} |")
         print(lines[-1], flush=True)
     intro = (f"Each delta-0.05 default plan simulated twice with the same {TRIALS:,} robots "
              f"(seed {SEED}): in the physics' C-space (arcs in chords of at most "
-             f"{PHYSICS_ARC * 1000:g} mm) and with the chords halved.")
+             f"{PHYSICS_ARC * 1000:g} mm) and with the chords halved. *Robots that changed*: "
+             "the share whose success differs between the two; the difference's 95% interval "
+             "comes from them alone.")
     return intro + "\n\n" + "\n".join(lines) + "\n"
 
 

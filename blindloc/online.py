@@ -125,6 +125,73 @@ def choose(belief: JointBelief, profiles: Profiles, cells: Cells, sigma: float,
     return best
 
 
+class Localizer:
+    """One robot's closed loop: its belief, and the next heading it should drive.
+
+    Parameters
+    ----------
+    cells, profiles : Cells, Profiles
+        The map's cells and visibility profiles.
+    sigma : float
+        Per-stage heading error std. dev., radians.
+    clock : DriveClock
+        The drive-time model.
+    policy : Policy
+        The policy's settings.
+    rng : numpy.random.Generator
+        Draws the lookahead's sampled durations.
+    first : float, optional
+        The first heading, if already chosen (it depends only on the prior).
+    """
+
+    def __init__(self, cells: Cells, profiles: Profiles, sigma: float, clock: DriveClock,
+                 policy: Policy, rng: np.random.Generator, first: float | None = None) -> None:
+        self.cells, self.profiles, self.sigma = cells, profiles, sigma
+        self.clock, self.policy, self.rng = clock, policy, rng
+        self.belief = joint_prior(uniform_prior(cells), sigma, policy.max_stages)
+        self.stage = 0
+        self.peaks: list[float] = []
+        self.first = first
+        #: False once a drive's duration could not have happened (the loop must stop).
+        self.consistent = True
+
+    @property
+    def peak(self) -> tuple[int, float]:
+        """The most probable cell and its mass."""
+        p = self.belief.marginal()
+        cell = int(np.argmax(p))
+        return cell, float(p[cell])
+
+    @property
+    def done(self) -> bool:
+        """Whether to stop: localized, out of stages, or inconsistent."""
+        return (not self.consistent or self.stage >= self.policy.max_stages
+                or (self.stage > 0 and self.peak[1] >= 1 - self.policy.delta))
+
+    def next_heading(self) -> float:
+        """Return the heading of the next drive."""
+        if self.stage == 0 and self.first is not None:
+            return self.first
+        # A peak that has stopped growing for two stages: the next drive should tell the
+        # remaining hypotheses apart instead (the myopic score hops in a corner).
+        p = self.peaks
+        stalled = len(p) >= 3 and p[-1] <= max(p[-3:-1]) + STALL
+        return choose(self.belief, self.profiles, self.cells, self.sigma, self.clock,
+                      self.policy, self.rng, identify=stalled)
+
+    def update(self, heading: float, seconds: float) -> float:
+        """Take the drive at ``heading`` that lasted ``seconds``; return its evidence."""
+        belief, evidence = timed_step(self.belief, self.profiles, self.cells, heading,
+                                      self.sigma, seconds, self.clock)
+        self.stage += 1
+        if evidence < INCONSISTENT:
+            self.consistent = False
+            return evidence
+        self.belief = belief
+        self.peaks.append(self.peak[1])
+        return evidence
+
+
 @dataclass(frozen=True)
 class OnlineOutcome:
     """Simulated robots localized by the closed-loop policy.
@@ -182,43 +249,34 @@ def simulate_online(physics: CSpace, cells: Cells, profiles: Profiles, sigma: fl
     rng = np.random.default_rng(seed)
     sim = Simulator(physics)
     starts, edges = sim.uniform_starts(trials, rng)
-    prior = joint_prior(uniform_prior(cells), sigma, policy.max_stages)
     # Every robot's first choice is made from the same prior: once.
-    first = choose(prior, profiles, cells, sigma, clock, policy, np.random.default_rng(seed))
+    first = Localizer(cells, profiles, sigma, clock, policy,
+                      np.random.default_rng(seed)).next_heading()
     stages = np.zeros(trials, dtype=np.int64)
     localized = np.zeros(trials, dtype=bool)
     success = np.zeros(trials, dtype=bool)
     for r in range(trials):
         q, edge = starts[r:r + 1].copy(), edges[r:r + 1].copy()
-        belief, error = prior, 0.0
-        plan_rng = np.random.default_rng([seed, r])
-        peaks: list[float] = []
-        for k in range(1, policy.max_stages + 1):
-            # A peak that has stopped growing for two stages: the next drive should tell
-            # the remaining hypotheses apart instead (the myopic score hops in a corner).
-            stalled = len(peaks) >= 3 and peaks[-1] <= max(peaks[-3:-1]) + STALL
-            u = first if k == 1 else choose(belief, profiles, cells, sigma, clock, policy,
-                                            plan_rng, identify=stalled)
+        robot = Localizer(cells, profiles, sigma, clock, policy,
+                          np.random.default_rng([seed, r]), first)
+        error = 0.0
+        while not robot.done:
+            u = robot.next_heading()
             error += sigma * float(rng.standard_normal())
             before = q.copy()
             sim.drive(q, edge, np.array([u + error]))
             seconds = float(clock.sample(np.array([float(np.hypot(*(q - before)[0]))]),
                                          rng)[0])
-            belief, evidence = timed_step(belief, profiles, cells, u, sigma, seconds, clock)
-            stages[r] = k
-            p = belief.marginal()
-            cell = int(np.argmax(p))
-            peaks.append(float(p[cell]))
+            robot.update(u, seconds)
+            cell, mass = robot.peak
             if log is not None:
-                log(r, {"stage": k, "heading": u, "duration": seconds,
-                        "peak": float(p[cell]), "cell": cell})
-            if evidence < INCONSISTENT:
-                break
-            if p[cell] >= 1 - policy.delta:
-                localized[r] = True
-                gap = float(np.hypot(*(q[0] - cells.mid[cell])))
-                success[r] = gap <= cells.epsilon + 1e-9
-                break
+                log(r, {"stage": robot.stage, "heading": u, "duration": seconds,
+                        "peak": mass, "cell": cell})
+        stages[r] = robot.stage
+        cell, mass = robot.peak
+        if robot.consistent and mass >= 1 - policy.delta:
+            localized[r] = True
+            success[r] = float(np.hypot(*(q[0] - cells.mid[cell]))) <= cells.epsilon + 1e-9
         if progress is not None:
             progress(r + 1, trials)
     return OnlineOutcome(stages, localized, success, trials, seed)

@@ -15,7 +15,8 @@ from blindloc.maps import Map
 
 #: Longest chord (metres) of an arc in the physics' C-space, the one simulated robots move
 #: in: 64 chords to a quarter circle of a Roomba's 0.17 m, 12 um inside the true arc.
-#: Halving it moves no shipped map's simulated success by 0.001 (docs/results.md).
+#: Halving it changes a shipped map's simulated success by at most the noise of the few
+#: robots whose grazing drives it flips (docs/results.md, "The physics, not the model").
 PHYSICS_ARC = 0.004
 
 

@@ -434,3 +434,47 @@ def test_the_emulator_speaks_each_generation_s_dialect() -> None:
     oi_robot.handle(oi.drive(-200, oi.STRAIGHT), 0.0)
     oi_robot.handle(b"", 30.0)
     assert oi_robot.pose.x == pytest.approx(0.0) and oi_robot.packet(7)[0] == 0
+
+
+def test_the_closed_loop_drives_the_emulator_to_the_cell_it_believes(
+        tmp_path: Path) -> None:
+    # execute --online's loop over the pty: the emulated robot drives at a pace off by
+    # 3% and starts each drive late; the headings come from the belief its measured
+    # durations sharpen, and it stops where the belief says, within 2 epsilon.
+    from blindloc.cli.closed import run_online
+    from blindloc.clock import DriveClock
+    from blindloc.world import load_plan
+
+    plan = tmp_path / "lab.json"
+    assert main(["plan", str(MAPS / "lab.yaml"), "-o", str(plan), "-q", "--verify", "0"]) == 0
+    run = load_plan(str(plan), str(MAPS / "lab.yaml"), cache=False)
+    clock = FakeClock()
+    emu = Emulator(run.world.physics, Pose(1.0, 0.17, 0.0), CREATE2, sigma=0.01, seed=4,
+                   speed_sigma=0.03, latency=0.05, latency_sigma=0.01, snap=run.world.snap)
+    server = PtyServer(emu, clock.now, 115200).start()
+    clock.settle = server.settle
+    robot = Roomba(open_port(server.path, 115200, timeout=2.0), CREATE2, clock)
+    log = tmp_path / "run.jsonl"
+    try:
+        robot.connect()
+        robot.safe()
+        with log.open("w") as sink:
+            run_online(robot, run, DriveClock(0.2, 0.03, 0.05, 0.01, 0.015), RATE, 200, 60,
+                       sink)
+        server.settle()
+    finally:
+        robot.close()
+        server.close()
+    rows = [json.loads(line) for line in log.read_text().splitlines()]
+    assert rows and rows[-1]["peak"] >= 0.95
+    x, y = rows[-1]["point"]
+    assert math.hypot(emu.pose.x - x, emu.pose.y - y) <= 2 * 0.05
+
+
+def test_execute_online_needs_the_map(capsys: pytest.CaptureFixture[str],
+                                      tmp_path: Path) -> None:
+    plan = tmp_path / "lab.json"
+    assert main(["plan", str(MAPS / "lab.yaml"), "-o", str(plan), "-q", "--verify", "0"]) == 0
+    capsys.readouterr()
+    assert main(["execute", str(plan), "--online", "--port", "/dev/null", "--yes"]) == 1
+    assert "--online needs --map" in capsys.readouterr()[1]

@@ -47,8 +47,9 @@ class ExitCode(IntEnum):
 
 EPILOG = ("Exit codes: 0 ok, 1 bad input (one line on stderr says what), 2 bad usage, "
           "3 goal not reached (a plan that does not localize, a simulation below 1 - delta), "
-          "4 execute aborted for safety, 5 serial link error, "
-          "130 interrupted, 141 stdout closed by its reader. Lengths are metres, angles "
+          "4 execute aborted for safety, 5 serial link error, 6 a timed drive that could not "
+          "have happened on the map (track --durations, execute --online), 130 interrupted, "
+          "141 stdout closed by its reader. Lengths are metres, angles "
           "radians counter-clockwise from +x.")
 
 app = typer.Typer(

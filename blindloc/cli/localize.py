@@ -229,7 +229,8 @@ def plan(
                           "B ~ N(0, F^2), a fraction (0.02: each turn 1 + B times the "
                           "commanded one, B typically within 2%), 0..0.1; the plan prefers "
                           "drives that survive it. The joint model only; its verification "
-                          "draws a B for each simulated robot.")] = 0.0,
+                          "simulates robots whose bias is -F, 0 and +F and keeps the worst.")
+    ] = 0.0,
     start: Annotated[str, typer.Option(
         metavar="boundary|anywhere",
         help="Where the robot is put down. boundary: against any wall (the paper's eq. 2). "

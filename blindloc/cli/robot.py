@@ -25,10 +25,17 @@ from blindloc.cli.app import (
     app,
     map_options,
     open_plan,
-    open_world,
     parse_floats,
 )
+from blindloc.cli.closed import run_online
 from blindloc.cli.output import emit, err, write_output
+from blindloc.cli.timing import (
+    LatencyOpt,
+    LatencySigmaOpt,
+    ResolutionOpt,
+    SpeedSigmaOpt,
+    make_clock,
+)
 from blindloc.errors import InputError
 from blindloc.planio import parse_plan
 from blindloc.robot import oi
@@ -160,6 +167,16 @@ def execute(
                        "reflexes are off (blindloc still aborts on them).")] = False,
     yes: Annotated[bool, typer.Option(
         "--yes", "-y", help="Do not ask before moving the robot.")] = False,
+    online: Annotated[bool, typer.Option(
+        "--online", help="Close the loop (needs --map): choose each stage's heading from "
+                         "the belief the drives' measured durations have sharpened, until "
+                         "its peak reaches the plan's 1 - delta; the log adds the peak, its "
+                         "cell and point. Exit 3 if it does not, 6 at an impossible drive.")
+    ] = False,
+    speed_sigma: SpeedSigmaOpt = 0.03,
+    latency: LatencyOpt = 0.1,
+    latency_sigma: LatencySigmaOpt = 0.02,
+    clock_resolution: ResolutionOpt = 0.015,
     region: RegionOpt = None,
     unknown_free: UnknownFreeOpt = False,
     simplify: SimplifyOpt = None,
@@ -188,6 +205,10 @@ def execute(
         limit = max_drive_s if max_drive_s is not None else MAX_DRIVE_S
     if not (math.isfinite(limit) and limit > 0):
         raise InputError(f"--max-drive-s must be > 0 seconds, got {limit:g}")
+    clock = make_clock(speed, speed_sigma, latency, latency_sigma, clock_resolution)
+    if online and (map_file is None or dry_run):
+        raise InputError("--online needs --map (its belief lives on the map) and a robot, "
+                         "not --dry-run")
     if dry_run:
         _dry_run(turns, rate, v)
         return
@@ -228,6 +249,9 @@ def execute(
             robot.full()
         else:
             robot.safe()
+        if online:
+            run_online(robot, run, clock, rate, v, limit, sink)
+            return
         with Progress(TextColumn("{task.description}"), BarColumn(), TimeElapsedColumn(),
                       console=err, transient=True, disable=not err.is_terminal) as bar:
             task = bar.add_task("stage 1", total=len(turns))
@@ -255,112 +279,6 @@ def execute(
         signal.signal(signal.SIGTERM, previous)
         if sink is not None:
             sink.close()
-
-
-@app.command(epilog="Example: blindloc emulate maps/lab.yaml --sigma 0.01 --poses poses.jsonl "
-                    "& blindloc execute plan.json --port <the printed path> --yes")
-def emulate(
-    map_file: Annotated[str, typer.Argument(metavar="MAP", show_default=False,
-                                            help="The map the virtual robot lives in.")],
-    sigma: Annotated[float, typer.Option(
-        metavar="RAD", help="Heading error added at the start of every straight drive, "
-                            "std. dev. in radians (it accumulates).")] = 0.01,
-    rate_error: Annotated[float, typer.Option(
-        metavar="F", help="Spin rate bias: the robot turns (1 + F) times the nominal "
-                          "rate.")] = 0.0,
-    seed: Annotated[int, typer.Option(metavar="S", help="Seed of the heading errors and "
-                                                        "of the start point.")] = 1,
-    start: Annotated[str | None, typer.Option(
-        metavar="X,Y[,HEADING]",
-        help="Where the robot's centre starts, metres: against a wall or anywhere in the "
-             "free space (default: a random point on the walls); with a third number, its "
-             "true initial heading in radians (as --heading), e.g. the plan's initial "
-             "heading plus the placement error to rehearse.")] = None,
-    heading: Annotated[float, typer.Option(
-        metavar="RAD", help="The robot's true initial heading, radians.")] = 0.0,
-    model: ModelOpt = "create2",
-    poses: Annotated[Path | None, typer.Option(
-        metavar="FILE", help="Append the true pose as a JSON line at every drive command "
-                             "and at exit (the side channel a test reads).")] = None,
-    drop_after: Annotated[float | None, typer.Option(
-        metavar="S", help="Lift a wheel this many seconds after start (a fault to rehearse "
-                          "the abort).")] = None,
-    cliff_after: Annotated[float | None, typer.Option(
-        metavar="S", help="Show a cliff this many seconds after start.")] = None,
-    region: RegionOpt = None,
-    unknown_free: UnknownFreeOpt = False,
-    simplify: SimplifyOpt = None,
-    min_hole_area: MinHoleOpt = None,
-) -> None:
-    """Run a virtual Roomba on a pseudo-terminal; print the port path, serve until Ctrl-C."""
-    from blindloc.robot.emulator import Emulator, Pose, PtyServer
-
-    robot_model = _model(model)
-    if not (math.isfinite(sigma) and sigma >= 0):
-        raise InputError(f"--sigma must be a number of radians >= 0, got {sigma:g}")
-    if seed < 0:
-        raise InputError(f"--seed must be >= 0, got {seed}")
-    if not (math.isfinite(heading) and math.isfinite(rate_error) and rate_error > -1):
-        raise InputError("--heading must be finite and --rate-error a number > -1")
-    if poses is not None and not poses.resolve().parent.is_dir():
-        raise InputError(f"--poses {poses}: no such directory")
-    w = open_world(map_file, 0.05, None,
-                   options=map_options(region, unknown_free, simplify, min_hole_area))
-    if start is None:
-        from blindloc.simulate import Simulator
-
-        q, _ = Simulator(w.physics).uniform_starts(1, np.random.default_rng(seed))
-        x0, y0 = float(q[0, 0]), float(q[0, 1])
-    else:
-        values = parse_floats(start, "--start")
-        if len(values) not in (2, 3):
-            raise InputError(f"--start: expected X,Y or X,Y,HEADING, got {start!r}")
-        x0, y0 = values[0], values[1]
-        if len(values) == 3:
-            heading = values[2]
-    emu = Emulator(w.physics, Pose(x0, y0, heading), robot_model, sigma=sigma,
-                   rate_error=rate_error, seed=seed, snap=w.snap)
-    clock = SystemClock()
-    server = PtyServer(emu, clock.now, robot_model.baud).start()
-    emit(server.path)
-    sys.stdout.flush()
-    err.print(f"virtual {robot_model.name} on {server.path} at {robot_model.baud} baud, "
-              f"centre ({emu.pose.x:.3f}, {emu.pose.y:.3f}); Ctrl-C to stop")
-    written = 0
-    previous = signal.signal(signal.SIGTERM, _on_sigterm)
-    began = clock.now()
-    try:
-        while True:
-            clock.sleep(0.1)
-            elapsed = clock.now() - began
-            with server.lock:
-                if drop_after is not None and elapsed >= drop_after and not emu.drops:
-                    emu.inject(drop=True)
-                if cliff_after is not None and elapsed >= cliff_after and not emu.cliff:
-                    emu.inject(cliff=True)
-            written = _dump(poses, emu, written)
-    except (KeyboardInterrupt, _Stop):
-        pass
-    finally:
-        signal.signal(signal.SIGTERM, previous)
-        server.close()
-        with server.lock:
-            emu.advance(clock.now())
-            emu.log.append({"t": emu.since, "x": emu.pose.x, "y": emu.pose.y,
-                            "theta": emu.pose.theta})
-        _dump(poses, emu, written)
-
-
-def _dump(path: Path | None, emu: Any, written: int) -> int:
-    if path is None or len(emu.log) == written:
-        return written
-    try:
-        with path.open("a") as f:
-            for row in emu.log[written:]:
-                f.write(json.dumps(row) + "\n")
-    except OSError as exc:
-        raise InputError(f"--poses {path}: cannot write: {exc.strerror or exc}") from None
-    return int(len(emu.log))
 
 
 @app.command(epilog="Example: blindloc calibrate --port /dev/ttyUSB0 --turns 4 -o calib.yaml")

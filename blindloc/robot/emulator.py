@@ -66,6 +66,11 @@ class Emulator:
     rate_error: float = 0.0
     seed: int = 1
     snap: float = 1e-6
+    #: The drive-time model (blindloc.clock): each straight drive's pace is off by
+    #: N(0, speed_sigma^2) and it starts N(latency, latency_sigma^2) seconds late.
+    speed_sigma: float = 0.0
+    latency: float = 0.0
+    latency_sigma: float = 0.0
     bumper: bool = True
     mode: int = 0
     velocity: int = 0
@@ -76,6 +81,8 @@ class Emulator:
     cliff: bool = False
     streaming: list[int] = field(default_factory=list)
     log: list[dict[str, float]] = field(default_factory=list)
+    pace: float = 1.0
+    wait: float = 0.0
 
     def __post_init__(self) -> None:
         self.sim = Simulator(self.cspace, snap=self.snap)
@@ -96,7 +103,10 @@ class Emulator:
         if dt == 0 or self.velocity == 0:
             return
         if self.radius in (oi.STRAIGHT, 0x7FFF):
-            self._roll(self.velocity / 1000 * dt)
+            late = min(dt, self.wait)
+            self.wait -= late
+            if dt > late:
+                self._roll(self.velocity / 1000 * (dt - late) / self.pace)
         elif self.radius in (oi.SPIN_LEFT, oi.SPIN_RIGHT):
             rate = 2 * abs(self.velocity) / 1000 / self.model.wheelbase * (1 + self.rate_error)
             sign = 1 if (self.radius == oi.SPIN_LEFT) == (self.velocity > 0) else -1
@@ -205,6 +215,12 @@ class Emulator:
             if velocity and radius in (oi.STRAIGHT, 0x7FFF) and self.velocity == 0:
                 # One stage, one heading error: it joins the error the robot carries.
                 self.pose.theta += float(self.rng.normal(0.0, self.sigma)) if self.sigma else 0
+                # Drawn only when asked for, so that the heading errors stay the same.
+                if self.speed_sigma > 0:
+                    self.pace = max(1 + self.speed_sigma * float(self.rng.normal()), 0.2)
+                if self.latency > 0 or self.latency_sigma > 0:
+                    self.wait = max(self.latency + self.latency_sigma * float(self.rng.normal())
+                                    if self.latency_sigma else self.latency, 0.0)
             self.velocity, self.radius = velocity, radius
             self.log.append({"t": self.since, "x": self.pose.x, "y": self.pose.y,
                              "theta": self.pose.theta})

@@ -96,13 +96,24 @@ def verify_terms(physics: CSpace, epsilon: float, snap: float, t: PlanTerms, tri
     ``trials`` robots first; while the success is at least ``1 - delta`` but the interval
     reaches below it, four times as many (the same seed), up to
     :data:`MOST_TRIALS_FACTOR` times ``trials``. A plan that falls short stops at once.
+    A plan made for a spin-rate bias of up to F (``t.bias_sigma``) is simulated with every
+    robot's bias at -F, 0 and +F, and the worst of the three is its verdict.
     """
-    n = trials
-    while True:
-        out = simulate_terms(physics, epsilon, snap, t, n, seed)
-        if not out.ci95[0] < 1 - delta <= out.success or n * 4 > trials * MOST_TRIALS_FACTOR:
-            return out
-        n *= 4
+    worst: Outcome | None = None
+    for bias in ((0.0,) if t.bias_sigma == 0 else (-t.bias_sigma, 0.0, t.bias_sigma)):
+        n = trials
+        while True:
+            out = simulate_terms(physics, epsilon, snap, t, n, seed, bias=bias, bias_sigma=0.0)
+            if not out.ci95[0] < 1 - delta <= out.success or \
+                    n * 4 > trials * MOST_TRIALS_FACTOR:
+                break
+            n *= 4
+        if worst is None or out.ci95[0] < worst.ci95[0]:
+            worst = out
+        if out.ci95[0] < 1 - delta:
+            break   # it falls short: the other biases cannot save it
+    assert worst is not None
+    return worst
 
 
 def robustness(physics: CSpace, epsilon: float, snap: float, plan: Plan, trials: int,
