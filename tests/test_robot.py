@@ -478,3 +478,39 @@ def test_execute_online_needs_the_map(capsys: pytest.CaptureFixture[str],
     capsys.readouterr()
     assert main(["execute", str(plan), "--online", "--port", "/dev/null", "--yes"]) == 1
     assert "--online needs --map" in capsys.readouterr()[1]
+
+
+def test_drive_calibration_recovers_the_emulators_speed_and_its_spread(
+        capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    # Wall-to-wall drives in a 4 m square with a known pace error: the calibration's speed
+    # and spread are the emulator's, within what 30 drives can tell.
+    from blindloc.robot.calibration import drive_calibration
+
+    square = configuration_space(parse_map("outer: [[0, 0], [4, 0], [4, 4], [0, 4]]\n",
+                                           "square.yaml"), 0.05)
+    clock = FakeClock()
+    emu = Emulator(square, Pose(0.0, 2.0, 0.0), CREATE2, speed_sigma=0.05, seed=3)
+    server = PtyServer(emu, clock.now, 115200).start()
+    clock.settle = server.settle
+    robot = Roomba(open_port(server.path, 115200, timeout=2.0), CREATE2, clock)
+    times = []
+    try:
+        robot.connect()
+        robot.safe()
+        for k in range(30):
+            if k:
+                robot.spin(math.pi, RATE, 200)
+            times.append(robot.drive_until_bump(200, 60).seconds)
+    finally:
+        robot.close()
+        server.close()
+    doc = drive_calibration("create2", 0.2, 4.0, times)
+    assert doc["drive_speed"] == pytest.approx(0.2, rel=0.03)
+    assert 0.03 < doc["speed_sigma"] < 0.07
+    out = tmp_path / "drive.yaml"
+    assert main(["calibrate", "--distance", "4", "--durations",
+                 ",".join(f"{t:.4f}" for t in times), "-o", str(out)]) == 0
+    assert "--speed-sigma" in capsys.readouterr()[1]
+    assert "drive_speed" in out.read_text()
+    assert main(["calibrate", "--distance", "4", "--durations", "20"]) == 1
+    assert "at least 2 timed drives" in capsys.readouterr()[1]

@@ -39,7 +39,7 @@ from blindloc.cli.timing import (
 from blindloc.errors import InputError
 from blindloc.planio import parse_plan
 from blindloc.robot import oi
-from blindloc.robot.calibration import calibration, parse_calibration
+from blindloc.robot.calibration import calibration, drive_calibration, parse_calibration
 from blindloc.robot.driver import LinkError, Roomba, SafetyAbort, SystemClock, open_port
 from blindloc.world import read_text
 
@@ -281,6 +281,40 @@ def execute(
             sink.close()
 
 
+def _calibrate_drives(port: str | None, robot_model: oi.Model, speed: float, distance: float,
+                      drives: int, durations: str | None, output: Path, yes: bool) -> None:
+    if not 2 <= drives <= 50:
+        raise InputError(f"--drives must lie in 2..50, got {drives}")
+    if durations is not None:
+        times = parse_floats(durations, "--durations")
+    else:
+        if port is None:
+            raise InputError("--port is needed to drive the robot (or give --durations)")
+        if not yes and not sys.stdin.isatty():
+            raise InputError("refusing to move the robot without a confirmation: pass --yes")
+        v = _speed(speed)
+        nominal = 2 * speed / robot_model.wheelbase
+        times = []
+        try:
+            robot = Roomba(open_port(port, robot_model.baud), robot_model, SystemClock())
+            robot.connect()
+            robot.safe()
+            for k in range(drives):
+                if k:
+                    robot.spin(math.pi, nominal, v)
+                times.append(robot.drive_until_bump(v, 3 * distance / speed + 5).seconds)
+        except (SafetyAbort, LinkError) as exc:
+            _robot_failed(exc)
+        finally:
+            robot.close()
+    doc = drive_calibration(robot_model.name, speed, distance, times)
+    write_output(output, lambda: atomic_write(output, yaml.safe_dump(doc, sort_keys=False)
+                                             .encode()))
+    err.print(f"drives: {doc['drive_speed']:.4f} m/s at a commanded {speed:g} m/s, speed "
+              f"error {doc['speed_sigma']:.4f} (--drive-speed {doc['drive_speed']:g} "
+              f"--speed-sigma {doc['speed_sigma']:g}); wrote {output}", highlight=False)
+
+
 @app.command(epilog="Example: blindloc calibrate --port /dev/ttyUSB0 --turns 4 -o calib.yaml")
 def calibrate(
     port: Annotated[str | None, typer.Option(
@@ -298,10 +332,25 @@ def calibrate(
     ] = Path("calib.yaml"),
     yes: Annotated[bool, typer.Option("--yes", "-y", help="Do not ask before spinning.")
                    ] = False,
+    distance: Annotated[float | None, typer.Option(
+        metavar="D", help="Calibrate the drives instead: the robot stands against a wall "
+                          "facing another, its centre D metres from touching it; it drives "
+                          "there and back --drives times (a half turn between), and the "
+                          "durations give --drive-speed and --speed-sigma.")] = None,
+    drives: Annotated[int, typer.Option(metavar="N", help="Timed drives (2..50).")] = 6,
+    durations: Annotated[str | None, typer.Option(
+        metavar="T[,T...]", help="With --distance: the drives' durations, seconds, measured "
+                                 "already (no robot needed).")] = None,
 ) -> None:
-    """Measure the spin rate: spin N timed turns, then say how far the robot really turned."""
+    """Measure the spin rate: spin N timed turns, then say how far the robot really turned.
+
+    With --distance, measure the drives' speed and its spread instead.
+    """
     robot_model = _model(model)
     v = _speed(speed)
+    if distance is not None:
+        _calibrate_drives(port, robot_model, speed, distance, drives, durations, output, yes)
+        return
     if not 1 <= turns <= 20:
         raise InputError(f"--turns must lie in 1..20, got {turns}")
     nominal = 2 * speed / robot_model.wheelbase

@@ -15,7 +15,8 @@ from blindloc.errors import InputError
 
 DriveSpeedOpt = Annotated[float, typer.Option(
     "--drive-speed", metavar="M/S",
-    help="The commanded drive speed the durations were measured at, metres per second.")]
+    help="The robot's drive speed, metres per second: the commanded one, or what "
+         "calibrate --distance measured.")]
 SpeedSigmaOpt = Annotated[float, typer.Option(
     "--speed-sigma", metavar="F",
     help="Std. dev. of a drive's speed error, a fraction of its duration (0.03: a 5 s "

@@ -83,3 +83,42 @@ def parse_calibration(text: str, source: str) -> dict[str, Any]:
                 or not (value > 0 and math.isfinite(value)):
             raise InputError(f"{source}: {key} must be a finite number > 0, got {value!r}")
     return doc
+
+
+DRIVE_CALIBRATION = "blindloc.drive-calibration/1"
+
+
+def drive_calibration(model: str, speed: float, distance: float,
+                      durations: list[float]) -> dict[str, Any]:
+    """Return the drive-time calibration from repeated drives of a known length.
+
+    Parameters
+    ----------
+    model : str
+        The robot generation's name.
+    speed : float
+        The commanded drive speed, metres per second.
+    distance : float
+        How far the robot's centre travelled in each drive (wall to wall less the robot's
+        diameter), metres.
+    durations : list of float
+        Each drive's measured duration, seconds (at least 2).
+
+    Returns
+    -------
+    dict
+        ``drive_speed`` (the distance over the mean duration, m/s: latency included),
+        ``speed_sigma`` (the durations' std. dev. over their mean: the speed error, with
+        the latency's spread in it) and the measurements.
+    """
+    if len(durations) < 2:
+        raise InputError("a drive calibration needs at least 2 timed drives")
+    if not (math.isfinite(distance) and distance > 0):
+        raise InputError(f"--distance must be > 0 metres, got {distance:g}")
+    mean = float(np.mean(durations))
+    if not mean > 0:
+        raise InputError("the drives' durations must be > 0 seconds")
+    return {"format": DRIVE_CALIBRATION, "model": model, "speed": speed, "distance": distance,
+            "drive_speed": round(distance / mean, 6),
+            "speed_sigma": round(float(np.std(durations, ddof=1)) / mean, 6),
+            "durations": [round(float(t), 4) for t in durations]}
