@@ -55,6 +55,13 @@ class DriveClock:
         Its std. dev., seconds.
     resolution : float
         The sensor polling period, seconds (0: an exact clock).
+    outlier : float
+        The chance that a duration says nothing about the drive (a wheel slipped, the
+        model's cell midpoint saw another wall than the robot did), spread uniformly over
+        ``horizon`` seconds. It keeps a hypothesis one drive contradicts alive for the next
+        to judge, so that the belief is not surer than the model deserves.
+    horizon : float
+        Longest drive an outlier may last, seconds.
     """
 
     speed: float = 0.2
@@ -62,6 +69,8 @@ class DriveClock:
     latency: float = 0.1
     latency_sigma: float = 0.02
     resolution: float = 0.015
+    outlier: float = 0.01
+    horizon: float = 60.0
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.speed) and self.speed > 0):
@@ -72,6 +81,14 @@ class DriveClock:
                 raise InputError(f"the clock's {name.replace('_', ' ')} must be >= 0, got {value}")
         if self.speed_sigma > 0.5:
             raise InputError(f"the speed error must be at most 0.5 (50%), got {self.speed_sigma}")
+        if not (0 <= self.outlier < 1 and self.horizon > 0):
+            raise InputError("the outlier chance must lie in [0, 1) and its horizon be > 0 s")
+
+    def weight(self, measured: float, distance: NDArray[np.float64],
+               within: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
+        """Return the likelihood the belief is weighted by: :meth:`density` and outliers."""
+        return np.asarray((1 - self.outlier) * self.density(measured, distance, within)
+                          + self.outlier / self.horizon)
 
     def spread(self, distance: NDArray[np.float64]) -> NDArray[np.float64]:
         """Std. dev. of the duration before the poll's wait, seconds."""
@@ -263,15 +280,18 @@ def _drive_timed(mass: NDArray[np.float64], offsets: NDArray[np.float64], width:
                  ) -> tuple[NDArray[np.float64], float]:
     """Drive mass[i, b] over bin b (:func:`pieces`), each ray weighted by the clock.
 
-    Returns the unnormalized mass after the drive and its total (the evidence).
+    Returns the mass after the drive, normalized, and the evidence: the density of the
+    measured duration under the model, outliers left out (0: it could not have happened).
     """
     out = np.zeros_like(mass)
     if not mass.any():
         return out, 0.0
     p = pieces(mass, offsets, width, profiles, cells)
+    f = clock.density(measured, p.distance, p.within)
     np.add.at(out, (p.target, p.column),
-              p.weight * clock.density(measured, p.distance, p.within))
-    return out, float(out.sum())
+              p.weight * ((1 - clock.outlier) * f + clock.outlier / clock.horizon))
+    total = float(out.sum())
+    return (out / total if total > 0 else out), float(np.dot(p.weight, f))
 
 
 def diffuse(belief: JointBelief, sigma: float) -> tuple[NDArray[np.float64], int]:
@@ -317,7 +337,7 @@ def timed_step(belief: JointBelief, profiles: Profiles, cells: Cells, heading: f
                                    belief.width, profiles, cells, measured, clock)
     if not evidence > 0:
         return belief, 0.0
-    return JointBelief(mass=moved / evidence, width=belief.width, centre=belief.centre,
+    return JointBelief(mass=moved, width=belief.width, centre=belief.centre,
                        circular=belief.circular, first=first, bins=belief.bins), evidence
 
 
@@ -342,4 +362,4 @@ def timed_paper_step(p: NDArray[np.float64], profiles: Profiles, cells: Cells, h
                                    width, profiles, cells, measured, clock)
     if not evidence > 0:
         return np.asarray(p, dtype=np.float64), 0.0
-    return np.asarray(moved.sum(axis=1) / evidence), evidence
+    return np.asarray(moved.sum(axis=1)), evidence

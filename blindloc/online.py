@@ -109,7 +109,7 @@ def choose(belief: JointBelief, profiles: Profiles, cells: Cells, sigma: float,
         score = 0.0
         for t in seconds:
             post = np.asarray(np.bincount(target, minlength=len(cells),
-                                          weights=weight * clock.density(float(t), dist, within)),
+                                          weights=weight * clock.weight(float(t), dist, within)),
                               dtype=np.float64)
             mass = post.sum()
             if not mass > 0:

@@ -532,7 +532,8 @@ def test_track_map_and_headings_both_from_stdin(capsys: pytest.CaptureFixture[st
     code, out, err = run(capsys, "track", "-", "--headings", "-", "--cache-dir", tmp_path)
     assert code == 1
     assert out == ""
-    assert err.startswith("error: ") and "cannot both come from stdin" in err
+    assert err.startswith("error: ")
+    assert "only one of the map, --headings and --durations can come from stdin" in err
 
 
 def test_track_known_start(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:

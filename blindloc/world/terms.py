@@ -11,7 +11,7 @@ from dataclasses import dataclass
 from typing import Any, Literal
 
 from blindloc.cspace import CSpace
-from blindloc.planning import Plan, Settings, Start
+from blindloc.planning import Plan, Settings, Start, Verified
 from blindloc.robustness import Robustness, tolerance
 from blindloc.simulate import Outcome, simulate, turns
 
@@ -114,6 +114,19 @@ def verify_terms(physics: CSpace, epsilon: float, snap: float, t: PlanTerms, tri
             break   # it falls short: the other biases cannot save it
     assert worst is not None
     return worst
+
+
+def verifier(physics: CSpace, epsilon: float, snap: float, s: Settings, trials: int,
+             seed: int, phase: Callable[[str], None] | None = None
+             ) -> Callable[[list[float], tuple[float, float]], Verified]:
+    """Return the planner's check of a plan: :func:`verify_terms` of its headings."""
+    def check(headings: list[float], point: tuple[float, float]) -> Verified:
+        if phase is not None:
+            phase(f"verifying a plan of {len(headings)} stages ({trials:,} simulated runs)")
+        out = verify_terms(physics, epsilon, snap, settings_terms(s, headings, point), trials,
+                           seed, s.delta)
+        return Verified(trials=out.trials, seed=seed, success=out.success, ci95=out.ci95)
+    return check
 
 
 def robustness(physics: CSpace, epsilon: float, snap: float, plan: Plan, trials: int,

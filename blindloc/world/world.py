@@ -42,20 +42,14 @@ from blindloc.paths import Geometry, path_graph
 from blindloc.physics import boundary_gap, physics_space
 from blindloc.pieces import Piece
 from blindloc.planio import dumps
-from blindloc.planning import Model, Plan, Settings, Start, Verified
+from blindloc.planning import Model, Plan, Settings, Start
 from blindloc.planning import plan as make_plan
 from blindloc.rosmap import Underlay
 from blindloc.simulate import Outcome
 from blindloc.track import track as track_beliefs
 from blindloc.visibility import Profiles, visibility_profiles
 from blindloc.world.files import MapOptions, read_map_file
-from blindloc.world.terms import (
-    plan_terms,
-    robustness,
-    settings_terms,
-    simulate_terms,
-    verify_terms,
-)
+from blindloc.world.terms import plan_terms, robustness, simulate_terms, verifier
 
 #: ``progress(done, total)``, called as long work advances.
 Progress = Callable[[int, int], None]
@@ -314,14 +308,7 @@ class World:
             raise InputError(f"verification needs trials >= 0 and a seed >= 0, got {verify} "
                              f"and {verify_seed}")
 
-        def check(headings: list[float], point: tuple[float, float]) -> Verified:
-            if phase is not None:
-                phase(f"verifying a plan of {len(headings)} stages ({verify:,} simulated runs)")
-            out = verify_terms(self.physics, self.epsilon, self.snap,
-                               settings_terms(s, headings, point), verify, verify_seed, s.delta)
-            return Verified(trials=out.trials, seed=verify_seed, success=out.success,
-                            ci95=out.ci95)
-
+        check = verifier(self.physics, self.epsilon, self.snap, s, verify, verify_seed, phase)
         made = make_plan(self.cells, self.profiles, lambda: self.geometry, s, prior=prior,
                          jobs=jobs, progress=progress, store=self, phase=phase,
                          verify=check if verify else None)

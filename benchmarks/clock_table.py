@@ -1,0 +1,70 @@
+"""Open loop against closed loop: ``make results`` (docs/results.md, ``clock`` markers).
+
+For every shipped map: the default open-loop plan at delta 0.01 (its stages, and its success
+over 20,000 robots, seed 7) against ``blindloc simulate PLAN --online``: the closed loop on
+``ROBOTS`` simulated robots (seed 7) whose drives are timed by the drive-time model at speed
+errors of 1%, 3% and 10% (latency 0.1 s +- 0.02 s, a 15 ms poll).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+
+from benchmarks.markers import fill
+from blindloc.clock import DriveClock
+from blindloc.online import Policy, simulate_online
+from blindloc.world import load
+
+ROOT = Path(__file__).resolve().parent.parent
+MAPS = ["square", "lab", "two-holes", "jagged", "arms", "office", "turtlebot3-world/map"]
+ROBOTS = 40
+SEED = 7
+DELTA = 0.01
+SPEED_ERRORS = (0.01, 0.03, 0.1)
+
+
+def table(robots: int) -> str:
+    lines = ["| map | open loop: stages | success | speed error | closed loop: median "
+             "| 95th pct | localized | success | seconds per robot |",
+             "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for name in MAPS:
+        world = load(ROOT / "maps" / f"{name}.yaml",
+                     robot_radius=0.105 if name.startswith("turtlebot") else None)
+        world.visibility()
+        plan = world.plan(delta=DELTA)
+        open_loop = world.simulate(plan, 20_000, SEED)
+        for speed_sigma in SPEED_ERRORS:
+            t0 = time.perf_counter()
+            out = simulate_online(world.physics, world.cells, world.profiles, 0.01,
+                                  DriveClock(speed_sigma=speed_sigma), Policy(delta=DELTA),
+                                  trials=robots, seed=SEED)
+            seconds = (time.perf_counter() - t0) / robots
+            lo, hi = out.ci95
+            p50, p95 = np.percentile(out.stages, [50, 95])
+            lines.append(f"| {name} | {len(plan.steps)} | {open_loop.success:.4f} "
+                         f"| {speed_sigma:.0%} | {p50:g} | {p95:.0f} "
+                         f"| {out.localized.mean():.3f} | {out.rate:.3f} ({lo:.3f} .. "
+                         f"{hi:.3f}) | {seconds:.1f} |")
+            print(lines[-1], flush=True)
+    intro = (f"The default open-loop plan (delta {DELTA}) against the closed loop (`blindloc "
+             f"simulate PLAN --online`) on {robots} simulated robots (seed {SEED}) per speed "
+             "error; *median*, *95th pct*: stages until the belief's peak reached 0.99; "
+             "*success*: robots within epsilon of that peak cell (95% interval). The open "
+             "loop's stages are the same for every robot; its success is over 20,000 "
+             "robots. Seconds: the policy's lookahead per robot, this 2-core machine.")
+    return intro + "\n\n" + "\n".join(lines) + "\n"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--robots", type=int, default=ROBOTS)
+    args = parser.parse_args()
+    fill(ROOT / "docs" / "results.md", "clock", table(args.robots))
+
+
+if __name__ == "__main__":
+    main()
