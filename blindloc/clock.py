@@ -236,15 +236,55 @@ class Pieces:
     within: NDArray[np.float64]
 
 
+def _ring_neighbours(cells: Cells) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """Return the cell before and after each cell along its ring."""
+    idx = np.arange(len(cells))
+    first = np.r_[0, np.flatnonzero(np.diff(cells.ring)) + 1]
+    last = np.r_[first[1:] - 1, len(cells) - 1]
+    ring_of = np.cumsum(np.r_[0, np.diff(cells.ring) != 0])
+    prev = np.where(idx == first[ring_of], last[ring_of], idx - 1)
+    nxt = np.where(idx == last[ring_of], first[ring_of], idx + 1)
+    return prev.astype(np.int64), nxt.astype(np.int64)
+
+
+def _landing_spill(cells: Cells, source: NDArray[np.int64], target: NDArray[np.int64],
+                   heading: NDArray[np.float64], distance: NDArray[np.float64]
+                   ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Return the share of each ray's robots that land past the target cell's ends.
+
+    A robot anywhere along its source cell lands along the target's line within a range
+    about the midpoint's ray; the parts of that (uniform) range beyond the target cell's
+    ends go to the cells before and after it along the ring.
+    """
+    d = np.column_stack([np.cos(heading), np.sin(heading)])
+    e = cells.end[target] - cells.start[target]
+    hit = cells.mid[source] + distance[:, None] * d
+    tau = np.clip(np.einsum("ij,ij->i", hit - cells.start[target], e)
+                  / np.maximum(np.einsum("ij,ij->i", e, e), 1e-300), 0.0, 1.0)
+    t = (cells.end[source] - cells.start[source]) / 2
+    num = np.abs(t[:, 0] * d[:, 1] - t[:, 1] * d[:, 0])
+    den = np.abs(e[:, 0] * d[:, 1] - e[:, 1] * d[:, 0])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        half = np.where(den > 1e-12, np.minimum(num / den, 1.0), 1.0)
+    half = np.where(num > 0, half, 0.0)
+    safe = np.maximum(2 * half, 1e-300)
+    before = np.where(half > 0, np.maximum(half - tau, 0.0) / safe, 0.0)
+    after = np.where(half > 0, np.maximum(tau + half - 1.0, 0.0) / safe, 0.0)
+    return before, after
+
+
 def pieces(mass: NDArray[np.float64], offsets: NDArray[np.float64], width: float,
-           profiles: Profiles, cells: Cells) -> Pieces:
+           profiles: Profiles, cells: Cells, spill: bool = True) -> Pieces:
     """Trace the drives of mass[i, b] at headings uniform over bin b.
 
     Bin b spans ``offsets[b] +- width / 2``. Each bin is cut where the source's profile
     intervals start and end, as the joint model cuts it; each piece goes to its interval's
     target with its share of the bin, traced at three headings of the piece (the ray's
     length varies along it). The rest of the bin (headings into the source's own wall)
-    stays.
+    stays. With ``spill`` the robots that start away from the source's midpoint and so
+    land past the target cell's ends go to the cells beside it (:func:`_landing_spill`):
+    once the clock pins a drive's length to millimetres, which cell it ends on is decided
+    there, not at the midpoint.
     """
     rows, cols = np.nonzero(mass)
     w = mass[rows, cols]
@@ -266,9 +306,17 @@ def pieces(mass: NDArray[np.float64], offsets: NDArray[np.float64], width: float
     share = np.maximum(hi - lo, 0.0) / width
     src, tgt = rows[pair], profiles.target[k].astype(np.int64)
     parts = []
+    prev, nxt = _ring_neighbours(cells)
     for x, q in zip(SUBHEADINGS, WEIGHTS, strict=True):
-        dist, within = _length(cells, src, tgt, (lo + hi) / 2 + x * (hi - lo))
-        parts.append((src, tgt, cols[pair], w[pair] * share * q, dist, within))
+        u = (lo + hi) / 2 + x * (hi - lo)
+        dist, within = _length(cells, src, tgt, u)
+        carried = w[pair] * share * q
+        if spill:
+            before, after = _landing_spill(cells, src, tgt, u, dist)
+            parts.append((src, prev[tgt], cols[pair], carried * before, dist, within))
+            parts.append((src, nxt[tgt], cols[pair], carried * after, dist, within))
+            carried = carried * (1 - before - after)
+        parts.append((src, tgt, cols[pair], carried, dist, within))
     stays = np.maximum(1.0 - np.bincount(pair, weights=share, minlength=len(rows)), 0.0)
     zero = np.zeros(len(rows))
     parts.append((rows, rows, cols, w * stays, zero, zero))
@@ -276,8 +324,8 @@ def pieces(mass: NDArray[np.float64], offsets: NDArray[np.float64], width: float
 
 
 def _drive_timed(mass: NDArray[np.float64], offsets: NDArray[np.float64], width: float,
-                 profiles: Profiles, cells: Cells, measured: float, clock: DriveClock
-                 ) -> tuple[NDArray[np.float64], float]:
+                 profiles: Profiles, cells: Cells, measured: float, clock: DriveClock,
+                 spill: bool = True) -> tuple[NDArray[np.float64], float]:
     """Drive mass[i, b] over bin b (:func:`pieces`), each ray weighted by the clock.
 
     Returns the mass after the drive, normalized, and the evidence: the density of the
@@ -286,7 +334,7 @@ def _drive_timed(mass: NDArray[np.float64], offsets: NDArray[np.float64], width:
     out = np.zeros_like(mass)
     if not mass.any():
         return out, 0.0
-    p = pieces(mass, offsets, width, profiles, cells)
+    p = pieces(mass, offsets, width, profiles, cells, spill)
     f = clock.density(measured, p.distance, p.within)
     np.add.at(out, (p.target, p.column),
               p.weight * ((1 - clock.outlier) * f + clock.outlier / clock.horizon))
@@ -320,7 +368,7 @@ def diffuse(belief: JointBelief, sigma: float) -> tuple[NDArray[np.float64], int
 
 
 def timed_step(belief: JointBelief, profiles: Profiles, cells: Cells, heading: float,
-               sigma: float, measured: float, clock: DriveClock
+               sigma: float, measured: float, clock: DriveClock, spill: bool = True
                ) -> tuple[JointBelief, float]:
     """One stage of the joint model with the drive's measured duration.
 
@@ -334,7 +382,7 @@ def timed_step(belief: JointBelief, profiles: Profiles, cells: Cells, heading: f
     spread, first = diffuse(belief, sigma)
     errors = (first + np.arange(spread.shape[1]) - belief.centre) * belief.width
     moved, evidence = _drive_timed(spread, np.asarray(heading + errors, dtype=np.float64),
-                                   belief.width, profiles, cells, measured, clock)
+                                   belief.width, profiles, cells, measured, clock, spill)
     if not evidence > 0:
         return belief, 0.0
     return JointBelief(mass=moved, width=belief.width, centre=belief.centre,

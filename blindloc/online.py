@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
@@ -207,6 +207,8 @@ class OnlineOutcome:
         Whether it then stood within epsilon of its peak cell's midpoint.
     trials, seed : int
         Simulated robots and the seed.
+    final : ndarray of shape (trials, 2)
+        Where each robot stopped, metres.
     """
 
     stages: NDArray[np.int64]
@@ -214,6 +216,7 @@ class OnlineOutcome:
     success: NDArray[np.bool_]
     trials: int
     seed: int
+    final: NDArray[np.float64] = field(repr=False, default_factory=lambda: np.zeros((0, 2)))
 
     @property
     def rate(self) -> float:
@@ -255,6 +258,7 @@ def simulate_online(physics: CSpace, cells: Cells, profiles: Profiles, sigma: fl
     stages = np.zeros(trials, dtype=np.int64)
     localized = np.zeros(trials, dtype=bool)
     success = np.zeros(trials, dtype=bool)
+    final = np.zeros((trials, 2))
     for r in range(trials):
         q, edge = starts[r:r + 1].copy(), edges[r:r + 1].copy()
         robot = Localizer(cells, profiles, sigma, clock, policy,
@@ -272,11 +276,11 @@ def simulate_online(physics: CSpace, cells: Cells, profiles: Profiles, sigma: fl
             if log is not None:
                 log(r, {"stage": robot.stage, "heading": u, "duration": seconds,
                         "peak": mass, "cell": cell})
-        stages[r] = robot.stage
+        stages[r], final[r] = robot.stage, q[0]
         cell, mass = robot.peak
         if robot.consistent and mass >= 1 - policy.delta:
             localized[r] = True
             success[r] = float(np.hypot(*(q[0] - cells.mid[cell]))) <= cells.epsilon + 1e-9
         if progress is not None:
             progress(r + 1, trials)
-    return OnlineOutcome(stages, localized, success, trials, seed)
+    return OnlineOutcome(stages, localized, success, trials, seed, final)

@@ -130,7 +130,7 @@ def test_a_pairs_duration_likelihood_matches_drives_through_its_heading_bin(worl
     assert ks(samples, grid, cdf) < 1.95 / math.sqrt(n) + 0.002
 
 
-def test_an_uninformative_clock_gives_the_joint_step() -> None:
+def test_an_uninformative_clock_gives_the_joint_step_or_spills_beside_it() -> None:
     world = bl.load(MAPS / "lab.yaml", cache=False)
     profiles, cells = world.profiles, world.cells
     vague = DriveClock(latency=0.0, latency_sigma=1e6)
@@ -138,9 +138,13 @@ def test_an_uninformative_clock_gives_the_joint_step() -> None:
     timed = b
     for k, u in enumerate([1.2, -2.0, 0.3], start=1):
         b = joint_step(b, profiles, u, k, 0.02)
-        timed, _ = timed_step(timed, profiles, cells, u, 0.02, 3.0, vague)
+        spilled, _ = timed_step(timed, profiles, cells, u, 0.02, 3.0, vague)
+        timed, _ = timed_step(timed, profiles, cells, u, 0.02, 3.0, vague, spill=False)
         assert timed.mass.sum() == pytest.approx(1, abs=1e-9)
+        assert spilled.mass.sum() == pytest.approx(1, abs=1e-9)
         assert 0.5 * np.abs(b.marginal() - timed.marginal()).sum() < 1e-6
+        # Robots off their cell's midpoint land beside the midpoint's target: a little.
+        assert 0 < 0.5 * np.abs(b.marginal() - spilled.marginal()).sum() < 0.2
 
 
 @pytest.mark.parametrize("model", ["joint", "paper"])

@@ -96,7 +96,8 @@ def track(
         help="The measured duration of each stage's drive, seconds, comma-separated, one per "
              "heading; - reads JSON lines from stdin (numbers, or the objects execute --log "
              "writes, by their drive_s). The belief then weighs where each drive could have "
-             "ended by how long it took.")] = None,
+             "ended by how long it took (from --start anywhere, from the second drive on).")
+    ] = None,
     drive_speed: DriveSpeedOpt = 0.2,
     speed_sigma: SpeedSigmaOpt = 0.03,
     latency: LatencyOpt = 0.1,
