@@ -84,11 +84,24 @@ class DriveClock:
         if not (0 <= self.outlier < 1 and self.horizon > 0):
             raise InputError("the outlier chance must lie in [0, 1) and its horizon be > 0 s")
 
-    def weight(self, measured: float, distance: NDArray[np.float64],
-               within: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
-        """Return the likelihood the belief is weighted by: :meth:`density` and outliers."""
-        return np.asarray((1 - self.outlier) * self.density(measured, distance, within)
-                          + self.outlier / self.horizon)
+    def weight(self, measured: float | NDArray[np.float64], distance: NDArray[np.float64],
+               within: NDArray[np.float64] | None = None, rough: bool = False
+               ) -> NDArray[np.float64]:
+        """Return the likelihood the belief is weighted by: :meth:`density` and outliers.
+
+        ``rough``: the density's two uniforms replaced by a normal of their mean and
+        variance, at a fifth of the cost (the closed loop's lookahead scores with it;
+        ``measured`` may then be an array broadcast against ``distance``).
+        """
+        if rough:
+            d = np.asarray(distance, dtype=np.float64)
+            a = np.zeros_like(d) if within is None else np.asarray(within) / self.speed
+            s2 = self.spread(d) ** 2 + a * a / 3 + self.resolution**2 / 12
+            z2 = (measured - (d / self.speed + self.latency + self.resolution / 2)) ** 2 / s2
+            f = np.exp(-0.5 * z2) / np.sqrt(2 * math.pi * s2)
+        else:
+            f = self.density(float(measured), distance, within)  # type: ignore[arg-type]
+        return np.asarray((1 - self.outlier) * f + self.outlier / self.horizon)
 
     def spread(self, distance: NDArray[np.float64]) -> NDArray[np.float64]:
         """Std. dev. of the duration before the poll's wait, seconds."""
@@ -313,8 +326,10 @@ def pieces(mass: NDArray[np.float64], offsets: NDArray[np.float64], width: float
         carried = w[pair] * share * q
         if spill:
             before, after = _landing_spill(cells, src, tgt, u, dist)
-            parts.append((src, prev[tgt], cols[pair], carried * before, dist, within))
-            parts.append((src, nxt[tgt], cols[pair], carried * after, dist, within))
+            for share_out, dest in ((before, prev[tgt]), (after, nxt[tgt])):
+                k = np.flatnonzero(share_out > 0)
+                parts.append((src[k], dest[k], cols[pair][k], carried[k] * share_out[k],
+                              dist[k], within[k]))
             carried = carried * (1 - before - after)
         parts.append((src, tgt, cols[pair], carried, dist, within))
     stays = np.maximum(1.0 - np.bincount(pair, weights=share, minlength=len(rows)), 0.0)

@@ -106,20 +106,18 @@ def choose(belief: JointBelief, profiles: Profiles, cells: Cells, sigma: float,
         dist = np.bincount(inverse, weights=p.weight * p.distance) / np.maximum(weight, 1e-300)
         within = np.bincount(inverse, weights=p.weight * p.within) / np.maximum(weight, 1e-300)
         target = groups // 100_000
-        score = 0.0
-        for t in seconds:
-            post = np.asarray(np.bincount(target, minlength=len(cells),
-                                          weights=weight * clock.weight(float(t), dist, within)),
-                              dtype=np.float64)
-            mass = post.sum()
-            if not mass > 0:
-                continue
-            post /= mass
-            if policy.score == "peak":
-                score += float(post.max())
-            else:
-                nz = post > 0
-                score -= float(-np.sum(post[nz] * np.log(post[nz] / cells.length[nz])))
+        # Every sampled duration at once: the beliefs they give, one column each.
+        w = weight[:, None] * clock.weight(seconds[None, :], dist[:, None], within[:, None],
+                                           rough=True)
+        post = np.zeros((len(cells), len(seconds)))
+        np.add.at(post, target, w)
+        post /= np.maximum(post.sum(axis=0), 1e-300)
+        if policy.score == "peak":
+            score = float(post.max(axis=0).sum())
+        else:
+            with np.errstate(divide="ignore", invalid="ignore"):
+                h = np.where(post > 0, post * np.log(post / cells.length[:, None]), 0.0)
+            score = float(h.sum())
         if score > best_score + 1e-12:
             best, best_score = u, score
     return best
