@@ -21,6 +21,8 @@ from tests.strategies import worlds
 
 def brute_distance(cspace, q1, q2):  # type: ignore[no-untyped-def]
     """Dijkstra over every vertex of C plus q1, q2; visibility by shapely on C grown 1 um."""
+    if np.array_equal(q1, q2):
+        return 0.0   # a dense csgraph reads a 0-length edge as none
     pts = np.vstack([cspace.vertices, q1, q2])
     n = len(pts)
     grown = cspace.polygon().buffer(1e-6, join_style="mitre")

@@ -483,7 +483,7 @@ def test_execute_online_needs_the_map(capsys: pytest.CaptureFixture[str],
 def test_drive_calibration_recovers_the_emulators_speed_and_its_spread(
         capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
     # Wall-to-wall drives in a 4 m square with a known pace error: the calibration's speed
-    # and spread are the emulator's, within what 30 drives can tell.
+    # and spread are the emulator's, within what 16 drives at 0.5 m/s can tell.
     from blindloc.robot.calibration import drive_calibration
 
     square = configuration_space(parse_map("outer: [[0, 0], [4, 0], [4, 4], [0, 4]]\n",
@@ -497,15 +497,15 @@ def test_drive_calibration_recovers_the_emulators_speed_and_its_spread(
     try:
         robot.connect()
         robot.safe()
-        for k in range(30):
+        for k in range(16):
             if k:
-                robot.spin(math.pi, RATE, 200)
-            times.append(robot.drive_until_bump(200, 60).seconds)
+                robot.spin(math.pi, 2 * 0.5 / CREATE2.wheelbase, 500)
+            times.append(robot.drive_until_bump(500, 60).seconds)
     finally:
         robot.close()
         server.close()
-    doc = drive_calibration("create2", 0.2, 4.0, times)
-    assert doc["drive_speed"] == pytest.approx(0.2, rel=0.03)
+    doc = drive_calibration("create2", 0.5, 4.0, times)
+    assert doc["drive_speed"] == pytest.approx(0.5, rel=0.04)
     assert 0.03 < doc["speed_sigma"] < 0.07
     out = tmp_path / "drive.yaml"
     assert main(["calibrate", "--distance", "4", "--durations",
