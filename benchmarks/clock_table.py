@@ -21,7 +21,7 @@ from blindloc.world import load
 
 ROOT = Path(__file__).resolve().parent.parent
 MAPS = ["square", "lab", "two-holes", "jagged", "arms", "office", "turtlebot3-world/map"]
-ROBOTS = 40
+ROBOTS = 20
 SEED = 7
 DELTA = 0.01
 SPEED_ERRORS = (0.01, 0.03, 0.1)
