@@ -250,14 +250,20 @@ class Pieces:
 
 
 def _ring_neighbours(cells: Cells) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
-    """Return the cell before and after each cell along its ring."""
+    """Return the cell before and after each cell along its ring (kept on the cells)."""
+    known = cells.__dict__.get("_ring_neighbours")
+    if known is not None:
+        return known  # type: ignore[no-any-return]
     idx = np.arange(len(cells))
     first = np.r_[0, np.flatnonzero(np.diff(cells.ring)) + 1]
     last = np.r_[first[1:] - 1, len(cells) - 1]
     ring_of = np.cumsum(np.r_[0, np.diff(cells.ring) != 0])
     prev = np.where(idx == first[ring_of], last[ring_of], idx - 1)
     nxt = np.where(idx == last[ring_of], first[ring_of], idx + 1)
-    return prev.astype(np.int64), nxt.astype(np.int64)
+    found = (prev.astype(np.int64), nxt.astype(np.int64))
+    # Every lookahead candidate traces its drives with them: computed once per map.
+    object.__setattr__(cells, "_ring_neighbours", found)
+    return found
 
 
 def _landing_spill(cells: Cells, source: NDArray[np.int64], target: NDArray[np.int64],
