@@ -2,9 +2,10 @@
 
 An open-loop plan fixes every heading before the robot moves. With the clock each drive's
 duration narrows the belief, so the next heading can be chosen for the robot it now
-describes: a one-step lookahead over evenly spaced headings that maximizes the expected peak
-of the next belief (or minimizes its expected entropy) over the durations the drive could
-measure, estimated from a fixed number of sampled outcomes. The loop stops when the peak
+describes: a one-step lookahead over evenly spaced headings that maximizes the chance that
+the next belief's peak reaches ``1 - delta`` (plus its expected peak; or the expected peak
+alone, or the least expected entropy) over the durations the drive could measure, estimated
+from a fixed number of sampled outcomes. The loop stops when the peak
 reaches ``1 - delta``. :func:`simulate_online` runs that policy on simulated robots of the
 physics, each timed by the drive-time model.
 """
@@ -50,23 +51,71 @@ class Policy:
         Evenly spaced candidate headings per stage.
     samples : int
         Sampled durations per candidate that estimate its expected score.
-    score : {"peak", "entropy"}
-        Maximize the next belief's expected peak, or minimize its expected entropy.
+    score : {"reach", "peak", "entropy"}
+        Maximize the chance that the next belief's peak reaches ``1 - delta`` plus its
+        expected peak, maximize its expected peak alone, or minimize its expected entropy.
     """
 
     delta: float = 0.01
     max_stages: int = 40
     headings: int = 32
     samples: int = 64
-    score: Literal["peak", "entropy"] = "peak"
+    score: Literal["peak", "entropy", "reach"] = "reach"
 
     def __post_init__(self) -> None:
         if not 0 < self.delta < 1:
             raise InputError(f"delta must lie in (0, 1), got {self.delta}")
         if self.max_stages < 1 or self.headings < 1 or self.samples < 1:
             raise InputError("max stages, headings and samples must each be >= 1")
-        if self.score not in ("peak", "entropy"):
-            raise InputError(f"the lookahead score must be peak or entropy, got {self.score!r}")
+        if self.score not in ("peak", "entropy", "reach"):
+            raise InputError("the lookahead score must be peak, entropy or reach, got "
+                             f"{self.score!r}")
+
+
+def outcomes(spread: NDArray[np.float64], errors: NDArray[np.float64], width: float,
+             heading: float, profiles: Profiles, cells: Cells, clock: DriveClock,
+             samples: int, rng: np.random.Generator, identify: bool = False
+             ) -> NDArray[np.float64] | None:
+    """Return the beliefs a drive at ``heading`` could leave, one column per duration.
+
+    ``samples`` durations are drawn from the drive's predictive law (a ray drawn by its
+    mass, its length and duration by the clock) from the diffused mass ``spread``, whose
+    bins are ``errors`` (radians) wide ``width``. With ``identify`` the beliefs are over
+    where the drive started instead of where it ends. None: no mass moves.
+    """
+    p = pieces(spread, np.asarray(heading + errors, dtype=np.float64), width, profiles, cells)
+    total = p.weight.sum()
+    if not total > 0:
+        return None
+    pick = rng.choice(len(p.weight), size=samples, p=p.weight / total)
+    length = p.distance[pick] + p.within[pick] * (2 * rng.random(samples) - 1)
+    seconds = clock.sample(length, rng)
+    # Rays to the same cell at lengths within a millimetre say the same: merged.
+    key = (p.source if identify else p.target) * 100_000 + \
+        np.round(p.distance * 1000).astype(np.int64)
+    groups, inverse = np.unique(key, return_inverse=True)
+    weight = np.bincount(inverse, weights=p.weight)
+    dist = np.bincount(inverse, weights=p.weight * p.distance) / np.maximum(weight, 1e-300)
+    within = np.bincount(inverse, weights=p.weight * p.within) / np.maximum(weight, 1e-300)
+    w = weight[:, None] * clock.weight(seconds[None, :], dist[:, None], within[:, None],
+                                       rough=True)
+    post = np.zeros((len(cells), samples))
+    np.add.at(post, groups // 100_000, w)
+    return np.asarray(post / np.maximum(post.sum(axis=0), 1e-300))
+
+
+def lookahead(belief: JointBelief, sigma: float, floor: float = LOOKAHEAD_FLOOR
+              ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Return the belief's mass after the next stage's heading error, and its bins' errors.
+
+    Masses below ``floor`` times the largest are dropped: they cannot change a score.
+    """
+    spread, first = diffuse(belief, sigma)
+    top = spread.max()
+    if top > 0:
+        spread = np.where(spread >= floor * top, spread, 0.0)
+    errors = (first + np.arange(spread.shape[1]) - belief.centre) * belief.width
+    return spread, np.asarray(errors, dtype=np.float64)
 
 
 def choose(belief: JointBelief, profiles: Profiles, cells: Cells, sigma: float,
@@ -74,46 +123,27 @@ def choose(belief: JointBelief, profiles: Profiles, cells: Cells, sigma: float,
            identify: bool = False) -> float:
     """Return the heading whose drive is expected to sharpen the belief most.
 
-    For each candidate heading the next belief is predicted for ``policy.samples``
-    durations drawn from the drive's predictive law (a ray drawn by its mass, its length
-    and duration by the clock); the candidate's score is the mean peak (or entropy) of
-    the beliefs those durations give. With ``identify`` the belief scored is the one over
-    where the drive started: the drive that best tells the hypotheses apart, wherever it
-    ends. Ties go to the first candidate.
+    Each candidate heading is scored over the beliefs its sampled durations leave
+    (:func:`outcomes`): their mean peak, their mean entropy, or the share whose peak
+    reaches ``1 - delta`` plus their mean peak. With ``identify`` the beliefs scored are
+    over where the drive started: the drive that best tells the hypotheses apart,
+    wherever it ends. Ties go to the first candidate.
     """
-    spread, first = diffuse(belief, sigma)
-    top = spread.max()
-    if top > 0:
-        spread = np.where(spread >= LOOKAHEAD_FLOOR * top, spread, 0.0)
-    errors = (first + np.arange(spread.shape[1]) - belief.centre) * belief.width
+    spread, errors = lookahead(belief, sigma)
     best, best_score = 0.0, -math.inf
     for c in range(policy.headings):
         u = 2 * math.pi * c / policy.headings - math.pi
-        p = pieces(spread, np.asarray(u + errors, dtype=np.float64), belief.width, profiles,
-                   cells)
-        total = p.weight.sum()
-        if not total > 0:
+        post = outcomes(spread, errors, belief.width, u, profiles, cells, clock,
+                        policy.samples, rng, identify)
+        if post is None:
             continue
-        pick = rng.choice(len(p.weight), size=policy.samples, p=p.weight / total)
-        length = p.distance[pick] + p.within[pick] * (2 * rng.random(policy.samples) - 1)
-        seconds = clock.sample(length, rng)
-        # Rays to the same cell at lengths within a millimetre say the same: merged.
-        # By where the rays start instead, to score how well a drive tells them apart.
-        key = (p.source if identify else p.target) * 100_000 + \
-            np.round(p.distance * 1000).astype(np.int64)
-        groups, inverse = np.unique(key, return_inverse=True)
-        weight = np.bincount(inverse, weights=p.weight)
-        dist = np.bincount(inverse, weights=p.weight * p.distance) / np.maximum(weight, 1e-300)
-        within = np.bincount(inverse, weights=p.weight * p.within) / np.maximum(weight, 1e-300)
-        target = groups // 100_000
-        # Every sampled duration at once: the beliefs they give, one column each.
-        w = weight[:, None] * clock.weight(seconds[None, :], dist[:, None], within[:, None],
-                                           rough=True)
-        post = np.zeros((len(cells), len(seconds)))
-        np.add.at(post, target, w)
-        post /= np.maximum(post.sum(axis=0), 1e-300)
+        top = post.max(axis=0)
         if policy.score == "peak":
-            score = float(post.max(axis=0).sum())
+            score = float(top.sum())
+        elif policy.score == "reach":
+            # The peak alone breaks ties among drives that rarely localize, and keeps
+            # the policy from gambling on one lucky duration.
+            score = float((top >= 1 - policy.delta).sum() + top.sum())
         else:
             with np.errstate(divide="ignore", invalid="ignore"):
                 h = np.where(post > 0, post * np.log(post / cells.length[:, None]), 0.0)

@@ -12,7 +12,10 @@ import blindloc as bl
 from blindloc.cli import main
 from blindloc.clock import DriveClock
 from blindloc.errors import InputError
-from blindloc.online import Policy, simulate_online
+from blindloc.belief import uniform_prior
+from blindloc.clock import _ring_neighbours, ray_targets
+from blindloc.joint import joint_prior
+from blindloc.online import Policy, choose, lookahead, outcomes, simulate_online
 
 MAPS = Path(__file__).resolve().parent.parent / "maps"
 
@@ -52,5 +55,59 @@ def test_simulate_online_reports_stages_beside_the_plans(capsys: pytest.CaptureF
 def test_bad_policies_are_refused() -> None:
     with pytest.raises(InputError, match="delta"):
         Policy(delta=0)
-    with pytest.raises(InputError, match="peak or entropy"):
+    with pytest.raises(InputError, match="peak, entropy or reach"):
         Policy(score="mean")  # type: ignore[arg-type]
+
+
+def test_the_lookahead_predicts_beliefs_and_the_drive_that_localizes() -> None:
+    # A robot known to be on one cell, an exact clock: every sampled duration leaves a
+    # belief (each column sums to 1) on the cell the ray from its midpoint reaches, or
+    # beside it for robots off the midpoint that land past its ends.
+    world = bl.load(MAPS / "lab.yaml", cache=False)
+    cells, profiles = world.cells, world.profiles
+    mass = np.zeros(len(cells))
+    mass[40] = 1.0
+    belief = joint_prior(mass, 1e-4, 4)
+    spread, errors = lookahead(belief, 1e-4)
+    clock = DriveClock(speed_sigma=0.0, latency_sigma=0.0, resolution=0.0, outlier=0.0)
+    rng = np.random.default_rng(3)
+    prev, nxt = _ring_neighbours(cells)
+    # Off the walls' directions: a drive along its own wall splits at any sigma.
+    for u in np.linspace(-np.pi, np.pi, 16, endpoint=False) + 0.1:
+        post = outcomes(spread, errors, belief.width, float(u), profiles, cells, clock, 8, rng)
+        assert post is not None
+        np.testing.assert_allclose(post.sum(axis=0), 1.0)
+        target, _ = ray_targets(profiles, cells, np.array([40]), np.array([u]))
+        where = 40 if target[0] < 0 else int(target[0])
+        near = [where, int(prev[where]), int(nxt[where])]
+        assert (post[near].sum(axis=0) > 0.99).all()
+        assert post[where].sum() > post[near[1:]].sum()
+    # From the uniform prior, the chosen first drive is the one whose sampled durations
+    # most often localize: no other candidate's do so more often.
+    prior = joint_prior(uniform_prior(cells), 0.01, 4)
+    policy = Policy(headings=8, samples=32)
+    u = choose(prior, profiles, cells, 0.01, DriveClock(), policy, np.random.default_rng(4))
+    spread, errors = lookahead(prior, 0.01)
+    reach = {}
+    for c in range(8):
+        v = 2 * np.pi * c / 8 - np.pi
+        post = outcomes(spread, errors, prior.width, v, profiles, cells, DriveClock(), 32,
+                        np.random.default_rng(5))
+        assert post is not None
+        reach[v] = float((post.max(axis=0) >= 0.99).mean() + post.max(axis=0).mean())
+    assert reach[u] >= max(reach.values()) - 0.25
+
+
+def test_simulate_online_takes_the_lookahead_score(capsys: pytest.CaptureFixture[str],
+                                                   tmp_path: Path) -> None:
+    plan = tmp_path / "lab.json"
+    assert main(["plan", str(MAPS / "lab.yaml"), "-o", str(plan), "-q", "--verify", "0"]) == 0
+    code = main(["simulate", str(plan), "--map", str(MAPS / "lab.yaml"), "--online",
+                 "--lookahead", "peak", "--trials", "2", "--json", "-q"])
+    report = json.loads(capsys.readouterr()[0])
+    assert code == 0 and report["lookahead"] == "peak" and report["success"] == 1.0
+    for args, message in ((["--online", "--lookahead", "mean"], "--lookahead must be reach"),
+                          (["--lookahead", "peak"], "it needs --online")):
+        code = main(["simulate", str(plan), "--map", str(MAPS / "lab.yaml"), *args])
+        err = capsys.readouterr()[1]
+        assert code == 1 and message in err and "Traceback" not in err

@@ -35,8 +35,10 @@ from blindloc.cli.timing import (
     DriveSpeedOpt,
     LatencyOpt,
     LatencySigmaOpt,
+    LookaheadOpt,
     ResolutionOpt,
     SpeedSigmaOpt,
+    lookahead_score,
     make_clock,
 )
 from blindloc.clock import DriveClock
@@ -110,6 +112,7 @@ def simulate(
              "headings), until its peak reaches 1 - delta (the plan's delta): the closed "
              "loop blindloc execute --online runs. Reports the stages it took beside the "
              "plan's.")] = False,
+    lookahead: LookaheadOpt = "reach",
     drive_speed: DriveSpeedOpt = 0.2,
     speed_sigma: SpeedSigmaOpt = 0.03,
     latency: LatencyOpt = 0.1,
@@ -135,6 +138,7 @@ def simulate(
     if not (math.isfinite(noise_scale) and noise_scale >= 0):
         raise InputError(f"--noise-scale must be a number >= 0, got {noise_scale:g}")
     clock = make_clock(drive_speed, speed_sigma, latency, latency_sigma, clock_resolution)
+    score = lookahead_score(lookahead, online)
     if online and (sweep or plot is not None or bias != 0 or independent or start is not None
                    or initial_sigma is not None or model is not None):
         raise InputError("--online starts robots along the walls with the plan's sigma: drop "
@@ -169,7 +173,8 @@ def simulate(
         check_initial_sigma(initial_sigma)
     target = run.target
     if online:
-        _online(run, trials, seed, base * noise_scale, clock, as_json, quiet)
+        _online(run, trials, seed, base * noise_scale, clock, Policy(
+            delta=float(run.doc["planner"]["delta"]), score=score), as_json, quiet)
         return
     if sweep:
         _sweep(run, trials, seed, base, where, independent, initial_sigma, as_json, quiet)
@@ -232,10 +237,9 @@ def simulate(
 
 
 def _online(run: PlanRun, trials: int, seed: int, sigma: float, clock: DriveClock,
-            as_json: bool, quiet: bool) -> None:
+            policy: Policy, as_json: bool, quiet: bool) -> None:
     # The closed loop on simulated robots; exit 3 when its success is below 1 - delta.
-    delta = float(run.doc["planner"]["delta"])
-    policy = Policy(delta=delta)
+    delta = policy.delta
     w = run.world
     w.visibility()
     with progress_bar("closed loop", quiet) as update:
@@ -244,7 +248,8 @@ def _online(run: PlanRun, trials: int, seed: int, sigma: float, clock: DriveCloc
     p50, p95 = (float(v) for v in np.percentile(out.stages, [50, 95]))
     lo, hi = out.ci95
     report = {"trials": trials, "seed": seed, "sigma": sigma, "delta": delta,
-              "speed_sigma": clock.speed_sigma, "stages_median": p50, "stages_p95": p95,
+              "speed_sigma": clock.speed_sigma, "lookahead": policy.score,
+              "stages_median": p50, "stages_p95": p95,
               "open_loop_stages": len(run.headings), "localized": float(out.localized.mean()),
               "success": out.rate, "ci95_interval": [lo, hi],
               "passed": out.rate >= 1 - delta}

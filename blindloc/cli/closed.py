@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import json
-from typing import IO
+from typing import IO, Literal
 
 import numpy as np
 import typer
@@ -18,7 +18,8 @@ from blindloc.world import PlanRun
 
 
 def run_online(robot: Roomba, run: PlanRun, clock: DriveClock, rate: float, speed_mm_s: int,
-               limit: float, sink: IO[str] | None, seed: int = 1) -> None:
+               limit: float, sink: IO[str] | None, seed: int = 1,
+               score: Literal["reach", "peak", "entropy"] = "reach") -> None:
     """Localize the robot stage by stage from the durations it measures.
 
     Each stage: the heading the belief calls for, a spin to it from the last, a drive to
@@ -31,8 +32,8 @@ def run_online(robot: Roomba, run: PlanRun, clock: DriveClock, rate: float, spee
     w.visibility()
     delta = float(run.doc["planner"]["delta"])
     most = int(run.doc["planner"].get("max_steps", 40))
-    loc = Localizer(w.cells, w.profiles, run.sigma, clock,
-                    Policy(delta=delta, max_stages=min(most, 200)), np.random.default_rng(seed))
+    policy = Policy(delta=delta, max_stages=min(most, 200), score=score)
+    loc = Localizer(w.cells, w.profiles, run.sigma, clock, policy, np.random.default_rng(seed))
     facing = float(run.doc.get("initial_heading", 0.0))
     while not loc.done:
         u = loc.next_heading()

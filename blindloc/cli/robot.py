@@ -29,8 +29,10 @@ from blindloc.cli.output import emit, err
 from blindloc.cli.timing import (
     LatencyOpt,
     LatencySigmaOpt,
+    LookaheadOpt,
     ResolutionOpt,
     SpeedSigmaOpt,
+    lookahead_score,
     make_clock,
 )
 from blindloc.errors import InputError
@@ -170,6 +172,7 @@ def execute(
                          "its peak reaches the plan's 1 - delta; the log adds the peak, its "
                          "cell and point. Exit 3 if it does not, 6 at an impossible drive.")
     ] = False,
+    lookahead: LookaheadOpt = "reach",
     speed_sigma: SpeedSigmaOpt = 0.03,
     latency: LatencyOpt = 0.1,
     latency_sigma: LatencySigmaOpt = 0.02,
@@ -203,6 +206,7 @@ def execute(
     if not (math.isfinite(limit) and limit > 0):
         raise InputError(f"--max-drive-s must be > 0 seconds, got {limit:g}")
     clock = make_clock(speed, speed_sigma, latency, latency_sigma, clock_resolution)
+    score = lookahead_score(lookahead, online)
     if online and (map_file is None or dry_run):
         raise InputError("--online needs --map (its belief lives on the map) and a robot, "
                          "not --dry-run")
@@ -247,7 +251,7 @@ def execute(
         else:
             robot.safe()
         if online:
-            run_online(robot, run, clock, rate, v, limit, sink)
+            run_online(robot, run, clock, rate, v, limit, sink, score=score)
             return
         with Progress(TextColumn("{task.description}"), BarColumn(), TimeElapsedColumn(),
                       console=err, transient=True, disable=not err.is_terminal) as bar:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import math
 import sys
-from typing import Annotated
+from typing import Annotated, Literal
 
 import typer
 
@@ -28,6 +28,20 @@ LatencySigmaOpt = Annotated[float, typer.Option(
 ResolutionOpt = Annotated[float, typer.Option(
     "--clock-resolution", metavar="S",
     help="The driver's sensor polling period, seconds: a bump is seen up to this late.")]
+LookaheadOpt = Annotated[str, typer.Option(
+    "--lookahead", metavar="reach|peak|entropy",
+    help="With --online, what each stage's one-step lookahead maximizes over the durations "
+         "its drive could measure: reach, the chance that the peak reaches 1 - delta plus "
+         "the expected peak; peak, the expected peak; entropy, the least expected entropy.")]
+
+
+def lookahead_score(text: str, online: bool) -> Literal["reach", "peak", "entropy"]:
+    """Check --lookahead: one of the policy's scores, and only with --online."""
+    if text not in ("reach", "peak", "entropy"):
+        raise InputError(f"--lookahead must be reach, peak or entropy, got {text!r}")
+    if text != "reach" and not online:
+        raise InputError("--lookahead chooses the closed loop's headings: it needs --online")
+    return text  # type: ignore[return-value]
 
 
 def make_clock(speed: float, speed_sigma: float, latency: float, latency_sigma: float,
