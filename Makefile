@@ -44,6 +44,7 @@ results: $(STAMP)
 	$(BIN)/python -m benchmarks.start_table
 	$(BIN)/python -m benchmarks.robust_table
 	$(BIN)/python -m benchmarks.clock_table
+	$(BIN)/python -m benchmarks.clock_bound
 
 figures: $(STAMP)
 	$(BIN)/python -m benchmarks.sim_table --figures

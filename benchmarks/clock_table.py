@@ -59,11 +59,35 @@ def table(robots: int) -> str:
     return intro + "\n\n" + "\n".join(lines) + "\n"
 
 
+def willow(robots: int) -> str:
+    """The closed loop on the Willow Garage building at a 3% speed error."""
+    world = load(ROOT / "maps" / "willow-garage" / "map.yaml")
+    world.visibility()
+    t0 = time.perf_counter()
+    out = simulate_online(world.physics, world.cells, world.profiles, 0.01,
+                          DriveClock(speed_sigma=0.03), Policy(delta=DELTA), trials=robots,
+                          seed=SEED, progress=lambda r, n: print(f"robot {r} of {n}",
+                                                                 flush=True))
+    seconds = (time.perf_counter() - t0) / robots
+    lo, hi = out.ci95
+    p50, p95 = np.percentile(out.stages, [50, 95])
+    return (f"Willow Garage ({len(world.cells):,} cells), {robots} robots (seed {SEED}), a 3% "
+            f"speed error: the closed loop localized {out.localized.sum()} of {robots} in a "
+            f"median of {p50:g} stages (95th percentile {p95:.0f}), {out.success.sum()} "
+            f"where their belief said (success {out.rate:.3f}, {lo:.3f} .. {hi:.3f}), "
+            f"{seconds:.0f} s of lookahead per robot.\n")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--robots", type=int, default=ROBOTS)
+    parser.add_argument("--willow", action="store_true",
+                        help="only the Willow Garage building (about 80 s per robot)")
     args = parser.parse_args()
-    fill(ROOT / "docs" / "results.md", "clock", table(args.robots))
+    if args.willow:
+        fill(ROOT / "docs" / "results.md", "clock-willow", willow(args.robots))
+    else:
+        fill(ROOT / "docs" / "results.md", "clock", table(args.robots))
 
 
 if __name__ == "__main__":
