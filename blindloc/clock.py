@@ -94,14 +94,19 @@ class DriveClock:
         ``measured`` may then be an array broadcast against ``distance``).
         """
         if rough:
-            d = np.asarray(distance, dtype=np.float64)
-            a = np.zeros_like(d) if within is None else np.asarray(within) / self.speed
-            s2 = self.spread(d) ** 2 + a * a / 3 + self.resolution**2 / 12
-            z2 = (measured - (d / self.speed + self.latency + self.resolution / 2)) ** 2 / s2
-            f = np.exp(-0.5 * z2) / np.sqrt(2 * math.pi * s2)
+            mean, s2 = self.rough(distance, within)
+            f = np.exp(-0.5 * (measured - mean) ** 2 / s2) / np.sqrt(2 * math.pi * s2)
         else:
             f = self.density(float(measured), distance, within)  # type: ignore[arg-type]
         return np.asarray((1 - self.outlier) * f + self.outlier / self.horizon)
+
+    def rough(self, distance: NDArray[np.float64], within: NDArray[np.float64] | None = None
+              ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Return the mean and variance of a drive's duration, seconds (as ``rough``)."""
+        d = np.asarray(distance, dtype=np.float64)
+        a = np.zeros_like(d) if within is None else np.asarray(within) / self.speed
+        var = self.spread(d) ** 2 + a * a / 3 + self.resolution**2 / 12
+        return d / self.speed + self.latency + self.resolution / 2, np.asarray(var)
 
     def spread(self, distance: NDArray[np.float64]) -> NDArray[np.float64]:
         """Std. dev. of the duration before the poll's wait, seconds."""
@@ -157,10 +162,15 @@ def _keys(profiles: Profiles) -> NDArray[np.float64]:
     """One sorted key per interval: its source, then its start's offset from the normal.
 
     Each source's intervals lie within pi/2 of its normal, so the keys of two sources
-    never interleave.
+    never interleave. Kept on the profiles: every lookahead candidate searches them.
     """
+    known = profiles.__dict__.get("_drive_keys")
+    if known is not None:
+        return known  # type: ignore[no-any-return]
     owner = profiles.source
-    return np.asarray(owner * 8.0 + (profiles.lo - profiles.normal_angle[owner] + math.pi))
+    keys = np.asarray(owner * 8.0 + (profiles.lo - profiles.normal_angle[owner] + math.pi))
+    object.__setattr__(profiles, "_drive_keys", keys)
+    return keys
 
 
 def _length(cells: Cells, source: NDArray[np.int64], target: NDArray[np.int64],

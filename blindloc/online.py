@@ -20,6 +20,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from blindloc._kernels import timed_beliefs
 from blindloc.belief import uniform_prior
 from blindloc.cells import Cells
 from blindloc.clock import DriveClock, diffuse, pieces, timed_step
@@ -94,14 +95,13 @@ def outcomes(spread: NDArray[np.float64], errors: NDArray[np.float64], width: fl
     key = (p.source if identify else p.target) * 100_000 + \
         np.round(p.distance * 1000).astype(np.int64)
     groups, inverse = np.unique(key, return_inverse=True)
-    weight = np.bincount(inverse, weights=p.weight)
+    weight = np.bincount(inverse, weights=p.weight).astype(np.float64)
     dist = np.bincount(inverse, weights=p.weight * p.distance) / np.maximum(weight, 1e-300)
     within = np.bincount(inverse, weights=p.weight * p.within) / np.maximum(weight, 1e-300)
-    w = weight[:, None] * clock.weight(seconds[None, :], dist[:, None], within[:, None],
-                                       rough=True)
-    post = np.zeros((len(cells), samples))
-    np.add.at(post, groups // 100_000, w)
-    return np.asarray(post / np.maximum(post.sum(axis=0), 1e-300))
+    mean, var = clock.rough(dist, within)
+    # Without outliers no floor hides a far tail, and a far tail may be all there is.
+    return timed_beliefs(groups // 100_000, weight, mean, var, seconds, clock.outlier,
+                         clock.horizon, len(cells), 40.0 if clock.outlier > 0 else math.inf)
 
 
 def lookahead(belief: JointBelief, sigma: float, floor: float = LOOKAHEAD_FLOOR

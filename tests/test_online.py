@@ -3,17 +3,20 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import blindloc as bl
-from blindloc.cli import main
-from blindloc.clock import DriveClock
-from blindloc.errors import InputError
+from blindloc._kernels import timed_beliefs
 from blindloc.belief import uniform_prior
-from blindloc.clock import _ring_neighbours, ray_targets
+from blindloc.cli import main
+from blindloc.clock import DriveClock, _ring_neighbours, ray_targets
+from blindloc.errors import InputError
 from blindloc.joint import joint_prior
 from blindloc.online import Policy, choose, lookahead, outcomes, simulate_online
 
@@ -111,3 +114,29 @@ def test_simulate_online_takes_the_lookahead_score(capsys: pytest.CaptureFixture
         code = main(["simulate", str(plan), "--map", str(MAPS / "lab.yaml"), *args])
         err = capsys.readouterr()[1]
         assert code == 1 and message in err and "Traceback" not in err
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(1, 40), st.integers(1, 12), st.sampled_from([0.0, 0.01, 0.2]),
+       st.integers(0, 2**32 - 1))
+def test_the_compiled_outcome_beliefs_are_the_dense_formula(groups: int, samples: int,
+                                                           outlier: float, seed: int) -> None:
+    # The lookahead's kernel against the formula written out: every group's rough duration
+    # density at every sampled duration, outliers added, summed per cell and normalized.
+    rng = np.random.default_rng(seed)
+    clock = DriveClock(speed_sigma=float(rng.uniform(0, 0.1)), outlier=outlier)
+    cells = 6
+    target = np.sort(rng.integers(0, cells, groups))
+    weight = rng.random(groups)
+    dist, within = rng.uniform(0, 8, groups), rng.uniform(0, 0.05, groups)
+    seconds = clock.sample(rng.uniform(0, 8, samples), rng)
+    dense = weight[:, None] * clock.weight(seconds[None, :], dist[:, None], within[:, None],
+                                           rough=True)
+    want = np.zeros((cells, samples))
+    np.add.at(want, target, dense)
+    total = want.sum(axis=0)
+    want = np.where(total > 0, want / np.where(total > 0, total, 1.0), 0.0)
+    mean, var = clock.rough(dist, within)
+    got = timed_beliefs(target, weight, mean, var, seconds, outlier, clock.horizon, cells,
+                        40.0 if outlier > 0 else math.inf)
+    np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-12)
