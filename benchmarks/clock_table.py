@@ -3,7 +3,9 @@
 For every shipped map: the default open-loop plan at delta 0.01 (its stages, and its success
 over 20,000 robots, seed 7) against ``blindloc simulate PLAN --online``: the closed loop on
 ``ROBOTS`` simulated robots (seed 7) whose drives are timed by the drive-time model at speed
-errors of 1%, 3% and 10% (latency 0.1 s +- 0.02 s, a 15 ms poll).
+errors of 1%, 3% and 10% (latency 0.1 s +- 0.02 s, a 15 ms poll). The many-robot rows of
+docs/results.md: ``--maps lab --robots 400 --seed 11 --speed-errors 0.03`` (and the office
+with 383), printed instead of written.
 """
 
 from __future__ import annotations
@@ -27,21 +29,22 @@ DELTA = 0.01
 SPEED_ERRORS = (0.01, 0.03, 0.1)
 
 
-def table(robots: int) -> str:
+def table(robots: int, maps: list[str] = MAPS, seed: int = SEED,
+          speed_errors: tuple[float, ...] = SPEED_ERRORS) -> str:
     lines = ["| map | open loop: stages | success | speed error | closed loop: median "
              "| 95th pct | localized | success | seconds per robot |",
              "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
-    for name in MAPS:
+    for name in maps:
         world = load(ROOT / "maps" / f"{name}.yaml",
                      robot_radius=0.105 if name.startswith("turtlebot") else None)
         world.visibility()
         plan = world.plan(delta=DELTA)
         open_loop = world.simulate(plan, 20_000, SEED)
-        for speed_sigma in SPEED_ERRORS:
+        for speed_sigma in speed_errors:
             t0 = time.perf_counter()
             out = simulate_online(world.physics, world.cells, world.profiles, 0.01,
                                   DriveClock(speed_sigma=speed_sigma), Policy(delta=DELTA),
-                                  trials=robots, seed=SEED)
+                                  trials=robots, seed=seed)
             seconds = (time.perf_counter() - t0) / robots
             lo, hi = out.ci95
             p50, p95 = np.percentile(out.stages, [50, 95])
@@ -51,7 +54,7 @@ def table(robots: int) -> str:
                          f"{hi:.3f}) | {seconds:.1f} |")
             print(lines[-1], flush=True)
     intro = (f"The default open-loop plan (delta {DELTA}) against the closed loop (`blindloc "
-             f"simulate PLAN --online`) on {robots} simulated robots (seed {SEED}) per speed "
+             f"simulate PLAN --online`) on {robots} simulated robots (seed {seed}) per speed "
              "error; *median*, *95th pct*: stages until the belief's peak reached 0.99; "
              "*success*: robots within epsilon of that peak cell (95% interval). The open "
              "loop's stages are the same for every robot; its success is over 20,000 "
@@ -82,9 +85,15 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--robots", type=int, default=ROBOTS)
     parser.add_argument("--willow", action="store_true",
-                        help="only the Willow Garage building (about 80 s per robot)")
+                        help="only the Willow Garage building (about 70 s per robot)")
+    parser.add_argument("--maps", help="comma-separated map names; print, do not write")
+    parser.add_argument("--seed", type=int, default=SEED)
+    parser.add_argument("--speed-errors", default=",".join(f"{v:g}" for v in SPEED_ERRORS))
     args = parser.parse_args()
-    if args.willow:
+    if args.maps:
+        print(table(args.robots, args.maps.split(","), args.seed,
+                    tuple(float(v) for v in args.speed_errors.split(","))))
+    elif args.willow:
         fill(ROOT / "docs" / "results.md", "clock-willow", willow(args.robots))
     else:
         fill(ROOT / "docs" / "results.md", "clock", table(args.robots))
