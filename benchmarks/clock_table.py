@@ -62,39 +62,55 @@ def table(robots: int, maps: list[str] = MAPS, seed: int = SEED,
     return intro + "\n\n" + "\n".join(lines) + "\n"
 
 
-def willow(robots: int) -> str:
-    """The closed loop on the Willow Garage building at a 3% speed error."""
+def willow_rows(robots: int, speed_errors: tuple[float, ...]) -> list[str]:
+    """The closed loop on the Willow Garage building: a table row per speed error."""
     world = load(ROOT / "maps" / "willow-garage" / "map.yaml")
     world.visibility()
-    t0 = time.perf_counter()
-    out = simulate_online(world.physics, world.cells, world.profiles, 0.01,
-                          DriveClock(speed_sigma=0.03), Policy(delta=DELTA), trials=robots,
-                          seed=SEED, progress=lambda r, n: print(f"robot {r} of {n}",
-                                                                 flush=True))
-    seconds = (time.perf_counter() - t0) / robots
-    lo, hi = out.ci95
-    p50, p95 = np.percentile(out.stages, [50, 95])
-    return (f"Willow Garage ({len(world.cells):,} cells), {robots} robots (seed {SEED}), a 3% "
-            f"speed error: the closed loop localized {out.localized.sum()} of {robots} in a "
-            f"median of {p50:g} stages (95th percentile {p95:.0f}), {out.success.sum()} "
-            f"where their belief said (success {out.rate:.3f}, {lo:.3f} .. {hi:.3f}), "
-            f"{seconds:.0f} s of lookahead per robot.\n")
+    rows = []
+    for speed_sigma in speed_errors:
+        t0 = time.perf_counter()
+        out = simulate_online(world.physics, world.cells, world.profiles, 0.01,
+                              DriveClock(speed_sigma=speed_sigma), Policy(delta=DELTA),
+                              trials=robots, seed=SEED,
+                              progress=lambda r, n: print(f"robot {r} of {n}", flush=True))
+        seconds = (time.perf_counter() - t0) / robots
+        lo, hi = out.ci95
+        p50, p95 = np.percentile(out.stages, [50, 95])
+        rows.append(f"| {speed_sigma:.0%} | {p50:g} | {p95:.0f} | {out.localized.mean():.3f} "
+                    f"| {out.rate:.3f} ({lo:.3f} .. {hi:.3f}) | {seconds:.0f} |")
+        print(rows[-1], flush=True)
+    return rows
+
+
+def willow(robots: int, speed_errors: tuple[float, ...]) -> str:
+    """The Willow Garage table, for docs/results.md."""
+    intro = (f"Willow Garage (17,881 cells): the closed loop on {robots} simulated robots "
+             f"(seed {SEED}) per speed error; columns as above. The open loop: 15 stages, "
+             "0.025 predicted (not localized).")
+    head = ["| speed error | closed loop: median | 95th pct | localized | success "
+            "| seconds per robot |", "|---:|---:|---:|---:|---:|---:|"]
+    return intro + "\n\n" + "\n".join(head + willow_rows(robots, speed_errors)) + "\n"
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--robots", type=int, default=ROBOTS)
     parser.add_argument("--willow", action="store_true",
-                        help="only the Willow Garage building (about 70 s per robot)")
+                        help="only the Willow Garage building (about 70 s per robot and "
+                             "speed error)")
     parser.add_argument("--maps", help="comma-separated map names; print, do not write")
+    parser.add_argument("--print", action="store_true", dest="show",
+                        help="with --willow: print the rows, do not write")
     parser.add_argument("--seed", type=int, default=SEED)
     parser.add_argument("--speed-errors", default=",".join(f"{v:g}" for v in SPEED_ERRORS))
     args = parser.parse_args()
+    errors = tuple(float(v) for v in args.speed_errors.split(","))
     if args.maps:
-        print(table(args.robots, args.maps.split(","), args.seed,
-                    tuple(float(v) for v in args.speed_errors.split(","))))
+        print(table(args.robots, args.maps.split(","), args.seed, errors))
+    elif args.willow and args.show:
+        willow_rows(args.robots, errors)
     elif args.willow:
-        fill(ROOT / "docs" / "results.md", "clock-willow", willow(args.robots))
+        fill(ROOT / "docs" / "results.md", "clock-willow", willow(args.robots, errors))
     else:
         fill(ROOT / "docs" / "results.md", "clock", table(args.robots))
 
