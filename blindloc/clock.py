@@ -84,25 +84,13 @@ class DriveClock:
         if not (0 <= self.outlier < 1 and self.horizon > 0):
             raise InputError("the outlier chance must lie in [0, 1) and its horizon be > 0 s")
 
-    def weight(self, measured: float | NDArray[np.float64], distance: NDArray[np.float64],
-               within: NDArray[np.float64] | None = None, rough: bool = False
-               ) -> NDArray[np.float64]:
-        """Return the likelihood the belief is weighted by: :meth:`density` and outliers.
-
-        ``rough``: the density's two uniforms replaced by a normal of their mean and
-        variance, at a fifth of the cost (the closed loop's lookahead scores with it;
-        ``measured`` may then be an array broadcast against ``distance``).
-        """
-        if rough:
-            mean, s2 = self.rough(distance, within)
-            f = np.exp(-0.5 * (measured - mean) ** 2 / s2) / np.sqrt(2 * math.pi * s2)
-        else:
-            f = self.density(float(measured), distance, within)  # type: ignore[arg-type]
-        return np.asarray((1 - self.outlier) * f + self.outlier / self.horizon)
-
     def rough(self, distance: NDArray[np.float64], within: NDArray[np.float64] | None = None
               ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Return the mean and variance of a drive's duration, seconds (as ``rough``)."""
+        """Return the mean and variance of a drive's duration, seconds.
+
+        The density's two uniforms are replaced by a normal of their mean and variance:
+        the closed loop's lookahead scores its sampled durations with that normal.
+        """
         d = np.asarray(distance, dtype=np.float64)
         a = np.zeros_like(d) if within is None else np.asarray(within) / self.speed
         var = self.spread(d) ** 2 + a * a / 3 + self.resolution**2 / 12

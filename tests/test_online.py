@@ -130,13 +130,14 @@ def test_the_compiled_outcome_beliefs_are_the_dense_formula(groups: int, samples
     weight = rng.random(groups)
     dist, within = rng.uniform(0, 8, groups), rng.uniform(0, 0.05, groups)
     seconds = clock.sample(rng.uniform(0, 8, samples), rng)
-    dense = weight[:, None] * clock.weight(seconds[None, :], dist[:, None], within[:, None],
-                                           rough=True)
+    mean, var = clock.rough(dist, within)
+    normal = np.exp(-0.5 * (seconds[None, :] - mean[:, None]) ** 2 / var[:, None]) / \
+        np.sqrt(2 * math.pi * var[:, None])
+    dense = weight[:, None] * ((1 - outlier) * normal + outlier / clock.horizon)
     want = np.zeros((cells, samples))
     np.add.at(want, target, dense)
     total = want.sum(axis=0)
     want = np.where(total > 0, want / np.where(total > 0, total, 1.0), 0.0)
-    mean, var = clock.rough(dist, within)
     got = timed_beliefs(target, weight, mean, var, seconds, outlier, clock.horizon, cells,
                         40.0 if outlier > 0 else math.inf)
     np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-12)
