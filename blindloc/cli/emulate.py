@@ -24,6 +24,7 @@ from blindloc.cli.app import (
 )
 from blindloc.cli.output import emit, err
 from blindloc.cli.robot import ModelOpt, _model, _on_sigterm, _Stop
+from blindloc.cli.timing import LatencyOpt, LatencySigmaOpt
 from blindloc.errors import InputError
 from blindloc.robot.driver import SystemClock
 
@@ -44,10 +45,8 @@ def emulate(
     speed_sigma: Annotated[float, typer.Option(
         metavar="F", help="Each straight drive's pace is off by N(0, F^2): 0.03 makes a 5 s "
                           "drive last 5 s +- 0.15 s (the drive-time model).")] = 0.0,
-    latency: Annotated[float, typer.Option(
-        metavar="S", help="Each straight drive starts this many seconds late.")] = 0.0,
-    latency_sigma: Annotated[float, typer.Option(
-        metavar="S", help="Std. dev. of that latency, seconds.")] = 0.0,
+    latency: LatencyOpt = 0.0,
+    latency_sigma: LatencySigmaOpt = 0.0,
     start: Annotated[str | None, typer.Option(
         metavar="X,Y[,HEADING]",
         help="Where the robot's centre starts, metres: against a wall or anywhere in the "
