@@ -210,7 +210,8 @@ class _Chain:
         all_hi = np.concatenate([hi, lo[1:][gap]])
         all_tgt = np.concatenate([profiles.target.astype(np.intp), src[:-1][gap]])
         order = np.lexsort((all_lo, all_src))
-        all_src, all_lo, all_hi, all_tgt = (x[order] for x in (all_src, all_lo, all_hi, all_tgt))
+        all_src, all_lo, all_hi, all_tgt = (all_src[order], all_lo[order], all_hi[order],
+                                            all_tgt[order])
         self.count = np.bincount(all_src, minlength=m)
         self.offsets = np.concatenate([[0], np.cumsum(self.count + 1)[:-1]]).astype(np.intp)
         total = int(self.count.sum()) + m

@@ -339,7 +339,10 @@ def pieces(mass: NDArray[np.float64], offsets: NDArray[np.float64], width: float
     stays = np.maximum(1.0 - np.bincount(pair, weights=share, minlength=len(rows)), 0.0)
     zero = np.zeros(len(rows))
     parts.append((rows, rows, cols, w * stays, zero, zero))
-    return Pieces(*(np.concatenate([p[f] for p in parts]) for f in range(6)))
+    joined = [np.concatenate([p[f] for p in parts]) for f in range(6)]
+    ints = [j.astype(np.int64, copy=False) for j in joined[:3]]
+    reals = [j.astype(np.float64, copy=False) for j in joined[3:]]
+    return Pieces(ints[0], ints[1], ints[2], reals[0], reals[1], reals[2])
 
 
 def _drive_timed(mass: NDArray[np.float64], offsets: NDArray[np.float64], width: float,
