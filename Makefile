@@ -3,37 +3,76 @@ PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
+# Every package `make test` and `make demo` install, at one version, with its hashes.
+LOCK   := requirements/lock.txt
+# pytest's worker processes (pytest-xdist): one per core.
+JOBS   ?= auto
 
-.PHONY: demo test bench results figures lint clean
+.PHONY: demo test lint bench results figures lock test-latest test-oldest clean
 
-$(BIN)/python:
+# A new lock (or pyproject.toml) means a new venv: nothing left over from an older install.
+# The lock is installed hash-checked and without resolving anything (--no-deps), then
+# blindloc itself, editable, by the locked hatchling with no index at all.
+$(STAMP): $(LOCK) pyproject.toml
+	@rm -rf $(VENV)
 	$(PYTHON) -m venv $(VENV)
-
-# pip's and setuptools' chatter goes to a log, shown only when the install fails.
-$(STAMP): pyproject.toml | $(BIN)/python
-	@echo "installing blindloc and its dependencies into $(VENV) (log: $(VENV)/install.log)"
-	@$(BIN)/python -m pip install -e '.[dev]' > $(VENV)/install.log 2>&1 || \
+	@echo "installing the locked versions into $(VENV) (log: $(VENV)/install.log)"
+	@{ $(BIN)/python -m pip install --require-hashes --no-deps -r $(LOCK) && \
+	   $(BIN)/python -m pip install --no-deps --no-build-isolation --no-index -e . && \
+	   $(BIN)/python -m pip check; } > $(VENV)/install.log 2>&1 || \
 	  { cat $(VENV)/install.log; exit 1; }
 	@touch $(STAMP)
 
 demo: $(STAMP)
 	@mkdir -p out
-	$(BIN)/blindloc plan maps/lab.yaml -o out/lab-plan.json
-	@$(BIN)/python -c "import json; p = json.load(open('out/lab-plan.json')); r = p['result']; \
-	  print('plan: %d stages; then the robot is within %.2f m of (%.3f, %.3f) with probability %.3f' \
-	  % (len(p['steps']), p['model']['epsilon'], *r['point'], r['probability'])); \
-	  print('headings:', ', '.join('%.3f' % s['heading'] for s in p['steps']))"
-	$(BIN)/blindloc simulate out/lab-plan.json --map maps/lab.yaml --trials 10000
-	$(BIN)/blindloc render maps/lab.yaml --plan out/lab-plan.json --trajectories 4 -o out/lab-plan.png
-	@echo "figure: out/lab-plan.png (the belief along the walls, stage by stage)"
+	cd out && ../$(BIN)/blindloc demo
+
+# The checks of `make test`, `make test-latest` and `make test-oldest`, in the venv $(1).
+define checks
+	$(1)/ruff check blindloc tests benchmarks requirements
+	MYPY_CACHE_DIR=$(1)/../.mypy_cache $(1)/mypy blindloc
+	$(1)/lint-imports
+	$(1)/python -m pytest -n $(JOBS)
+endef
 
 lint: $(STAMP)
-	$(BIN)/ruff check blindloc tests benchmarks
+	$(BIN)/ruff check blindloc tests benchmarks requirements
 	$(BIN)/mypy blindloc
 	$(BIN)/lint-imports
 
-test: lint
-	$(BIN)/python -m pytest
+test: $(STAMP)
+	$(call checks,$(BIN))
+
+# Tomorrow's releases, today: a throwaway venv with the newest version of everything (no
+# lock), the same checks. Not part of `make test`: it is how drift shows before users hit it.
+test-latest:
+	rm -rf .venv-latest && $(PYTHON) -m venv .venv-latest
+	.venv-latest/bin/python -m pip install -q --upgrade pip
+	.venv-latest/bin/python -m pip install -q -e '.[dev]'
+	.venv-latest/bin/python requirements/versions.py drift $(LOCK)
+	$(call checks,.venv-latest/bin)
+
+# The oldest versions pyproject.toml admits: every direct dependency at exactly its lower
+# bound (the rest as pip resolves them), the tests run. A bound that fails here is raised.
+test-oldest:
+	rm -rf .venv-oldest && $(PYTHON) -m venv .venv-oldest
+	.venv-oldest/bin/python -m pip install -q --upgrade pip
+	$(PYTHON) requirements/versions.py lower-bounds pyproject.toml > .venv-oldest/oldest.txt
+	.venv-oldest/bin/python -m pip install -q -c .venv-oldest/oldest.txt -e '.[dev]'
+	.venv-oldest/bin/python -m pytest -n $(JOBS)
+
+# Refresh the lock: the newest releases pyproject.toml admits, resolved on PyPI alone (this
+# machine's pip configuration, with its local indexes, is left out), for Python $(PYTHON).
+lock:
+	rm -rf .venv-lock && $(PYTHON) -m venv .venv-lock
+	.venv-lock/bin/python -m pip install -q --require-hashes -r requirements/tools.txt
+	PIP_CONFIG_FILE=/dev/null .venv-lock/bin/pip-compile --upgrade --quiet --extra dev \
+	  --all-build-deps --generate-hashes --allow-unsafe --strip-extras --no-emit-index-url \
+	  --no-emit-find-links --output-file $(LOCK) pyproject.toml
+	PIP_CONFIG_FILE=/dev/null .venv-lock/bin/pip-compile --upgrade --quiet --generate-hashes \
+	  --allow-unsafe --strip-extras --no-emit-index-url --no-emit-find-links \
+	  --output-file requirements/tools.txt requirements/tools.in
+	rm -rf .venv-lock
 
 bench: $(STAMP)
 	$(BIN)/python -m benchmarks.run --out docs/benchmarks.md
@@ -54,4 +93,5 @@ figures: $(STAMP)
 	$(BIN)/blindloc render maps/willow-garage/map.yaml --plan out/willow-garage-plan.json --stages 0,5,15 --dpi 100 -q -o docs/figures/willow-garage-plan.png
 
 clean:
-	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache .hypothesis
+	rm -rf $(VENV) .venv-latest .venv-oldest .venv-lock .pytest_cache .mypy_cache \
+	  .ruff_cache .hypothesis dist

@@ -24,6 +24,7 @@ from blindloc.rosmap import (
     polygonize,
     ros_sha256,
 )
+from blindloc.world.bundled import resolve_map
 
 
 def read_text(path: str, what: str) -> tuple[str, str]:
@@ -130,6 +131,7 @@ def read_map_file(path: str, robot_radius: float | None, options: MapOptions | N
                   ) -> tuple[Map, Underlay | None, tuple[Piece, ...]]:
     """Return the map, a ROS map's occupancy grid, and the free regions its tracing dropped."""
     o = options or MapOptions()
+    path = resolve_map(path)
     if path == "-":
         data, source = sys.stdin.buffer.read(), "<stdin>"
     else:
@@ -137,7 +139,7 @@ def read_map_file(path: str, robot_radius: float | None, options: MapOptions | N
         try:
             data = Path(path).read_bytes()
         except OSError as exc:
-            raise MapError(path, f"cannot read the map: {exc.strerror or exc}") from None
+            raise MapError(path, _unreadable(path, exc)) from None
         if Path(path).suffix.lower() in (".yaml", ".yml") and is_ros_map(
                 data.decode("utf-8", "replace")):
             world, _, grid, dropped = read_ros_map(path, data, robot_radius, o)
@@ -146,6 +148,13 @@ def read_map_file(path: str, robot_radius: float | None, options: MapOptions | N
         raise InputError(f"{source}: --unknown-free, --simplify and --min-hole-area are for "
                          "ROS occupancy-grid maps; this is a polygon map")
     return parse_map(data, source, robot_radius), None, ()
+
+
+def _unreadable(path: str, exc: OSError) -> str:
+    reason = f"cannot read the map: {exc.strerror or exc}"
+    if isinstance(exc, FileNotFoundError) and "/" not in path and "\\" not in path:
+        return f"{reason}, and no example map has that name (blindloc maps lists them)"
+    return reason
 
 
 def read_ros_map(path: str, data: bytes, robot_radius: float | None,
@@ -209,10 +218,11 @@ def convert_ros_map(path: str, robot_radius: float | None = None,
     MapError
         The file is unreadable or not a ROS map_server yaml.
     """
+    path = resolve_map(path)
     try:
         data = Path(path).read_bytes()
     except OSError as exc:
-        raise MapError(path, f"cannot read the map: {exc.strerror or exc}") from None
+        raise MapError(path, _unreadable(path, exc)) from None
     if not is_ros_map(data.decode("utf-8", "replace")):
         raise MapError(path, "not a ROS map_server yaml (it needs 'image' and 'resolution')")
     world, text, _, _ = read_ros_map(path, data, robot_radius, options)

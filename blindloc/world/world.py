@@ -48,6 +48,7 @@ from blindloc.rosmap import Underlay
 from blindloc.simulate import Outcome
 from blindloc.track import track as track_beliefs
 from blindloc.visibility import Profiles, visibility_profiles
+from blindloc.world.bundled import resolve_map
 from blindloc.world.files import MapOptions, read_map_file
 from blindloc.world.terms import plan_terms, robustness, simulate_terms, verifier
 
@@ -402,8 +403,8 @@ def load(path: str | Path, epsilon: float = 0.05, robot_radius: float | None = N
     Parameters
     ----------
     path : str or Path
-        A polygon map (YAML or JSON), a GeoJSON polygon, a ROS ``map.yaml``, or ``-`` for
-        standard input.
+        A polygon map (YAML or JSON), a GeoJSON polygon, a ROS ``map.yaml``, ``-`` for
+        standard input, or the name of an example map (``lab``; see :func:`bundled_maps`).
     epsilon : float
         Cell half-length, metres: cells are at most ``2 * epsilon`` long.
     robot_radius : float, optional
@@ -433,7 +434,7 @@ def load(path: str | Path, epsilon: float = 0.05, robot_radius: float | None = N
         raise InputError(f"--epsilon must be a positive number of metres, got {epsilon:g}")
     if robot_radius is not None and not (math.isfinite(robot_radius) and robot_radius >= 0):
         raise InputError(f"--robot-radius must be a number of metres >= 0, got {robot_radius:g}")
-    source = str(path)
+    source = resolve_map(str(path))
     o = options or MapOptions()
     world, under, traced_out = read_map_file(source, robot_radius, o)
     cspace = configuration_space(world, epsilon, o.region)
