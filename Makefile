@@ -5,7 +5,8 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 # Every package `make test` and `make demo` install, at one version, with its hashes.
 LOCK   := requirements/lock.txt
-# pytest's worker processes (pytest-xdist): one per core.
+# pytest's worker processes (pytest-xdist): one per core. worksteal hands each worker a block
+# of consecutive tests (a file's shared setup is built once) and lets an idle one take over.
 JOBS   ?= auto
 
 .PHONY: demo test lint bench results figures lock test-latest test-oldest clean
@@ -32,7 +33,7 @@ define checks
 	$(1)/ruff check blindloc tests benchmarks requirements
 	MYPY_CACHE_DIR=$(1)/../.mypy_cache $(1)/mypy blindloc
 	$(1)/lint-imports
-	$(1)/python -m pytest -n $(JOBS)
+	$(1)/python -m pytest -n $(JOBS) --dist worksteal
 endef
 
 lint: $(STAMP)
@@ -59,7 +60,7 @@ test-oldest:
 	.venv-oldest/bin/python -m pip install -q --upgrade pip
 	$(PYTHON) requirements/versions.py lower-bounds pyproject.toml > .venv-oldest/oldest.txt
 	.venv-oldest/bin/python -m pip install -q -c .venv-oldest/oldest.txt -e '.[dev]'
-	.venv-oldest/bin/python -m pytest -n $(JOBS)
+	.venv-oldest/bin/python -m pytest -n $(JOBS) --dist worksteal
 
 # Refresh the lock: the newest releases pyproject.toml admits, resolved on PyPI alone (this
 # machine's pip configuration, with its local indexes, is left out), for Python $(PYTHON).

@@ -668,7 +668,10 @@ def test_readme_tour_output_is_what_track_prints(capsys: pytest.CaptureFixture[s
     assert code == 0 and out.splitlines()[-1] == shown
 
 
-@pytest.mark.parametrize("path", sorted(MAPS.glob("*.yaml")), ids=lambda p: p.stem)
+# The office's plan is checked the same way by test_plan_says_each_phase_once_in_a_log, which
+# makes it anyway (the longest plan of the suite, made once).
+@pytest.mark.parametrize("path", [p for p in sorted(MAPS.glob("*.yaml")) if p.stem != "office"],
+                         ids=lambda p: p.stem)
 def test_plan_every_shipped_map_writes_a_conforming_plan(capsys: pytest.CaptureFixture[str],
                                                           tmp_path: Path, path: Path) -> None:
     from blindloc.planio import missing_fields
@@ -827,9 +830,14 @@ def test_readme_python_example_prints_what_it_says(capsys: pytest.CaptureFixture
 
 def test_plan_says_each_phase_once_in_a_log(capsys: pytest.CaptureFixture[str],
                                             tmp_path: Path) -> None:
+    from blindloc.planio import missing_fields
+
     def phases() -> tuple[int, list[str]]:
         code, out, err = run(capsys, "plan", MAPS / "office.yaml", "--cache-dir", tmp_path)
-        assert json.loads(out)["result"]["localized"] is True
+        doc = json.loads(out)
+        # A conforming plan, as for every other shipped map.
+        assert missing_fields(doc) == [] and doc["result"]["localized"] is True
+        assert len(doc["steps"]) <= 40 and "stages" in err
         return code, [line for line in err.splitlines() if line.startswith("planning, ")]
 
     code, first = phases()
@@ -840,5 +848,8 @@ def test_plan_says_each_phase_once_in_a_log(capsys: pytest.CaptureFixture[str],
     # The second plan reads the rooms search's transitions, rooms and stages from the cache.
     code, again = phases()
     assert code == 0 and not any("transitions" in p or "expected stages" in p for p in again)
-    code, _, err = run(capsys, "plan", MAPS / "office.yaml", "--cache-dir", tmp_path, "-q")
+    # Quiet means silent, from an empty cache too: two-holes goes through the same phases
+    # (the rooms search, verification, robustness) in a tenth of the office's time.
+    code, _, err = run(capsys, "plan", MAPS / "two-holes.yaml", "--cache-dir", tmp_path / "q",
+                       "-q")
     assert code == 0 and err == ""

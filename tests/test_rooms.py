@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 from pathlib import Path
 
@@ -31,6 +32,7 @@ MAPS = Path(__file__).resolve().parent.parent / "maps"
 CIRCLE = [2 * math.pi * h / 64 for h in range(64)]
 
 
+@functools.cache  # pure: each worker builds a map's profiles and path graph once
 def setup(name: str):  # type: ignore[no-untyped-def]
     world = parse_map((MAPS / f"{name}.yaml").read_bytes(), f"{name}.yaml")
     cspace = configuration_space(world, 0.05)
@@ -72,11 +74,15 @@ def plain_value_iteration(matrices, goal, sweeps, keep=None):  # type: ignore[no
     """The textbook Bellman iteration, V = 1 + min_u T_u V, cells outside ``keep`` held at
     CAP: the reference."""
     v = np.where(goal, 0.0, CAP)
+    dense = np.stack([t.toarray() for t in matrices])  # one product per sweep, all headings
     for _ in range(sweeps):
-        v = np.minimum(1 + np.min([t @ v for t in matrices], axis=0), CAP)
+        last = v
+        v = np.minimum(1 + (dense @ v).min(axis=0), CAP)
         if keep is not None:
             v = np.where(keep[:, None], v, CAP)
         v[goal] = 0.0
+        if np.array_equal(v, last):  # a fixed point: further sweeps change nothing
+            break
     return v
 
 
