@@ -10,8 +10,8 @@ import shapely
 from hypothesis import given, settings
 
 from blindloc import expansion, visibility
-from blindloc.cells import discretize
-from blindloc.cspace import configuration_space
+from blindloc.cells import Cells, discretize
+from blindloc.cspace import CSpace, configuration_space
 from blindloc.expansion import seen_edges, triangulate
 from blindloc.maps import parse_map
 from blindloc.visibility import MIN_WIDTH, _profiles, visibility_profiles
@@ -113,14 +113,59 @@ def test_profiles_among_seen_edges_equal_those_among_all(world):  # type: ignore
     assert_same_profiles(walked(cspace, cells), _profiles(cspace, cells, None))
 
 
+def the_default_against_the_other_way(cspace: CSpace, cells: Cells,
+                                      monkeypatch: pytest.MonkeyPatch) -> bool:
+    """Check visibility_profiles against the way it did not take; return whether it walked.
+
+    A spy on the triangulation tells which way the default went: the walk when it asked for
+    one and got it, every edge otherwise.
+    """
+    got: list[object] = []
+    real = visibility.triangulate
+
+    def spy(c):  # type: ignore[no-untyped-def]
+        got.append(real(c))
+        return got[-1]
+
+    monkeypatch.setattr(visibility, "triangulate", spy)
+    default = visibility_profiles(cspace, cells)
+    walks = bool(got) and got[0] is not None
+    assert walks == (len(cspace.edges()[0]) >= visibility.EXPANSION_EDGES)
+    other = _profiles(cspace, cells, None) if walks else walked(cspace, cells)
+    assert_same_profiles(default, other)
+    return walks
+
+
 @pytest.mark.parametrize("path", MAPS, ids=IDS)
-def test_shipped_profiles_among_seen_edges_equal_those_among_all(path):
+def test_shipped_profiles_among_seen_edges_equal_those_among_all(path, monkeypatch):
     # A bound may move by rounding where an unseen vertex lay within 1e-12 rad of it
-    # (two-holes: one bound, by 2e-15 rad).
+    # (two-holes: one bound, by 2e-15 rad). Every shipped map has fewer than
+    # EXPANSION_EDGES edges of C (turtlebot3 415), so here the default tests every edge
+    # and the walk is the other side.
     cspace, cells = built(path)
-    assert_same_profiles(walked(cspace, cells), _profiles(cspace, cells, None))
-    # Below EXPANSION_EDGES (every shipped map but the building) the default tests all edges.
-    assert_same_profiles(visibility_profiles(cspace, cells), _profiles(cspace, cells, None))
+    the_default_against_the_other_way(cspace, cells, monkeypatch)
+
+
+#: Pixel rows and columns of the Willow Garage grid kept: 10 m x 10 m of open floor along a
+#: glass wall the laser saw through in spikes, with furniture that leaves holes in C.
+WILLOW_CROP = (slice(340, 440), slice(320, 420))
+
+
+def test_a_willow_garage_crop_walks_and_its_profiles_equal_those_among_all(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    # The shipped maps stay below EXPANSION_EDGES; a piece of a real building above it is
+    # where the default walks, and where a walk that loses an edge on a cluttered map
+    # would show.
+    from PIL import Image
+
+    source = ROOT / "maps" / "willow-garage"
+    with Image.open(source / "map.pgm") as img:
+        Image.fromarray(np.asarray(img)[WILLOW_CROP]).save(tmp_path / "map.pgm")
+    (tmp_path / "map.yaml").write_text((source / "map.yaml").read_text())
+    cspace, cells = built(tmp_path / "map.yaml")
+    assert len(cspace.edges()[0]) >= 1.2 * visibility.EXPANSION_EDGES
+    assert len(cspace.rings) > 3
+    assert the_default_against_the_other_way(cspace, cells, monkeypatch)
 
 
 def test_a_source_sees_few_of_a_large_maps_edges():
