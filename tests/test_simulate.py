@@ -5,14 +5,20 @@ from __future__ import annotations
 import json
 import re
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
 import shapely
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from matplotlib.colors import to_rgb
+from matplotlib.figure import Figure
+from matplotlib.patches import StepPatch
+from PIL import Image
 
 import blindloc.simulate as simmod
+from blindloc.belief import within
 from blindloc.cli import main
 from blindloc.cspace import configuration_space
 from blindloc.errors import InputError
@@ -21,6 +27,7 @@ from blindloc.paths import Geometry, path_graph
 from blindloc.planio import dumps
 from blindloc.planning import Settings, plan_map
 from blindloc.simulate import Simulator, simulate, wilson
+from blindloc.world import load
 from tests.strategies import worlds
 
 MAPS = Path(__file__).resolve().parent.parent / "maps"
@@ -294,13 +301,78 @@ def test_simulate_huge_heading_and_values_out_of_range(capsys: pytest.CaptureFix
 
 
 def test_simulate_plot_agrees_with_the_report(capsys: pytest.CaptureFixture[str],
-                                              tmp_path: Path, lab_plan: Path) -> None:
-    plot = tmp_path / "d.png"
+                                              tmp_path: Path, lab_plan: Path,
+                                              monkeypatch: pytest.MonkeyPatch) -> None:
+    # Spies that pass through: what the command hands the figure, and the figure it encodes.
+    import blindloc.render as render
+
+    handed: list[tuple[np.ndarray, ...]] = []
+    encoded: list[tuple[Figure, bytes]] = []
+    real_plot, real_encode = render.distance_plot, render._encode
+
+    def plot(*args: Any, **kwargs: Any) -> bytes:
+        handed.append(tuple(np.asarray(a, dtype=np.float64) for a in args))
+        return real_plot(*args, **kwargs)
+
+    def encode(fig: Figure, *args: Any) -> bytes:
+        encoded.append((fig, real_encode(fig, *args)))
+        return encoded[-1][1]
+
+    monkeypatch.setattr(render, "distance_plot", plot)
+    monkeypatch.setattr(render, "_encode", encode)
+    path = tmp_path / "d.png"
     code, out, _ = run(capsys, "simulate", lab_plan, "--map", MAPS / "lab.yaml", "--trials",
-                       1000, "--json", "--plot", plot, "--model", "paper")
+                       1000, "--json", "--plot", path, "--model", "paper")
     doc = json.loads(out)
-    assert plot.stat().st_size > 1000 and doc["prediction"] == {"model": "paper",
-                                                                 "recomputed": True}
+    assert doc["prediction"] == {"model": "paper", "recomputed": True}
+    (cell_distance, mass, observed, radius), = handed
+    ((fig, image),) = encoded
+    # An image of the figure's size, not blank: the predicted outline and the observed
+    # fill (35% over white) both cover many pixels.
+    with Image.open(path) as im:
+        assert im.format == "PNG" and im.size == (600, 350)
+        rgb = np.asarray(im.convert("RGB")).astype(int)
+
+    def pixels(colour: tuple[float, ...]) -> int:
+        return int((np.abs(rgb - np.round(colour)).max(axis=2) <= 8).sum())
+
+    red, blue = np.array(to_rgb("#d62728")) * 255, np.array(to_rgb("#1f77b4")) * 255
+    assert pixels(tuple(red)) > 300 and pixels(tuple(0.35 * blue + 0.65 * 255)) > 1000
+    # Its data are the report's: the simulated robots' distances (their share within the
+    # radius is the reported success), and the paper model's belief over the cells' distances
+    # from the plan's target (its mass within the radius is the reported prediction).
+    assert radius == pytest.approx(doc["radius"]) and len(observed) == doc["trials"]
+    assert np.mean(observed <= radius) == doc["success"]
+    assert np.quantile(observed, [0.5, 0.9, 0.99]).tolist() == \
+        [doc["distance"][q] for q in ("p50", "p90", "p99")]
+    world = load(MAPS / "lab.yaml", cache=False)
+    cells, plan_doc = world.cells, json.loads(lab_plan.read_text())
+    target = tuple(plan_doc["result"]["point"])
+    np.testing.assert_allclose(cell_distance, np.hypot(*(cells.mid - target).T), atol=1e-12)
+    headings = [step["heading"] for step in plan_doc["steps"]]
+    np.testing.assert_allclose(mass, world.track(headings, doc["sigma"], "paper")[-1],
+                               atol=1e-12)
+    assert within(mass, cells, target, doc["radius"]) == pytest.approx(doc["predicted"],
+                                                                      abs=1e-12)
+    # And the figure draws those data: each curve is its histogram over the plot's bins, the
+    # dashed line stands at the radius, the legend quotes the report.
+    (ax,) = fig.axes
+    curves = {p.get_label().split()[0]: p.get_data() for p in ax.patches
+              if isinstance(p, StepPatch)}
+    edges = curves["observed,"].edges
+    assert edges[0] == pytest.approx(radius / 20) and np.all(np.diff(np.log(edges)) > 0)
+    assert edges[-1] > max(observed.max(), cell_distance.max())
+    np.testing.assert_allclose(curves["observed,"].values, np.histogram(
+        np.clip(observed, edges[0], edges[-1]), edges)[0] / len(observed), atol=1e-12)
+    np.testing.assert_allclose(curves["predicted"].values, np.histogram(
+        np.clip(cell_distance, edges[0], edges[-1]), edges, weights=mass)[0] / mass.sum(),
+        atol=1e-12)
+    np.testing.assert_array_equal(curves["predicted"].edges, edges)
+    assert [line.get_xdata()[0] for line in ax.lines] == [radius]
+    legend = " ".join(t.get_text() for t in ax.get_legend().get_texts())
+    assert f"observed, 1000 trials (fraction <= eps = {doc['success']:.3f})" in legend
+    # The file is that figure.
+    assert path.read_bytes() == image
     code, out, _ = run(capsys, "simulate", lab_plan, "--map", MAPS / "lab.yaml", "--trials",
                        1000, "--json")
     stored = json.loads(lab_plan.read_text())["result"]["probability"]
