@@ -18,6 +18,8 @@ from blindloc.paths import Geometry, path_graph
 from blindloc.planio import dumps, missing_fields
 from blindloc.planning import Settings, gathering_cost, plan, top_pairs
 from blindloc.visibility import visibility_profiles
+from blindloc.world import load
+from blindloc.world.world import VERIFY_TRIALS
 
 MAPS = Path(__file__).resolve().parent.parent / "maps"
 WIDE = dict(alphas=(0.02, 0.05, 0.2, 0.3, 0.5), directions=32)
@@ -32,23 +34,33 @@ def setup(name: str):  # type: ignore[no-untyped-def]
     return world, cells, visibility_profiles(cspace, cells), Geometry(cspace, path_graph(cspace))
 
 
-@pytest.mark.parametrize(("name", "extra", "stages", "floor"), [
-    ("square", PAPER, 6, 0.99),                 # the paper: a 5-stage plan
-    ("lab", {**PAPER, **WIDE}, 14, 0.99),       # the paper: 10 stages (see docs/results.md)
-    ("two-holes", {**PAPER, **WIDE}, 200, 0.95),  # the paper: 34 stages, ~95%
-    ("square", BEAM, 5, 0.99),
-    ("lab", BEAM, 10, 0.99),
-    ("two-holes", BEAM, 34, 0.99),
+# A prediction is the plan's own word: physics is what the whole 95% interval of its
+# simulated success (20,000 robots, as many as the planner verifies with) must reach. The
+# joint model's plans reach their floor. The seed's model takes the stages' errors as
+# independent and its plans lose up to 4 points to the accumulated one (docs/results.md,
+# "Plans in simulation"), so its rows ask what the physics gives them: the square's greedy
+# plan 0.95, two-holes 0.95, the lab 0.986, two-holes' beam plan 0.983.
+@pytest.mark.parametrize(("name", "extra", "stages", "floor", "physics"), [
+    ("square", PAPER, 6, 0.99, 0.94),            # the paper: a 5-stage plan
+    ("lab", {**PAPER, **WIDE}, 14, 0.99, 0.98),  # the paper: 10 stages (see docs/results.md)
+    # The paper: 34 stages, ~95%. Its Algorithms 2-4 alone stall at 88% here; searching wider
+    # takes 20 stages, and ~95% in the physics as in the paper.
+    ("two-holes", {**PAPER, **WIDE}, 20, 0.95, 0.94),
+    ("square", BEAM, 5, 0.99, 0.99),
+    ("lab", BEAM, 10, 0.99, 0.99),
+    ("two-holes", BEAM, 34, 0.99, 0.98),
     # The defaults: the joint model, greedy then beam.
-    ("square", {}, 6, 0.95),
-    ("lab", {}, 10, 0.95),
-    ("two-holes", {}, 40, 0.95),
+    ("square", {}, 6, 0.95, 0.95),
+    ("lab", {}, 10, 0.95, 0.95),
+    ("two-holes", {}, 40, 0.95, 0.95),
 ])
-def test_plans_localize_shipped_rooms(name, extra, stages, floor):
+def test_plans_localize_shipped_rooms(name, extra, stages, floor, physics):
     world, cells, profiles, geo = setup(name)
     result = plan(cells, profiles, geo, Settings(delta=round(1 - floor, 9), **extra))
     assert len(result.steps) <= stages
     assert result.probability >= floor and result.localized
+    out = load(MAPS / f"{name}.yaml", cache=False).simulate(result, VERIFY_TRIALS, seed=1)
+    assert out.ci95[0] >= physics, (out.success, out.ci95)
 
 
 @pytest.mark.parametrize("search", ["greedy", "beam"])
