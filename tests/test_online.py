@@ -13,7 +13,6 @@ from hypothesis import strategies as st
 
 import blindloc as bl
 from blindloc._kernels import timed_beliefs
-from blindloc.belief import uniform_prior
 from blindloc.cli import main
 from blindloc.clock import DriveClock, _ring_neighbours, ray_targets
 from blindloc.errors import InputError
@@ -26,6 +25,9 @@ MAPS = Path(__file__).resolve().parent.parent / "maps"
 def test_the_closed_loop_localizes_the_office_in_a_fraction_of_the_open_loop_stages() -> None:
     # The default open-loop plan needs 26 stages here (45 at delta 0.01); timed drives and
     # a heading chosen per stage need a handful, and the robots are where they believe.
+    # Four robots (4 s of lookahead each) show the stages, not the success rate: 4 of 4 is
+    # what a policy that localizes 70% of robots gets a quarter of the time. The rate is
+    # bounded on the lab below, on 20 robots (docs/results.md: 383 of 383 here, seed 11).
     world = bl.load(MAPS / "office.yaml", cache=False)
     rows: list[tuple[int, dict[str, float | int]]] = []
     out = simulate_online(world.physics, world.cells, world.profiles, 0.01,
@@ -39,18 +41,30 @@ def test_the_closed_loop_localizes_the_office_in_a_fraction_of_the_open_loop_sta
     assert all(float(row["peak"]) >= 0.99 for row in last)
 
 
-def test_simulate_online_reports_stages_beside_the_plans(capsys: pytest.CaptureFixture[str],
-                                                         tmp_path: Path) -> None:
-    plan = tmp_path / "lab.json"
+#: Robots for a closed loop's success on the lab. The command passes a policy when at least
+#: 1 - delta = 95% of them stand where they believe, 19 of 20: a policy that localizes 70%
+#: does so with probability 0.008, one that localizes 97% (the peak score's rate over 100
+#: robots) with probability 0.88.
+LAB_ROBOTS = 20
+
+
+@pytest.fixture(scope="module")
+def lab_plan(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    plan = tmp_path_factory.mktemp("online") / "lab.json"
     assert main(["plan", str(MAPS / "lab.yaml"), "-o", str(plan), "-q", "--verify", "0"]) == 0
-    code = main(["simulate", str(plan), "--map", str(MAPS / "lab.yaml"), "--online",
-                 "--trials", "4", "--json"])
+    return plan
+
+
+def test_simulate_online_reports_stages_beside_the_plans(capsys: pytest.CaptureFixture[str],
+                                                         lab_plan: Path) -> None:
+    code = main(["simulate", str(lab_plan), "--map", str(MAPS / "lab.yaml"), "--online",
+                 "--trials", str(LAB_ROBOTS), "--json"])
     report = json.loads(capsys.readouterr()[0])
-    assert code == (0 if report["passed"] else 3)
-    assert report["trials"] == 4 and report["open_loop_stages"] == 6
+    assert code == 0 and report["passed"]
+    assert report["trials"] == LAB_ROBOTS and report["open_loop_stages"] == 6
     assert report["stages_median"] < report["open_loop_stages"]
-    assert report["success"] == 1.0
-    code = main(["simulate", str(plan), "--map", str(MAPS / "lab.yaml"), "--online",
+    assert report["delta"] == 0.05 and report["success"] >= 0.95
+    code = main(["simulate", str(lab_plan), "--map", str(MAPS / "lab.yaml"), "--online",
                  "--sweep"])
     assert code == 1 and "--online starts robots along the walls" in capsys.readouterr()[1]
 
@@ -85,33 +99,48 @@ def test_the_lookahead_predicts_beliefs_and_the_drive_that_localizes() -> None:
         near = [where, int(prev[where]), int(nxt[where])]
         assert (post[near].sum(axis=0) > 0.99).all()
         assert post[where].sum() > post[near[1:]].sum()
-    # From the uniform prior, the chosen first drive is the one whose sampled durations
-    # most often localize: no other candidate's do so more often.
-    prior = joint_prior(uniform_prior(cells), 0.01, 4)
+    # A robot on cell 40 or cell 90: the drives that tell the two apart localize often,
+    # those into either wall leave the peak at one half. The chosen heading's expected score,
+    # estimated afresh on other durations, is the best's within the sampling noise (3 sigma)
+    # of choose's 32 durations per heading and of these 256. (From the uniform prior every
+    # first drive scores about the same, 0.12 to 0.15 of 2: the first duration says little,
+    # so no tolerance there tells a wrong choice from a right one.)
+    mass = np.zeros(len(cells))
+    mass[[40, 90]] = 0.5
+    belief = joint_prior(mass, 0.01, 4)
     policy = Policy(headings=8, samples=32)
-    u = choose(prior, profiles, cells, 0.01, DriveClock(), policy, np.random.default_rng(4))
-    spread, errors = lookahead(prior, 0.01)
-    reach = {}
-    for c in range(8):
-        v = 2 * np.pi * c / 8 - np.pi
-        post = outcomes(spread, errors, prior.width, v, profiles, cells, DriveClock(), 32,
+    u = choose(belief, profiles, cells, 0.01, DriveClock(), policy, np.random.default_rng(4))
+    spread, errors = lookahead(belief, 0.01)
+    mean, var = {}, {}
+    for c in range(policy.headings):
+        v = 2 * np.pi * c / policy.headings - np.pi
+        post = outcomes(spread, errors, belief.width, v, profiles, cells, DriveClock(), 256,
                         np.random.default_rng(5))
         assert post is not None
-        reach[v] = float((post.max(axis=0) >= 0.99).mean() + post.max(axis=0).mean())
-    assert reach[u] >= max(reach.values()) - 0.25
+        top = post.max(axis=0)
+        score = (top >= 0.99) + top
+        mean[v], var[v] = float(score.mean()), float(score.var())
+    best = max(mean, key=mean.__getitem__)
+
+    def noise(v: float) -> float:
+        return 3 * math.sqrt((var[v] + var[best]) * (1 / policy.samples + 1 / 256))
+
+    assert mean[best] - mean[u] <= noise(u)
+    # The tolerance is tight enough to refuse a wrong choice: the worst heading's.
+    worst = min(mean, key=mean.__getitem__)
+    assert mean[best] - mean[worst] > noise(worst)
 
 
 def test_simulate_online_takes_the_lookahead_score(capsys: pytest.CaptureFixture[str],
-                                                   tmp_path: Path) -> None:
-    plan = tmp_path / "lab.json"
-    assert main(["plan", str(MAPS / "lab.yaml"), "-o", str(plan), "-q", "--verify", "0"]) == 0
-    code = main(["simulate", str(plan), "--map", str(MAPS / "lab.yaml"), "--online",
-                 "--lookahead", "peak", "--trials", "2", "--json", "-q"])
+                                                   lab_plan: Path) -> None:
+    code = main(["simulate", str(lab_plan), "--map", str(MAPS / "lab.yaml"), "--online",
+                 "--lookahead", "peak", "--trials", str(LAB_ROBOTS), "--json", "-q"])
     report = json.loads(capsys.readouterr()[0])
-    assert code == 0 and report["lookahead"] == "peak" and report["success"] == 1.0
+    assert code == 0 and report["lookahead"] == "peak" and report["passed"]
+    assert report["trials"] == LAB_ROBOTS and report["success"] >= 0.95
     for args, message in ((["--online", "--lookahead", "mean"], "--lookahead must be reach"),
                           (["--lookahead", "peak"], "it needs --online")):
-        code = main(["simulate", str(plan), "--map", str(MAPS / "lab.yaml"), *args])
+        code = main(["simulate", str(lab_plan), "--map", str(MAPS / "lab.yaml"), *args])
         err = capsys.readouterr()[1]
         assert code == 1 and message in err and "Traceback" not in err
 
