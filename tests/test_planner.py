@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import json
 from pathlib import Path
 
@@ -27,6 +28,7 @@ PAPER = dict(model="paper", search="greedy")
 BEAM = dict(model="paper", search="beam")
 
 
+@functools.cache  # pure: each worker builds a map's profiles and path graph once
 def setup(name: str):  # type: ignore[no-untyped-def]
     world = parse_map((MAPS / f"{name}.yaml").read_bytes(), f"{name}.yaml")
     cspace = configuration_space(world, 0.05)
