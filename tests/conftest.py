@@ -1,8 +1,23 @@
-"""Hypothesis runs the same examples on every run and machine (a test's own settings add to
+"""What every test runs with, whatever the machine has.
+
+Hypothesis runs the same examples on every run and machine (a test's own settings add to
 this profile): a failure seen once is seen again, and no run depends on a database left by
-an earlier one."""
+an earlier one. matplotlib keeps its font list in a folder of the run's own, shared by the
+workers and the commands the tests start: a list left by another install (one that listed
+fonts of a venv since deleted, say) changes neither the figures nor what stderr says.
+"""
+
+import atexit
+import os
+import shutil
+import tempfile
 
 from hypothesis import settings
 
 settings.register_profile("blindloc", derandomize=True, database=None)
 settings.load_profile("blindloc")
+
+if "MPLCONFIGDIR" not in os.environ:
+    # xdist's workers inherit the controller's environment: one folder, one font list.
+    os.environ["MPLCONFIGDIR"] = tempfile.mkdtemp(prefix="blindloc-mpl-")
+    atexit.register(shutil.rmtree, os.environ["MPLCONFIGDIR"], True)
