@@ -630,9 +630,11 @@ def test_output_files_follow_the_umask(capsys: pytest.CaptureFixture[str],
 
 
 def test_closed_pipe_exits_141_quietly(tmp_path: Path) -> None:
+    # 1500 stages print 175 kB, more than twice what the pipe and stdout's buffer hold: the
+    # command is still writing when the reader goes away.
     with subprocess.Popen(
             [sys.executable, "-m", "blindloc.cli", "track", str(LAB), "-e", "0.1", "--json",
-             "--cache-dir", str(tmp_path), "-u", ",".join(["0.5"] * 4000)],
+             "--cache-dir", str(tmp_path), "-u", ",".join(["0.5"] * 1500)],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE) as proc:
         assert proc.stdout is not None and proc.stderr is not None
         proc.stdout.readline()
