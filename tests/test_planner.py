@@ -29,7 +29,7 @@ BEAM = dict(model="paper", search="beam")
 
 
 @functools.cache  # pure: each worker builds a map's profiles and path graph once
-def setup(name: str):  # type: ignore[no-untyped-def]
+def prepared(name: str):  # type: ignore[no-untyped-def]
     world = parse_map((MAPS / f"{name}.yaml").read_bytes(), f"{name}.yaml")
     cspace = configuration_space(world, 0.05)
     cells = discretize(cspace)
@@ -57,7 +57,7 @@ def setup(name: str):  # type: ignore[no-untyped-def]
     ("two-holes", {}, 40, 0.95, 0.95),
 ])
 def test_plans_localize_shipped_rooms(name, extra, stages, floor, physics):
-    world, cells, profiles, geo = setup(name)
+    world, cells, profiles, geo = prepared(name)
     result = plan(cells, profiles, geo, Settings(delta=round(1 - floor, 9), **extra))
     assert len(result.steps) <= stages
     assert result.probability >= floor and result.localized
@@ -69,7 +69,7 @@ def test_plans_localize_shipped_rooms(name, extra, stages, floor, physics):
 @pytest.mark.parametrize("model", ["paper", "joint"])
 def test_predictions_are_the_belief_of_the_planned_headings(search, model):
     # Each step's recorded entropy and peak are what tracking its headings gives.
-    world, cells, profiles, geo = setup("lab")
+    world, cells, profiles, geo = prepared("lab")
     settings = Settings(search=search, model=model)
     result = plan(cells, profiles, geo, settings)
     p = uniform_prior(cells)
@@ -93,7 +93,7 @@ def test_a_beam_search_that_stops_gathering_gives_up() -> None:
     # The jagged room's gathering cost keeps creeping down long after the peak stops
     # rising: the search must stop within PROGRESS_WINDOW (10) stages of its best belief,
     # not run on for the patience of the score (it used to run 36 stages).
-    world, cells, profiles, geo = setup("jagged")
+    world, cells, profiles, geo = prepared("jagged")
     seen: list[int] = []
     result = plan(cells, profiles, geo, Settings(**BEAM),
                   progress=lambda k, h, p: seen.append(k))
@@ -103,14 +103,14 @@ def test_a_beam_search_that_stops_gathering_gives_up() -> None:
 
 @pytest.mark.parametrize("search", ["greedy", "beam"])
 def test_plans_do_not_depend_on_jobs(search):
-    world, cells, profiles, geo = setup("two-holes")
+    world, cells, profiles, geo = prepared("two-holes")
     one = plan(cells, profiles, geo, Settings(search=search), jobs=1)
     two = plan(cells, profiles, geo, Settings(search=search), jobs=2)
     assert dumps(one, world, 0.05) == dumps(two, world, 0.05)
 
 
 def test_plan_file_has_every_field_the_format_requires():
-    world, cells, profiles, geo = setup("square")
+    world, cells, profiles, geo = prepared("square")
     doc = json.loads(dumps(plan(cells, profiles, geo, Settings()), world, 0.05))
     assert missing_fields(doc) == []
     assert doc["map"]["sha256"] == world.sha256
@@ -120,7 +120,7 @@ def test_plan_file_has_every_field_the_format_requires():
 
 
 def test_gathering_cost_prefers_mass_side_by_side_over_far_apart():
-    world, cells, profiles, geo = setup("lab")
+    world, cells, profiles, geo = prepared("lab")
     d = geo.distances(cells.mid)
     far = int(np.argmax(d[0]))
     near = int(np.argsort(d[0])[1])
@@ -197,7 +197,7 @@ def shapely_point(p):  # type: ignore[no-untyped-def]
 
 
 def test_a_known_start_needs_no_plan_and_a_bad_prior_is_refused():
-    world, cells, profiles, geo = setup("square")
+    world, cells, profiles, geo = prepared("square")
     p = np.zeros(len(cells))
     p[7] = 1.0
     result = plan(cells, profiles, geo, Settings(), prior=p)

@@ -33,7 +33,7 @@ CIRCLE = [2 * math.pi * h / 64 for h in range(64)]
 
 
 @functools.cache  # pure: each worker builds a map's profiles and path graph once
-def setup(name: str):  # type: ignore[no-untyped-def]
+def prepared(name: str):  # type: ignore[no-untyped-def]
     world = parse_map((MAPS / f"{name}.yaml").read_bytes(), f"{name}.yaml")
     cspace = configuration_space(world, 0.05)
     cells = discretize(cspace)
@@ -176,12 +176,12 @@ def test_corners_are_the_sharp_net_turns() -> None:
 
 
 def test_one_room_is_one_room() -> None:
-    _, cells, profiles, _ = setup("lab")
+    _, cells, profiles, _ = prepared("lab")
     assert not rooms(cells, transitions(profiles, CIRCLE, 0.05)).any()
 
 
 def test_the_office_has_its_three_rooms() -> None:
-    _, cells, profiles, _ = setup("office")
+    _, cells, profiles, _ = prepared("office")
     label = rooms(cells, transitions(profiles, CIRCLE, 0.05))
     x, y = cells.mid.T
     # The walls: x = 5 splits off the west room, y = 4.5 splits the east part in two.
@@ -197,7 +197,7 @@ def test_the_office_has_its_three_rooms() -> None:
 
 
 def test_rooms_are_deterministic() -> None:
-    _, cells, profiles, _ = setup("two-holes")
+    _, cells, profiles, _ = prepared("two-holes")
     moves = transitions(profiles, CIRCLE, 0.05)
     assert np.array_equal(rooms(cells, moves), rooms(cells, moves))
 
@@ -205,7 +205,7 @@ def test_rooms_are_deterministic() -> None:
 @pytest.mark.parametrize("name", ["two-holes", "office"])
 def test_rooms_search_localizes_and_the_simulation_agrees(name: str) -> None:
     # The office is where greedy pair merging and the gathering beam stall (docs/results.md).
-    cspace, cells, profiles, geo = setup(name)
+    cspace, cells, profiles, geo = prepared(name)
     result = plan(cells, profiles, geo, Settings(search="rooms"))
     assert result.localized and len(result.steps) <= 60
     out = simulate(cspace, [s.heading for s in result.steps], 0.01, result.point, 0.05,
@@ -249,7 +249,7 @@ class DictStore:
 
 
 def test_a_second_plan_reuses_the_rooms_data(monkeypatch: pytest.MonkeyPatch) -> None:
-    cspace, cells, profiles, geo = setup("two-holes")
+    cspace, cells, profiles, geo = prepared("two-holes")
     store = DictStore()
     first = plan(cells, profiles, geo, Settings(search="rooms"), store=store)
     assert {k.split()[0] for k in store.kept} >= {"rooms", "room-stages", "corners-stay-0"} \
@@ -271,7 +271,7 @@ def test_a_large_map_runs_the_rooms_search_alone_without_the_path_geometry(
     import blindloc.planning.state as state
 
     monkeypatch.setattr(state, "LARGE", 100)
-    cspace, cells, profiles, _ = setup("office")
+    cspace, cells, profiles, _ = prepared("office")
 
     def no_geometry():  # type: ignore[no-untyped-def]
         raise AssertionError("a large map's plan built the path geometry")
@@ -288,7 +288,7 @@ def test_a_large_map_runs_the_rooms_search_alone_without_the_path_geometry(
 
 
 def test_a_map_of_several_rooms_is_planned_by_the_rooms_search_first() -> None:
-    _, cells, profiles, geo = setup("office")
+    _, cells, profiles, geo = prepared("office")
     phases: list[str] = []
     result = plan(cells, profiles, geo, Settings(delta=0.01), phase=phases.append)
     assert phases[0].startswith("rooms search")

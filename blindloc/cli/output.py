@@ -31,9 +31,12 @@ def warn(message: str) -> None:
 @contextmanager
 def progress_bar(label: str, quiet: bool) -> Iterator[Callable[[int, int], None]]:
     """Yield a ``callback(done, total)`` that drives a rich progress bar on stderr."""
+    if quiet or not err.is_terminal:
+        # No bar at all, not a disabled one: rich 13.8 (our floor) ends even that with a newline.
+        yield lambda done, total: None
+        return
     with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/"
-                  "{task.total}"), TimeElapsedColumn(), console=err, transient=True,
-                  disable=quiet or not err.is_terminal) as bar:
+                  "{task.total}"), TimeElapsedColumn(), console=err, transient=True) as bar:
         task = bar.add_task(label, total=None)
 
         def update(done: int, total: int) -> None:
@@ -45,8 +48,11 @@ def progress_bar(label: str, quiet: bool) -> Iterator[Callable[[int, int], None]
 @contextmanager
 def status_line(label: str, quiet: bool) -> Iterator[Callable[[str], None]]:
     """Yield a ``callback(text)`` that rewrites one transient status line on stderr."""
+    if quiet or not err.is_terminal:
+        yield lambda text: None
+        return
     with Progress(TextColumn("{task.description}"), TimeElapsedColumn(), console=err,
-                  transient=True, disable=quiet or not err.is_terminal) as bar:
+                  transient=True) as bar:
         task = bar.add_task(label)
 
         def update(text: str) -> None:
