@@ -28,18 +28,19 @@ demo: $(STAMP)
 	@mkdir -p out
 	cd out && ../$(BIN)/blindloc demo
 
-# The checks of `make test`, `make test-latest` and `make test-oldest`, in the venv $(1).
-define checks
+# The checks of `make lint` and `make test` (and test-latest's), in the venv whose bin is $(1).
+define lints
 	$(1)/ruff check blindloc tests benchmarks requirements
 	MYPY_CACHE_DIR=$(1)/../.mypy_cache $(1)/mypy blindloc
 	$(1)/lint-imports
+endef
+define checks
+	$(call lints,$(1))
 	$(1)/python -m pytest -n $(JOBS) --dist worksteal
 endef
 
 lint: $(STAMP)
-	$(BIN)/ruff check blindloc tests benchmarks requirements
-	$(BIN)/mypy blindloc
-	$(BIN)/lint-imports
+	$(call lints,$(BIN))
 
 test: $(STAMP)
 	$(call checks,$(BIN))

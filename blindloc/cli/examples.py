@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated
 
@@ -46,6 +47,17 @@ def list_maps(
     emit(table)
 
 
+def _reached(command: Callable[[], None]) -> bool:
+    """Run a command; False where it ended with exit 3 (goal not reached), so demo goes on."""
+    try:
+        command()
+    except typer.Exit as stop:
+        if stop.exit_code != ExitCode.NOT_REACHED:
+            raise
+        return False
+    return True
+
+
 def _stem(map_file: str) -> str:
     path = Path(resolve_map(map_file))
     return path.parent.name if path.stem == "map" else path.stem
@@ -76,31 +88,20 @@ def demo(
         raise InputError(f"{out_dir}: no such directory (--out-dir)")
     name = _stem(map_file)
     plan_path, figure = out_dir / f"{name}-plan.json", out_dir / f"{name}-plan.png"
-    code = ExitCode.OK
-    try:
-        plan(map_file, output=str(plan_path), cache_dir=cache_dir, no_cache=no_cache,
-             quiet=quiet)
-    except typer.Exit as stop:
-        if stop.exit_code != ExitCode.NOT_REACHED:
-            raise
-        code = ExitCode.NOT_REACHED
+    reached = _reached(lambda: plan(map_file, output=str(plan_path), cache_dir=cache_dir,
+                                    no_cache=no_cache, quiet=quiet))
     doc = json.loads(plan_path.read_text(encoding="utf-8"))
     result = doc["result"]
     emit(f"plan: {len(doc['steps'])} stages; then the robot is within "
          f"{doc['model']['epsilon']:.2f} m of ({result['point'][0]:.3f}, "
          f"{result['point'][1]:.3f}) with probability {result['probability']:.3f}")
     emit("headings: " + ", ".join(f"{s['heading']:.3f}" for s in doc["steps"]))
-    try:
-        simulate(str(plan_path), map_file, trials=trials, cache_dir=cache_dir,
-                 no_cache=no_cache, quiet=quiet)
-    except typer.Exit as stop:
-        if stop.exit_code != ExitCode.NOT_REACHED:
-            raise
-        code = ExitCode.NOT_REACHED
+    reached &= _reached(lambda: simulate(str(plan_path), map_file, trials=trials,
+                                         cache_dir=cache_dir, no_cache=no_cache, quiet=quiet))
     render(map_file, output=str(figure), plan_file=str(plan_path), trajectories=4,
            cache_dir=cache_dir, no_cache=no_cache, quiet=True)
     if not quiet:
         err.print(f"wrote {plan_path} (the plan) and {figure} (the belief along the walls, "
                   "stage by stage)")
-    if code != ExitCode.OK:
-        raise typer.Exit(code)
+    if not reached:
+        raise typer.Exit(ExitCode.NOT_REACHED)

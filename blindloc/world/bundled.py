@@ -106,15 +106,18 @@ def _describe(name: str, path: Path) -> BundledMap:
                       path.stat().st_size)
 
 
+def is_name(path: str) -> bool:
+    """Whether ``path`` could name an example map: no folder in it, not stdin."""
+    return path != "-" and "/" not in path and "\\" not in path
+
+
 def resolve_map(path: str) -> str:
     """Return ``path``, or the file of the example map it names when no such file exists.
 
     A file always wins: ``lab`` is the example map only where there is no file ``lab``.
     """
-    if path == "-" or Path(path).exists():
-        return path
     root = maps_dir()
-    if root is None or "/" in path or "\\" in path:
+    if not is_name(path) or root is None or Path(path).exists():
         return path
     found = _map_files(root).get(path)
     return path if found is None else str(found)

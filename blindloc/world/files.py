@@ -24,7 +24,7 @@ from blindloc.rosmap import (
     polygonize,
     ros_sha256,
 )
-from blindloc.world.bundled import resolve_map
+from blindloc.world.bundled import is_name, resolve_map
 
 
 def read_text(path: str, what: str) -> tuple[str, str]:
@@ -124,14 +124,16 @@ def read_map(path: str, robot_radius: float | None = None,
         The map, its ``sha256`` that of the file's bytes (for a ROS map: the yaml's and the
         image's).
     """
-    return read_map_file(path, robot_radius, options)[0]
+    return read_map_file(resolve_map(path), robot_radius, options)[0]
 
 
 def read_map_file(path: str, robot_radius: float | None, options: MapOptions | None = None
                   ) -> tuple[Map, Underlay | None, tuple[Piece, ...]]:
-    """Return the map, a ROS map's occupancy grid, and the free regions its tracing dropped."""
+    """Return the map, a ROS map's occupancy grid, and the free regions its tracing dropped.
+
+    ``path`` is a file or ``-``: an example map's name is resolved by the caller.
+    """
     o = options or MapOptions()
-    path = resolve_map(path)
     if path == "-":
         data, source = sys.stdin.buffer.read(), "<stdin>"
     else:
@@ -152,7 +154,7 @@ def read_map_file(path: str, robot_radius: float | None, options: MapOptions | N
 
 def _unreadable(path: str, exc: OSError) -> str:
     reason = f"cannot read the map: {exc.strerror or exc}"
-    if isinstance(exc, FileNotFoundError) and "/" not in path and "\\" not in path:
+    if isinstance(exc, FileNotFoundError) and is_name(path):
         return f"{reason}, and no example map has that name (blindloc maps lists them)"
     return reason
 
