@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from blindloc.simulate import Simulator, simulate
+from blindloc.sim.simulate import Simulator, simulate
 from blindloc.world import load
 
 ROOT = Path(__file__).resolve().parent.parent

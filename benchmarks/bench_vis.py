@@ -16,8 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from blindloc.expansion import seen_edges, triangulate
-from blindloc.visibility import Profiles, _profiles
+from blindloc.geometry.expansion import seen_edges, triangulate
+from blindloc.geometry.visibility import Profiles, _profiles
 from blindloc.world import load
 
 ROOT = Path(__file__).resolve().parent.parent

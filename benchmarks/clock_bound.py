@@ -6,7 +6,8 @@ every robot; its second is chosen from the belief the first duration left. For e
 boundary, heading error N(0, sigma^2) per stage, a 3% speed error) once, updates each belief
 with its duration, and asks of every one of ``HEADINGS`` second headings what share of its
 ``SAMPLES`` sampled durations leaves a peak of at least 0.99 (the lookahead's own
-prediction, :func:`blindloc.online.outcomes`). The best second heading's share, averaged over
+prediction,
+:func:`~blindloc.planning.online.outcomes`). The best second heading's share, averaged over
 the robots, is the chance that the best closed loop localizes within two stages. Taking the
 best of noisy shares overstates it: a bound in the policy's favour. The three best first
 headings are then measured again on ``5 * ROBOTS`` fresh robots. If even the best stays
@@ -22,11 +23,11 @@ from pathlib import Path
 import numpy as np
 
 from benchmarks.markers import fill
-from blindloc.belief import uniform_prior
-from blindloc.clock import DriveClock, timed_step
-from blindloc.joint import joint_prior
-from blindloc.online import lookahead, outcomes
-from blindloc.simulate import Simulator
+from blindloc.belief.cell import uniform_prior
+from blindloc.belief.clock import DriveClock, timed_step
+from blindloc.belief.joint import joint_prior
+from blindloc.planning.online import lookahead, outcomes
+from blindloc.sim.simulate import Simulator
 from blindloc.world import World, load
 
 ROOT = Path(__file__).resolve().parent.parent

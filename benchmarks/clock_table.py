@@ -17,8 +17,8 @@ from pathlib import Path
 import numpy as np
 
 from benchmarks.markers import fill
-from blindloc.clock import DriveClock
-from blindloc.online import Policy, simulate_online
+from blindloc.belief.clock import DriveClock
+from blindloc.planning.online import Policy, simulate_online
 from blindloc.world import load
 
 ROOT = Path(__file__).resolve().parent.parent

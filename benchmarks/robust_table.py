@@ -23,10 +23,10 @@ from pathlib import Path
 import numpy as np
 
 from benchmarks.markers import fill
-from blindloc.physics import PHYSICS_ARC, physics_space
+from blindloc.geometry.physics import PHYSICS_ARC, physics_space
 from blindloc.planning import Plan
-from blindloc.robustness import sweep
-from blindloc.simulate import simulate
+from blindloc.sim.robustness import sweep
+from blindloc.sim.simulate import simulate
 from blindloc.world import World, load
 
 ROOT = Path(__file__).resolve().parent.parent

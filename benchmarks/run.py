@@ -25,15 +25,15 @@ from benchmarks.bench_vis import bench_visibility_scale
 from benchmarks.paper_table import RADIUS, ROWS
 from benchmarks.sim_table import TRIALS
 from blindloc import __version__
-from blindloc.belief import step, uniform_prior
-from blindloc.cells import Cells
-from blindloc.cspace import CSpace
-from blindloc.joint import joint_prior, joint_step
-from blindloc.paths import Geometry, path_graph
+from blindloc.belief.cell import step, uniform_prior
+from blindloc.belief.joint import joint_prior, joint_step
+from blindloc.geometry.cells import Cells
+from blindloc.geometry.cspace import CSpace
+from blindloc.geometry.paths import Geometry, path_graph
+from blindloc.geometry.visibility import Profiles, visibility_profiles
 from blindloc.planning import Plan, Settings, auto_searches, plan
 from blindloc.planning.state import _outcome, _Planner
-from blindloc.simulate import Simulator, simulate
-from blindloc.visibility import Profiles, visibility_profiles
+from blindloc.sim.simulate import Simulator, simulate
 from blindloc.world import load
 from tests.reference import visible_pieces
 

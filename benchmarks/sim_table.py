@@ -21,17 +21,17 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from benchmarks.markers import fill, jobs_text
-from blindloc.belief import uniform_prior
-from blindloc.cells import Cells, discretize
-from blindloc.cspace import CSpace, configuration_space
-from blindloc.joint import joint_prior, joint_step
-from blindloc.maps import Map
-from blindloc.paths import Geometry, path_graph
-from blindloc.physics import physics_space
+from blindloc.belief.cell import uniform_prior
+from blindloc.belief.joint import joint_prior, joint_step
+from blindloc.geometry.cells import Cells, discretize
+from blindloc.geometry.cspace import CSpace, configuration_space
+from blindloc.geometry.maps import Map
+from blindloc.geometry.paths import Geometry, path_graph
+from blindloc.geometry.physics import physics_space
+from blindloc.geometry.visibility import Profiles, visibility_profiles
 from blindloc.planning import Model, Plan, Settings, Verified, plan
 from blindloc.render import Frame, render
-from blindloc.simulate import simulate
-from blindloc.visibility import Profiles, visibility_profiles
+from blindloc.sim.simulate import simulate
 from blindloc.world import read_map
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -12,15 +12,15 @@ The core is pure: values in, values out. :mod:`blindloc.world` reads files and k
 caches; :mod:`blindloc.cli` is the command line on top of both.
 """
 
-from blindloc.belief import entropy, peak, point_prior, region_prior, step, uniform_prior
-from blindloc.cells import Cells, discretize
-from blindloc.cspace import CSpace, configuration_space
+from blindloc.belief.cell import entropy, peak, point_prior, region_prior, step, uniform_prior
+from blindloc.belief.track import track
 from blindloc.errors import BlindlocError, BlindlocWarning, MapError
-from blindloc.maps import Map, parse_map
+from blindloc.geometry.cells import Cells, discretize
+from blindloc.geometry.cspace import CSpace, configuration_space
+from blindloc.geometry.maps import Map, parse_map
+from blindloc.geometry.visibility import Profiles, visibility_profiles
 from blindloc.planning import Plan, Settings, plan_map
-from blindloc.simulate import Outcome
-from blindloc.track import track
-from blindloc.visibility import Profiles, visibility_profiles
+from blindloc.sim.simulate import Outcome
 from blindloc.world import MapOptions, World, load, plan
 
 __all__ = [

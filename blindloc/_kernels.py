@@ -138,7 +138,7 @@ def drive(q: NDArray[np.float64], edge: NDArray[np.int64], heading: NDArray[np.f
     ``edge[i]`` is the edge the robot stands on (-1: not on the boundary). A robot whose
     heading points into its wall (into either wall at a corner it stands in) stays. Returns
     which robots moved. Every edge is tested: the reference for
-    :func:`blindloc._edgegrid.drive_indexed`, which must agree bit for bit.
+    :func:`blindloc.geometry._edgegrid.drive_indexed`, which must agree bit for bit.
     """
     n, m = len(q), len(a)
     moved = np.zeros(n, dtype=np.bool_)
@@ -171,7 +171,7 @@ def joint_stage(mass: NDArray[np.float64], first: int, lo: int, hi: int, a: int,
                 offsets: NDArray[np.intp], count: NDArray[np.intp],
                 bounds: NDArray[np.float64], target: NDArray[np.intp], table: NDArray[np.intp],
                 bin_width: float) -> NDArray[np.float64]:
-    """One joint stage (see blindloc.joint): diffuse each cell's error bins, then drive them.
+    """One joint stage (see blindloc.belief.joint): diffuse each cell's error bins, then drive them.
 
     Input columns ``lo..hi`` of ``mass`` (grid bins ``first + c``) are convolved with the
     centred ``kernel`` into the output window of ``width_out`` grid bins from ``a`` (all of

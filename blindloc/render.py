@@ -27,11 +27,11 @@ from matplotlib.transforms import Affine2D
 from numpy.typing import NDArray
 from PIL import Image
 
-from blindloc.cells import Cells
-from blindloc.cspace import CSpace
 from blindloc.errors import InputError
-from blindloc.maps import Map
-from blindloc.rosmap import Underlay
+from blindloc.geometry.cells import Cells
+from blindloc.geometry.cspace import CSpace
+from blindloc.geometry.maps import Map
+from blindloc.geometry.rosmap import Underlay
 
 Format = Literal["png", "svg"]
 

@@ -13,9 +13,9 @@ import shapely
 from numpy.typing import NDArray
 from scipy.special import ndtr
 
-from blindloc.cells import Cells
-from blindloc.cspace import CSpace
-from blindloc.visibility import Profiles
+from blindloc.geometry.cells import Cells
+from blindloc.geometry.cspace import CSpace
+from blindloc.geometry.visibility import Profiles
 
 
 def visible_pieces(cspace: CSpace, cells: Cells, i: int, prepared: shapely.Geometry | None = None

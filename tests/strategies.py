@@ -11,10 +11,10 @@ from hypothesis import strategies as st
 from shapely.geometry import Polygon, box
 from shapely.geometry.polygon import orient
 
-from blindloc.cells import Cells, discretize
-from blindloc.cspace import MERGE_FRACTION, CSpace, configuration_space
 from blindloc.errors import MapError
-from blindloc.maps import Map, parse_map
+from blindloc.geometry.cells import Cells, discretize
+from blindloc.geometry.cspace import MERGE_FRACTION, CSpace, configuration_space
+from blindloc.geometry.maps import Map, parse_map
 
 
 def map_text(poly: Polygon, radius: float = 0.0) -> str:

@@ -8,12 +8,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.special import ndtr
 
-from blindloc.belief import entropy, peak, point_prior, region_prior, step, uniform_prior
-from blindloc.cells import discretize
-from blindloc.cspace import configuration_space
+from blindloc.belief.cell import entropy, peak, point_prior, region_prior, step, uniform_prior
 from blindloc.errors import InputError
-from blindloc.maps import parse_map
-from blindloc.visibility import visibility_profiles
+from blindloc.geometry.cells import discretize
+from blindloc.geometry.cspace import configuration_space
+from blindloc.geometry.maps import parse_map
+from blindloc.geometry.visibility import visibility_profiles
 from tests.reference import all_pieces, literal_step
 from tests.strategies import worlds
 
@@ -187,7 +187,7 @@ def test_step_matches_monte_carlo_physics(name, cell, u, stage):
     # it bumps: the step's distribution is the histogram of brute-force shapely rays.
     from pathlib import Path
 
-    from blindloc.visibility import visibility_profiles
+    from blindloc.geometry.visibility import visibility_profiles
     from tests.reference import brute_force_hits
 
     path = Path(__file__).parent.parent / "maps" / f"{name}.yaml"

@@ -12,14 +12,14 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import blindloc as bl
-from blindloc.belief import uniform_prior
+from blindloc.belief.cell import uniform_prior
 from blindloc.cli import main
-from blindloc.cspace import configuration_space
 from blindloc.errors import InputError
-from blindloc.maps import parse_map
+from blindloc.geometry.cspace import configuration_space
+from blindloc.geometry.maps import parse_map
+from blindloc.geometry.visibility import visibility_profiles
 from blindloc.planning import Settings
 from blindloc.planning.state import BIAS_NODES, _Planner
-from blindloc.visibility import visibility_profiles
 from tests.reference import particle_joint
 from tests.strategies import worlds
 

@@ -20,9 +20,9 @@ import pytest
 from shapely.geometry import Polygon
 
 from blindloc.cli import main
-from blindloc.cspace import configuration_space
 from blindloc.errors import MapError
-from blindloc.maps import parse_map
+from blindloc.geometry.cspace import configuration_space
+from blindloc.geometry.maps import parse_map
 
 MAPS = Path(__file__).resolve().parent.parent / "maps"
 SHIPPED = sorted(MAPS.glob("*.yaml"))
@@ -676,7 +676,7 @@ def test_readme_tour_output_is_what_track_prints(capsys: pytest.CaptureFixture[s
                          ids=lambda p: p.stem)
 def test_plan_every_shipped_map_writes_a_conforming_plan(capsys: pytest.CaptureFixture[str],
                                                           tmp_path: Path, path: Path) -> None:
-    from blindloc.planio import missing_fields
+    from blindloc.planning.planio import missing_fields
 
     target = tmp_path / "plan.json"
     code, out, err = run(capsys, "plan", path, "-o", target, "--cache-dir", tmp_path / "c",
@@ -767,7 +767,7 @@ def test_plan_from_anywhere_with_a_rough_heading_holds_in_simulation(
 
 def test_plan_to_a_goal_ends_on_the_goal_cell(capsys: pytest.CaptureFixture[str],
                                               tmp_path: Path) -> None:
-    from blindloc.belief import nearest_cell
+    from blindloc.belief.cell import nearest_cell
     from blindloc.world import load
 
     plan = tmp_path / "plan.json"
@@ -791,8 +791,8 @@ def test_plan_to_a_goal_ends_on_the_goal_cell(capsys: pytest.CaptureFixture[str]
 
 def test_track_from_anywhere_is_the_push_forward(capsys: pytest.CaptureFixture[str],
                                                  tmp_path: Path) -> None:
-    from blindloc.belief import peak
-    from blindloc.interior import anywhere_belief
+    from blindloc.belief.cell import peak
+    from blindloc.belief.interior import anywhere_belief
     from blindloc.world import load
 
     code, out, _ = run(capsys, "track", LAB, "--headings", "1.5708,0", "--start", "anywhere",
@@ -832,7 +832,7 @@ def test_readme_python_example_prints_what_it_says(capsys: pytest.CaptureFixture
 
 def test_plan_says_each_phase_once_in_a_log(capsys: pytest.CaptureFixture[str],
                                             tmp_path: Path) -> None:
-    from blindloc.planio import missing_fields
+    from blindloc.planning.planio import missing_fields
 
     def phases() -> tuple[int, list[str]]:
         code, out, err = run(capsys, "plan", MAPS / "office.yaml", "--cache-dir", tmp_path)

@@ -16,14 +16,14 @@ from numpy.typing import NDArray
 from scipy.interpolate import RegularGridInterpolator
 
 import blindloc as bl
-from blindloc.belief import uniform_prior
+from blindloc.belief.cell import uniform_prior
+from blindloc.belief.clock import SUBHEADINGS, WEIGHTS, DriveClock, _length, ray_targets, timed_step
+from blindloc.belief.joint import joint_prior, joint_step
+from blindloc.belief.track import INCONSISTENT, track, track_timed
 from blindloc.cli import main
-from blindloc.clock import SUBHEADINGS, WEIGHTS, DriveClock, _length, ray_targets, timed_step
 from blindloc.errors import InputError
-from blindloc.joint import joint_prior, joint_step
-from blindloc.paths import Geometry, path_graph
-from blindloc.track import INCONSISTENT, track, track_timed
-from blindloc.visibility import visibility_profiles
+from blindloc.geometry.paths import Geometry, path_graph
+from blindloc.geometry.visibility import visibility_profiles
 from tests.strategies import worlds
 
 MAPS = Path(__file__).resolve().parent.parent / "maps"

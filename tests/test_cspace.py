@@ -11,11 +11,11 @@ import shapely
 from hypothesis import assume, event, given, settings
 from shapely.geometry import LinearRing, Point, Polygon
 
-import blindloc.cspace as cspace_module
-from blindloc.cells import discretize
-from blindloc.cspace import MERGE_FRACTION, configuration_space
+import blindloc.geometry.cspace as cspace_module
 from blindloc.errors import MapError
-from blindloc.maps import parse_map
+from blindloc.geometry.cells import discretize
+from blindloc.geometry.cspace import MERGE_FRACTION, configuration_space
+from blindloc.geometry.maps import parse_map
 from tests.strategies import near_duplicate_maps
 
 MAPS = sorted(Path(__file__).parent.parent.glob("maps/*.yaml"))

@@ -12,11 +12,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from numpy.typing import NDArray
 
-from blindloc._edgegrid import PARALLEL, drive_indexed, edge_grid
 from blindloc._kernels import drive
-from blindloc.cspace import CSpace, configuration_space
-from blindloc.maps import parse_map
-from blindloc.simulate import Simulator, simulate
+from blindloc.geometry._edgegrid import PARALLEL, drive_indexed, edge_grid
+from blindloc.geometry.cspace import CSpace, configuration_space
+from blindloc.geometry.maps import parse_map
+from blindloc.sim.simulate import Simulator, simulate
 from tests.strategies import worlds
 
 MAPS = Path(__file__).resolve().parent.parent / "maps"

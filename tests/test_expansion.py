@@ -9,12 +9,12 @@ import pytest
 import shapely
 from hypothesis import given, settings
 
-from blindloc import expansion, visibility
-from blindloc.cells import Cells, discretize
-from blindloc.cspace import CSpace, configuration_space
-from blindloc.expansion import seen_edges, triangulate
-from blindloc.maps import parse_map
-from blindloc.visibility import MIN_WIDTH, _profiles, visibility_profiles
+from blindloc.geometry import expansion, visibility
+from blindloc.geometry.cells import Cells, discretize
+from blindloc.geometry.cspace import CSpace, configuration_space
+from blindloc.geometry.expansion import seen_edges, triangulate
+from blindloc.geometry.maps import parse_map
+from blindloc.geometry.visibility import MIN_WIDTH, _profiles, visibility_profiles
 from blindloc.world import load
 from tests.reference import all_pieces
 from tests.strategies import worlds

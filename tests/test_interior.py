@@ -16,16 +16,16 @@ from numpy.typing import NDArray
 from scipy.special import ndtri
 from shapely.geometry import box
 
-from blindloc.belief import step, uniform_prior
-from blindloc.cells import Cells, discretize
-from blindloc.cspace import CSpace, configuration_space
+from blindloc.belief.cell import step, uniform_prior
+from blindloc.belief.interior import anywhere_belief, check_initial_sigma, landing_areas
+from blindloc.belief.joint import joint_prior, joint_step
+from blindloc.belief.track import track
 from blindloc.errors import InputError
-from blindloc.interior import anywhere_belief, check_initial_sigma, landing_areas
-from blindloc.joint import joint_prior, joint_step
-from blindloc.maps import parse_map
-from blindloc.simulate import Simulator
-from blindloc.track import track
-from blindloc.visibility import visibility_profiles
+from blindloc.geometry.cells import Cells, discretize
+from blindloc.geometry.cspace import CSpace, configuration_space
+from blindloc.geometry.maps import parse_map
+from blindloc.geometry.visibility import visibility_profiles
+from blindloc.sim.simulate import Simulator
 from tests.strategies import worlds
 
 SQUARE = "outer: [[0, 0], [4, 0], [4, 4], [0, 4]]\nrobot_radius: 0.0"

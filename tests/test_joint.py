@@ -11,15 +11,15 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from numpy.typing import NDArray
 
-from blindloc.belief import step, uniform_prior
-from blindloc.cells import discretize
-from blindloc.cspace import configuration_space
+from blindloc.belief.cell import step, uniform_prior
+from blindloc.belief.joint import JointBelief, joint_prior, joint_step
 from blindloc.errors import InputError
-from blindloc.joint import JointBelief, joint_prior, joint_step
-from blindloc.maps import parse_map
+from blindloc.geometry.cells import discretize
+from blindloc.geometry.cspace import configuration_space
+from blindloc.geometry.maps import parse_map
+from blindloc.geometry.visibility import visibility_profiles
 from blindloc.planning import Settings, adjust_action, adjust_action_joint, plan_map
-from blindloc.simulate import simulate
-from blindloc.visibility import visibility_profiles
+from blindloc.sim.simulate import simulate
 from tests.reference import literal_joint_step, particle_joint
 from tests.strategies import worlds
 

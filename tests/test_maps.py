@@ -10,9 +10,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from blindloc.cspace import configuration_space
 from blindloc.errors import MapError
-from blindloc.maps import ROOMBA_RADIUS, Map, parse_map
+from blindloc.geometry.cspace import configuration_space
+from blindloc.geometry.maps import ROOMBA_RADIUS, Map, parse_map
 
 MAPS = Path(__file__).resolve().parent.parent / "maps"
 SHIPPED = sorted(MAPS.glob("*.yaml"))

@@ -13,11 +13,11 @@ from hypothesis import strategies as st
 
 import blindloc as bl
 from blindloc._kernels import timed_beliefs
+from blindloc.belief.clock import DriveClock, _ring_neighbours, ray_targets
+from blindloc.belief.joint import joint_prior
 from blindloc.cli import main
-from blindloc.clock import DriveClock, _ring_neighbours, ray_targets
 from blindloc.errors import InputError
-from blindloc.joint import joint_prior
-from blindloc.online import Policy, choose, lookahead, outcomes, simulate_online
+from blindloc.planning.online import Policy, choose, lookahead, outcomes, simulate_online
 
 MAPS = Path(__file__).resolve().parent.parent / "maps"
 

@@ -12,9 +12,9 @@ from hypothesis import strategies as st
 from scipy.sparse.csgraph import shortest_path
 from scipy.special import ndtr
 
-from blindloc.cspace import configuration_space
-from blindloc.maps import parse_map
-from blindloc.paths import Geometry, path_graph
+from blindloc.geometry.cspace import configuration_space
+from blindloc.geometry.maps import parse_map
+from blindloc.geometry.paths import Geometry, path_graph
 from blindloc.planning import adjust_action
 from tests.strategies import worlds
 

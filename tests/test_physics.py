@@ -13,14 +13,14 @@ from hypothesis import strategies as st
 from shapely.geometry import Polygon
 
 import blindloc as bl
-from blindloc.cspace import CSpace, configuration_space
 from blindloc.errors import InputError, MapError
-from blindloc.maps import Map, parse_map
-from blindloc.physics import PHYSICS_ARC, boundary_gap, physics_space
+from blindloc.geometry.cspace import CSpace, configuration_space
+from blindloc.geometry.maps import Map, parse_map
+from blindloc.geometry.physics import PHYSICS_ARC, boundary_gap, physics_space
 from blindloc.robot import oi
 from blindloc.robot.emulator import Emulator, Pose
-from blindloc.robustness import summarize, sweep, tolerance
-from blindloc.simulate import Outcome, Simulator, simulate, turns
+from blindloc.sim.robustness import summarize, sweep, tolerance
+from blindloc.sim.simulate import Outcome, Simulator, simulate, turns
 from blindloc.world.terms import plan_terms, simulate_terms, verify_terms
 from tests.reference import disk_contact
 from tests.strategies import grid_rooms, map_text, star_rooms

@@ -15,10 +15,10 @@ import pytest
 from shapely.geometry import Polygon
 
 from blindloc.cli import main
-from blindloc.cspace import configuration_space
 from blindloc.errors import InputError, MapError
-from blindloc.maps import parse_map
-from blindloc.pieces import ABOUT_AS_LARGE
+from blindloc.geometry.cspace import configuration_space
+from blindloc.geometry.maps import parse_map
+from blindloc.geometry.pieces import ABOUT_AS_LARGE
 from blindloc.world import MapOptions, load
 from tests.test_rosmap import rasterize, ros_files
 

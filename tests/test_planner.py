@@ -9,16 +9,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from blindloc.belief import entropy, peak, step, uniform_prior
-from blindloc.cells import discretize
-from blindloc.cspace import configuration_space
+from blindloc.belief.cell import entropy, peak, step, uniform_prior
+from blindloc.belief.joint import joint_prior, joint_step
 from blindloc.errors import InputError
-from blindloc.joint import joint_prior, joint_step
-from blindloc.maps import parse_map
-from blindloc.paths import Geometry, path_graph
-from blindloc.planio import dumps, missing_fields
+from blindloc.geometry.cells import discretize
+from blindloc.geometry.cspace import configuration_space
+from blindloc.geometry.maps import parse_map
+from blindloc.geometry.paths import Geometry, path_graph
+from blindloc.geometry.visibility import visibility_profiles
 from blindloc.planning import Settings, gathering_cost, plan, top_pairs
-from blindloc.visibility import visibility_profiles
+from blindloc.planning.planio import dumps, missing_fields
 from blindloc.world import load
 from blindloc.world.world import VERIFY_TRIALS
 
@@ -206,18 +206,16 @@ def test_a_known_start_needs_no_plan_and_a_bad_prior_is_refused():
         plan(cells, profiles, geo, Settings(), prior=np.ones(len(cells)))
 
 
-def test_the_old_planner_module_still_exports_the_public_names():
-    # Users' `from blindloc.planner import ...` must keep working, with the very same objects.
-    import blindloc.planner
+def test_planning_exports_the_public_names():
     import blindloc.planning
 
     names = {"Settings", "Step", "Plan", "Search", "Model", "Start", "Verified", "plan",
              "plan_map",
              "adjust_action", "adjust_action_joint", "wrap", "top_pairs", "gathering_cost",
              "rooms_search", "auto_searches"}
-    assert set(blindloc.planner.__all__) == set(blindloc.planning.__all__) == names
+    assert set(blindloc.planning.__all__) == names
     for name in names:
-        assert getattr(blindloc.planner, name) is getattr(blindloc.planning, name)
+        assert callable(getattr(blindloc.planning, name))
 
 
 def _lab_parts() -> tuple[object, object, object, object]:
@@ -232,9 +230,9 @@ def test_a_plan_the_physics_does_not_confirm_is_planned_further() -> None:
     # A fake physics 0.045 worse than the model for plans it gives less than 0.995: the
     # first plan that the model says localizes (0.991) falls short, and the planner must
     # go on until the physics reaches 1 - delta.
-    from blindloc.belief import within
+    from blindloc.belief.cell import within
+    from blindloc.belief.track import track
     from blindloc.planning import Verified
-    from blindloc.track import track
 
     _, cells, profiles, geometry = _lab_parts()
     claims: list[tuple[int, float]] = []

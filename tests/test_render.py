@@ -12,13 +12,13 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from blindloc.belief import step, uniform_prior
-from blindloc.cells import discretize
-from blindloc.cspace import configuration_space
+from blindloc.belief.cell import step, uniform_prior
 from blindloc.errors import InputError
-from blindloc.maps import parse_map
+from blindloc.geometry.cells import discretize
+from blindloc.geometry.cspace import configuration_space
+from blindloc.geometry.maps import parse_map
+from blindloc.geometry.visibility import visibility_profiles
 from blindloc.render import Frame, animate, distance_plot, figure_pixels, render
-from blindloc.visibility import visibility_profiles
 
 MAPS = Path(__file__).resolve().parent.parent / "maps"
 HEADINGS = (-1.5708, 0.0)
@@ -134,10 +134,10 @@ def test_rendering_never_imports_pyplot():
     env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "MPLBACKEND")}
     code = (
         "import sys\n"
-        "from blindloc.maps import parse_map\n"
-        "from blindloc.cspace import configuration_space\n"
-        "from blindloc.cells import discretize\n"
-        "from blindloc.belief import uniform_prior\n"
+        "from blindloc.geometry.maps import parse_map\n"
+        "from blindloc.geometry.cspace import configuration_space\n"
+        "from blindloc.geometry.cells import discretize\n"
+        "from blindloc.belief.cell import uniform_prior\n"
         "from blindloc.render import Frame, render\n"
         f"w = parse_map(open({str(MAPS / 'square.yaml')!r}, 'rb').read(), 'square')\n"
         "cs = configuration_space(w, 0.1); c = discretize(cs)\n"

@@ -12,10 +12,10 @@ import pytest
 import yaml
 
 from blindloc.cli import main
-from blindloc.cspace import configuration_space
-from blindloc.maps import parse_map
-from blindloc.planio import dumps
+from blindloc.geometry.cspace import configuration_space
+from blindloc.geometry.maps import parse_map
 from blindloc.planning import Settings, plan_map
+from blindloc.planning.planio import dumps
 from blindloc.robot import oi
 from blindloc.robot.driver import LinkError, Roomba, SafetyAbort, open_port, run_plan
 from blindloc.robot.emulator import Emulator, Pose, PtyServer
@@ -441,8 +441,8 @@ def test_the_closed_loop_drives_the_emulator_to_the_cell_it_believes(
     # execute --online's loop over the pty: the emulated robot drives at a pace off by
     # 3% and starts each drive late; the headings come from the belief its measured
     # durations sharpen, and it stops where the belief says, within 2 epsilon.
+    from blindloc.belief.clock import DriveClock
     from blindloc.cli.closed import run_online
-    from blindloc.clock import DriveClock
     from blindloc.world import load_plan
 
     plan = tmp_path / "lab.json"

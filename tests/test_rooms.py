@@ -16,16 +16,16 @@ from scipy.sparse import csr_matrix
 from shapely.geometry import Polygon, box
 from shapely.geometry.polygon import orient
 
-from blindloc.belief import step, uniform_prior
-from blindloc.cells import discretize
-from blindloc.cspace import configuration_space
-from blindloc.maps import parse_map
-from blindloc.paths import Geometry, path_graph
+from blindloc.belief.cell import step, uniform_prior
+from blindloc.geometry.cells import discretize
+from blindloc.geometry.cspace import configuration_space
+from blindloc.geometry.maps import parse_map
+from blindloc.geometry.paths import Geometry, path_graph
+from blindloc.geometry.visibility import visibility_profiles
 from blindloc.planning import Settings, plan
 from blindloc.planning.rooms import corner_cells, rooms
 from blindloc.planning.stages import CAP, expected_stages, transitions
-from blindloc.simulate import simulate
-from blindloc.visibility import visibility_profiles
+from blindloc.sim.simulate import simulate
 from tests.strategies import worlds
 
 MAPS = Path(__file__).resolve().parent.parent / "maps"

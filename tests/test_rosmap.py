@@ -14,9 +14,9 @@ from shapely import affinity
 from shapely.geometry import Polygon
 
 from blindloc.cli import main
-from blindloc.cspace import configuration_space
-from blindloc.maps import parse_map
-from blindloc.rosmap import FREE, OCCUPIED, UNKNOWN, occupancy, parse_meta
+from blindloc.geometry.cspace import configuration_space
+from blindloc.geometry.maps import parse_map
+from blindloc.geometry.rosmap import FREE, OCCUPIED, UNKNOWN, occupancy, parse_meta
 
 MAPS = Path(__file__).resolve().parent.parent / "maps"
 ANSI = re.compile(r"\x1b\[[0-9;?]*[A-Za-z]")

@@ -17,16 +17,16 @@ from matplotlib.figure import Figure
 from matplotlib.patches import StepPatch
 from PIL import Image
 
-import blindloc.simulate as simmod
-from blindloc.belief import within
+import blindloc.sim.simulate as simmod
+from blindloc.belief.cell import within
 from blindloc.cli import main
-from blindloc.cspace import configuration_space
 from blindloc.errors import InputError
-from blindloc.maps import parse_map
-from blindloc.paths import Geometry, path_graph
-from blindloc.planio import dumps
+from blindloc.geometry.cspace import configuration_space
+from blindloc.geometry.maps import parse_map
+from blindloc.geometry.paths import Geometry, path_graph
 from blindloc.planning import Settings, plan_map
-from blindloc.simulate import Simulator, simulate, wilson
+from blindloc.planning.planio import dumps
+from blindloc.sim.simulate import Simulator, simulate, wilson
 from blindloc.world import load
 from tests.strategies import worlds
 

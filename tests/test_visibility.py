@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 
-from blindloc.cells import discretize
-from blindloc.cspace import configuration_space
-from blindloc.maps import parse_map
-from blindloc.visibility import visibility_profiles
+from blindloc.geometry.cells import discretize
+from blindloc.geometry.cspace import configuration_space
+from blindloc.geometry.maps import parse_map
+from blindloc.geometry.visibility import visibility_profiles
 from tests.reference import all_pieces, brute_force_hits
 from tests.strategies import worlds
 

@@ -11,18 +11,18 @@ import numpy as np
 import pytest
 
 import blindloc as bl
-from blindloc.belief import step, uniform_prior
-from blindloc.cells import discretize
-from blindloc.cspace import configuration_space
+from blindloc.belief.cell import step, uniform_prior
+from blindloc.belief.joint import joint_prior, joint_step
 from blindloc.errors import BlindlocWarning, InputError, MapError
-from blindloc.joint import joint_prior, joint_step
-from blindloc.maps import parse_map
-from blindloc.paths import Geometry, path_graph
-from blindloc.planio import dumps
+from blindloc.geometry.cells import discretize
+from blindloc.geometry.cspace import configuration_space
+from blindloc.geometry.maps import parse_map
+from blindloc.geometry.paths import Geometry, path_graph
+from blindloc.geometry.visibility import visibility_profiles
 from blindloc.planning import Settings
 from blindloc.planning import plan as core_plan
-from blindloc.simulate import simulate as core_simulate
-from blindloc.visibility import visibility_profiles
+from blindloc.planning.planio import dumps
+from blindloc.sim.simulate import simulate as core_simulate
 from blindloc.world import load, load_plan, read_map
 
 MAPS = Path(__file__).resolve().parent.parent / "maps"

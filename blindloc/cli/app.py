@@ -15,11 +15,11 @@ import typer
 from rich.text import Text
 
 from blindloc import __version__
-from blindloc.belief import EntropyKind
+from blindloc.belief.cell import EntropyKind
+from blindloc.belief.interior import MAX_INITIAL_SIGMA
+from blindloc.belief.interior import check_initial_sigma as interior_sigma
 from blindloc.cli.output import PipeClosed, err, warn
 from blindloc.errors import BlindlocError, InputError
-from blindloc.interior import MAX_INITIAL_SIGMA
-from blindloc.interior import check_initial_sigma as interior_sigma
 from blindloc.planning import Model, Search
 from blindloc.world import MapOptions, PlanRun, World, load, load_plan
 

@@ -10,7 +10,6 @@ from typing import Annotated
 import typer
 import yaml
 
-from blindloc.cache import atomic_write
 from blindloc.cli.app import ExitCode, app, parse_floats
 from blindloc.cli.output import err, write_output
 from blindloc.cli.robot import ModelOpt, SpeedOpt, _model, _robot_failed, _speed
@@ -18,6 +17,7 @@ from blindloc.errors import InputError
 from blindloc.robot import oi
 from blindloc.robot.calibration import calibration, drive_calibration
 from blindloc.robot.driver import LinkError, Roomba, SafetyAbort, SystemClock, open_port
+from blindloc.world.cache import atomic_write
 
 
 def _calibrate_drives(port: str | None, robot_model: oi.Model, speed: float, distance: float,

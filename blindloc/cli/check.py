@@ -12,7 +12,8 @@ import typer
 from numpy.typing import NDArray
 from rich.table import Table
 
-from blindloc.belief import within
+from blindloc.belief.cell import within
+from blindloc.belief.clock import DriveClock
 from blindloc.cli.app import (
     CacheDirOpt,
     ExitCode,
@@ -41,13 +42,12 @@ from blindloc.cli.timing import (
     lookahead_score,
     make_clock,
 )
-from blindloc.clock import DriveClock
 from blindloc.errors import InputError
-from blindloc.online import Policy, simulate_online
-from blindloc.robustness import summarize
-from blindloc.robustness import sweep as robust_sweep
-from blindloc.simulate import MAX_TRIALS, Outcome
-from blindloc.simulate import SLACK as SUCCESS_SLACK
+from blindloc.planning.online import Policy, simulate_online
+from blindloc.sim.robustness import summarize
+from blindloc.sim.robustness import sweep as robust_sweep
+from blindloc.sim.simulate import MAX_TRIALS, Outcome
+from blindloc.sim.simulate import SLACK as SUCCESS_SLACK
 from blindloc.world import PlanRun
 from blindloc.world.terms import plan_bias_sigma
 

@@ -8,11 +8,11 @@ from typing import IO, Literal
 import numpy as np
 import typer
 
+from blindloc.belief.clock import DriveClock
 from blindloc.cli.app import ExitCode
 from blindloc.cli.output import err
-from blindloc.clock import DriveClock
-from blindloc.online import Localizer, Policy
 from blindloc.planning import wrap
+from blindloc.planning.online import Localizer, Policy
 from blindloc.robot.driver import Roomba
 from blindloc.world import PlanRun
 

@@ -7,7 +7,7 @@ from typing import Annotated, Literal
 
 import typer
 
-from blindloc.belief import uniform_prior
+from blindloc.belief.cell import uniform_prior
 from blindloc.cli.app import (
     CacheDirOpt,
     MapArg,

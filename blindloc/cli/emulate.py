@@ -88,7 +88,7 @@ def emulate(
     w = open_world(map_file, 0.05, None,
                    options=map_options(region, unknown_free, simplify, min_hole_area))
     if start is None:
-        from blindloc.simulate import Simulator
+        from blindloc.sim.simulate import Simulator
 
         q, _ = Simulator(w.physics).uniform_starts(1, np.random.default_rng(seed))
         x0, y0 = float(q[0, 0]), float(q[0, 1])

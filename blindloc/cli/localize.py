@@ -12,7 +12,7 @@ import typer
 from rich.table import Table
 from shapely.geometry import box
 
-from blindloc.belief import (
+from blindloc.belief.cell import (
     entropy,
     nearest_cell,
     peak,
@@ -20,6 +20,7 @@ from blindloc.belief import (
     region_prior,
     uniform_prior,
 )
+from blindloc.belief.track import track_timed
 from blindloc.cli.app import (
     CacheDirOpt,
     EntropyOpt,
@@ -66,8 +67,7 @@ from blindloc.cli.timing import (
 )
 from blindloc.errors import InputError
 from blindloc.planning import Settings
-from blindloc.simulate import MAX_TRIALS
-from blindloc.track import track_timed
+from blindloc.sim.simulate import MAX_TRIALS
 
 
 @app.command(epilog="Example: blindloc track maps/lab.yaml --headings 1.57,0,-1.57 --json")

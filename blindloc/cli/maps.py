@@ -10,7 +10,6 @@ from typing import Annotated
 import numpy as np
 import typer
 
-from blindloc.cache import cache_key, save_cells, save_profiles
 from blindloc.cli.app import (
     CacheDirOpt,
     EpsilonOpt,
@@ -27,8 +26,9 @@ from blindloc.cli.app import (
     open_world,
 )
 from blindloc.cli.output import emit, err, progress_bar, put_text, rounded, write_output
-from blindloc.cspace import configuration_space
+from blindloc.geometry.cspace import configuration_space
 from blindloc.world import convert_ros_map
+from blindloc.world.cache import cache_key, save_cells, save_profiles
 
 
 @app.command("discretize",

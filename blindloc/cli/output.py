@@ -13,8 +13,8 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 from rich.text import Text
 
-from blindloc.cache import atomic_write
 from blindloc.errors import InputError
+from blindloc.world.cache import atomic_write
 
 err = Console(stderr=True, highlight=False, soft_wrap=True, markup=False)
 

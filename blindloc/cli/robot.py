@@ -36,7 +36,7 @@ from blindloc.cli.timing import (
     make_clock,
 )
 from blindloc.errors import InputError
-from blindloc.planio import parse_plan
+from blindloc.planning.planio import parse_plan
 from blindloc.robot import oi
 from blindloc.robot.calibration import parse_calibration
 from blindloc.robot.driver import LinkError, Roomba, SafetyAbort, SystemClock, open_port

@@ -9,8 +9,8 @@ from typing import Annotated, Literal
 
 import typer
 
+from blindloc.belief.clock import DriveClock
 from blindloc.cli.app import parse_floats
-from blindloc.clock import DriveClock
 from blindloc.errors import InputError
 
 DriveSpeedOpt = Annotated[float, typer.Option(

@@ -6,6 +6,8 @@ the state a planning run shares, and one module each the searches:
 :mod:`~blindloc.planning.greedy` (the paper's Algorithms 3 and 4),
 :mod:`~blindloc.planning.beam`, :mod:`~blindloc.planning.rooms`, and
 :mod:`~blindloc.planning.auto` (``plan``, which runs one or ``auto``'s portfolio of them).
+:mod:`~blindloc.planning.online` is the closed loop, which plans each heading as the robot
+goes, and :mod:`~blindloc.planning.planio` writes and reads plans as JSON.
 """
 
 from blindloc.planning.adjust import adjust_action, adjust_action_joint, wrap

@@ -17,18 +17,18 @@ from dataclasses import replace
 import numpy as np
 from numpy.typing import NDArray
 
-from blindloc.belief import nearest_cell, uniform_prior
-from blindloc.cells import Cells
+from blindloc.belief.cell import nearest_cell, uniform_prior
 from blindloc.errors import InputError
-from blindloc.maps import Map
-from blindloc.paths import Geometry
+from blindloc.geometry.cells import Cells
+from blindloc.geometry.maps import Map
+from blindloc.geometry.paths import Geometry
+from blindloc.geometry.visibility import Profiles
 from blindloc.planning.beam import BEAM_DIRECTIONS, _beam_search
 from blindloc.planning.goal import to_goal
 from blindloc.planning.greedy import _greedy
 from blindloc.planning.rooms import _rooms_search, room_count
 from blindloc.planning.settings import Plan, Settings, Verified
 from blindloc.planning.state import Store, _init_worker, _outcome, _Planner
-from blindloc.visibility import Profiles
 
 #: A goal farther than this (metres) from every cell is refused: the plan ends on a wall.
 GOAL_REACH = 0.5
@@ -233,7 +233,7 @@ def plan_map(world: Map, epsilon: float = 0.05, settings: Settings | None = None
     Parameters
     ----------
     world : Map
-        The map (see :func:`blindloc.maps.parse_map`).
+        The map (see :func:`blindloc.geometry.maps.parse_map`).
     epsilon : float
         Cell half-length, metres.
     settings : Settings, optional
@@ -250,16 +250,16 @@ def plan_map(world: Map, epsilon: float = 0.05, settings: Settings | None = None
 
     Examples
     --------
-    >>> from blindloc.maps import parse_map
+    >>> from blindloc.geometry.maps import parse_map
     >>> room = parse_map("outer: [[0, 0], [4, 0], [4, 4], [0, 4]]", "square.yaml")
     >>> result = plan_map(room, epsilon=0.05)
     >>> len(result.steps), result.localized
     (6, True)
     """
-    from blindloc.cells import discretize
-    from blindloc.cspace import configuration_space
-    from blindloc.paths import path_graph
-    from blindloc.visibility import visibility_profiles
+    from blindloc.geometry.cells import discretize
+    from blindloc.geometry.cspace import configuration_space
+    from blindloc.geometry.paths import path_graph
+    from blindloc.geometry.visibility import visibility_profiles
 
     cspace = configuration_space(world, epsilon)
     cells = discretize(cspace)

@@ -14,7 +14,7 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 from numpy.typing import NDArray
 
-from blindloc.belief import peak
+from blindloc.belief.cell import peak
 from blindloc.planning.adjust import wrap
 from blindloc.planning.greedy import MIN_GAIN
 from blindloc.planning.settings import Settings

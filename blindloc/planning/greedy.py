@@ -16,7 +16,7 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 from numpy.typing import NDArray
 
-from blindloc.belief import nearest_cell, peak
+from blindloc.belief.cell import nearest_cell, peak
 from blindloc.planning.adjust import wrap
 from blindloc.planning.state import _Belief, _Planner, _worker
 

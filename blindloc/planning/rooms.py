@@ -22,7 +22,7 @@ from scipy.cluster.vq import ClusterError, kmeans2
 from scipy.sparse import csr_matrix, diags
 from scipy.sparse.linalg import ArpackNoConvergence, eigsh
 
-from blindloc.cells import Cells
+from blindloc.geometry.cells import Cells
 from blindloc.planning.beam import _beam
 from blindloc.planning.stages import CAP, expected_stages, transitions
 from blindloc.planning.state import _Belief, _Planner

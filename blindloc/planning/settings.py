@@ -9,11 +9,11 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from blindloc.belief import EntropyKind
+from blindloc.belief.cell import EntropyKind
+from blindloc.belief.interior import check_initial_sigma
+from blindloc.belief.joint import BINS_PER_SIGMA
 from blindloc.errors import InputError
-from blindloc.interior import check_initial_sigma
-from blindloc.joint import BINS_PER_SIGMA
-from blindloc.robustness import Robustness
+from blindloc.sim.robustness import Robustness
 
 Search = Literal["greedy", "beam", "rooms", "auto"]
 Model = Literal["paper", "joint"]
@@ -44,7 +44,7 @@ class Settings:
     initial_heading : float
         The heading the robot faces at the start.
     entropy : {"true", "paper"}
-        The progress measure (see :func:`blindloc.belief.entropy`).
+        The progress measure (see :func:`blindloc.belief.cell.entropy`).
     alphas : tuple of float
         Further values of alpha to try for every candidate pair (beyond the paper: its
         discussion names alpha as the parameter hardest to choose). Empty: alpha alone.
@@ -78,7 +78,7 @@ class Settings:
     model : {"paper", "joint"}
         The belief the planner predicts with: ``paper``, the seed's update (a fresh error of
         variance k sigma^2 each stage); ``joint``, a belief over (cell, accumulated heading
-        error) that follows the real physics (:mod:`blindloc.joint`).
+        error) that follows the real physics (:mod:`blindloc.belief.joint`).
     bins_per_sigma : float
         Heading-error bins per sigma in the joint model.
     initial_sigma : float
@@ -88,7 +88,7 @@ class Settings:
     start : {"boundary", "anywhere"}
         Where the robot starts: uniformly along the boundary (the paper's eq. 2), or
         uniformly by area anywhere in C; then the plan's first stage is a drive from where
-        it stands (:mod:`blindloc.interior`).
+        it stands (:mod:`blindloc.belief.interior`).
     goal : tuple of float, optional
         A point (metres): the plan must end on the cell nearest to it, not on the cell the
         search likes best.

@@ -17,7 +17,7 @@ from numpy.typing import NDArray
 from scipy.sparse import csr_matrix, diags, vstack
 from scipy.special import ndtr
 
-from blindloc.visibility import Profiles
+from blindloc.geometry.visibility import Profiles
 
 #: Expected stages are capped here (a plan has at most 200 stages by default): a goal out of
 #: reach is "far", not infinite, and values near the cap need not creep to convergence.

@@ -16,14 +16,14 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from blindloc.belief import entropy, nearest_cell, peak, step, within
-from blindloc.cells import Cells
-from blindloc.interior import anywhere_belief, landing_areas
-from blindloc.joint import JointBelief, joint_prior, joint_step
-from blindloc.paths import Geometry
+from blindloc.belief.cell import entropy, nearest_cell, peak, step, within
+from blindloc.belief.interior import anywhere_belief, landing_areas
+from blindloc.belief.joint import JointBelief, joint_prior, joint_step
+from blindloc.geometry.cells import Cells
+from blindloc.geometry.paths import Geometry
+from blindloc.geometry.visibility import Profiles
 from blindloc.planning.adjust import adjust_action, adjust_action_joint, wrap
 from blindloc.planning.settings import Plan, Settings, Step
-from blindloc.visibility import Profiles
 
 #: A map with at least this many cells is planned at scale: ``auto`` runs the rooms search
 #: alone (greedy pair merging needs the reflex-vertex visibility graph and the beam search

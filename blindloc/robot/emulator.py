@@ -3,7 +3,7 @@
 It is the test double for ``execute`` and lets a user rehearse a run.
 
 The robot's centre moves in the configuration space C (a disk in the map is a point in C),
-built with arcs far finer than the planner's (:func:`blindloc.physics.physics_space`).
+built with arcs far finer than the planner's (:func:`blindloc.geometry.physics.physics_space`).
 A straight drive runs until it meets C's boundary, then the robot pushes against the wall
 with its bumper pressed. Arcs and Drive Direct are accepted but not modelled (the robot
 stays put): ``execute`` uses only straight drives and spins in place. Every straight drive
@@ -26,9 +26,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from blindloc.cspace import CSpace
+from blindloc.geometry.cspace import CSpace
 from blindloc.robot import oi
-from blindloc.simulate import Simulator
+from blindloc.sim.simulate import Simulator
 
 #: Commands and the number of argument bytes each takes (148/149 take a count first).
 ARGS = {128: 0, 129: 1, 130: 0, 131: 0, 132: 0, 133: 0, 134: 0, 135: 0, 136: 0, 137: 4,
@@ -66,7 +66,7 @@ class Emulator:
     rate_error: float = 0.0
     seed: int = 1
     snap: float = 1e-6
-    #: The drive-time model (blindloc.clock): each straight drive's pace is off by
+    #: The drive-time model (blindloc.belief.clock): each straight drive's pace is off by
     #: N(0, speed_sigma^2) and it starts N(latency, latency_sigma^2) seconds late.
     speed_sigma: float = 0.0
     latency: float = 0.0

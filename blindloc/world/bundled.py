@@ -14,8 +14,8 @@ from pathlib import Path
 from PIL import Image, UnidentifiedImageError
 
 from blindloc.errors import MapError
-from blindloc.maps import parse_map
-from blindloc.rosmap import is_ros_map, parse_meta
+from blindloc.geometry.maps import parse_map
+from blindloc.geometry.rosmap import is_ros_map, parse_meta
 
 _PACKAGE = Path(__file__).resolve().parent.parent
 

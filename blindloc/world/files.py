@@ -12,9 +12,9 @@ from pathlib import Path
 from typing import Any
 
 from blindloc.errors import InputError, MapError
-from blindloc.maps import ROOMBA_RADIUS, Map, parse_map
-from blindloc.pieces import Piece
-from blindloc.rosmap import (
+from blindloc.geometry.maps import ROOMBA_RADIUS, Map, parse_map
+from blindloc.geometry.pieces import Piece
+from blindloc.geometry.rosmap import (
     Underlay,
     free_region,
     is_ros_map,

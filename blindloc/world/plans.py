@@ -11,8 +11,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from blindloc.errors import InputError
-from blindloc.planio import parse_plan
 from blindloc.planning import Model, Plan, Settings, Start
+from blindloc.planning.planio import parse_plan
 from blindloc.world.files import MapOptions, read_text
 from blindloc.world.terms import plan_initial_sigma, plan_start
 from blindloc.world.world import World, load

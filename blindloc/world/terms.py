@@ -10,10 +10,10 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any, Literal
 
-from blindloc.cspace import CSpace
+from blindloc.geometry.cspace import CSpace
 from blindloc.planning import Plan, Settings, Start, Verified
-from blindloc.robustness import Robustness, tolerance
-from blindloc.simulate import Outcome, simulate, turns
+from blindloc.sim.robustness import Robustness, tolerance
+from blindloc.sim.simulate import Outcome, simulate, turns
 
 
 @dataclass(frozen=True)

@@ -21,8 +21,23 @@ import numpy as np
 import shapely
 from numpy.typing import NDArray
 
-from blindloc.belief import uniform_prior
-from blindloc.cache import (
+from blindloc.belief.cell import uniform_prior
+from blindloc.belief.track import track as track_beliefs
+from blindloc.errors import BlindlocWarning, CacheError, InputError
+from blindloc.geometry.cells import Cells, discretize
+from blindloc.geometry.cspace import CSpace, configuration_space
+from blindloc.geometry.maps import Map
+from blindloc.geometry.paths import Geometry, path_graph
+from blindloc.geometry.physics import boundary_gap, physics_space
+from blindloc.geometry.pieces import Piece
+from blindloc.geometry.rosmap import Underlay
+from blindloc.geometry.visibility import Profiles, visibility_profiles
+from blindloc.planning import Model, Plan, Settings, Start
+from blindloc.planning import plan as make_plan
+from blindloc.planning.planio import dumps
+from blindloc.sim.simulate import Outcome
+from blindloc.world.bundled import resolve_map
+from blindloc.world.cache import (
     cache_key,
     cache_path,
     default_cache_dir,
@@ -34,21 +49,6 @@ from blindloc.cache import (
     save_graph,
     save_profiles,
 )
-from blindloc.cells import Cells, discretize
-from blindloc.cspace import CSpace, configuration_space
-from blindloc.errors import BlindlocWarning, CacheError, InputError
-from blindloc.maps import Map
-from blindloc.paths import Geometry, path_graph
-from blindloc.physics import boundary_gap, physics_space
-from blindloc.pieces import Piece
-from blindloc.planio import dumps
-from blindloc.planning import Model, Plan, Settings, Start
-from blindloc.planning import plan as make_plan
-from blindloc.rosmap import Underlay
-from blindloc.simulate import Outcome
-from blindloc.track import track as track_beliefs
-from blindloc.visibility import Profiles, visibility_profiles
-from blindloc.world.bundled import resolve_map
 from blindloc.world.files import MapOptions, read_map_file
 from blindloc.world.terms import plan_terms, robustness, simulate_terms, verifier
 
@@ -110,7 +110,7 @@ class World:
 
     @property
     def physics(self) -> CSpace:
-        """The C-space simulated robots move in (:func:`blindloc.physics.physics_space`)."""
+        """The C-space simulated robots move in (:func:`~.physics.physics_space`)."""
         if "physics" not in self._memo:
             self._memo["physics"] = physics_space(self.map, self.options.region)
         return self._memo["physics"]  # type: ignore[no-any-return]
@@ -216,7 +216,7 @@ class World:
         sigma : float
             Per-stage heading error std. dev., radians.
         model : {"joint", "paper"}
-            The belief model (see :func:`blindloc.track.track`).
+            The belief model (see :func:`blindloc.belief.track.track`).
         prior : ndarray of shape (m,), optional
             The belief before the first stage; uniform along the boundary by default.
         start : {"boundary", "anywhere"}
@@ -354,7 +354,7 @@ class World:
         ----------
         plan : Plan or mapping
             A :class:`~blindloc.planning.Plan`, or a plan document (the plan format, as
-            :func:`blindloc.planio.parse_plan` returns it) made for this world.
+            :func:`blindloc.planning.planio.parse_plan` returns it) made for this world.
         trials, seed : int
             Simulated robots; the random seed (the outcome depends on nothing else).
         sigma : float, optional

@@ -19,10 +19,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from blindloc.cells import Cells
 from blindloc.errors import CacheError
-from blindloc.paths import PathGraph
-from blindloc.visibility import Profiles
+from blindloc.geometry.cells import Cells
+from blindloc.geometry.paths import PathGraph
+from blindloc.geometry.visibility import Profiles
 
 #: Bump when the meaning or layout of the stored profiles changes.
 FORMAT_VERSION = 2
@@ -43,7 +43,7 @@ def cache_key(sha256: str, epsilon: float, robot_radius: float,
     With ``cells``, the key also holds a digest of the cell endpoints, so that profiles built
     on other cells (another shapely, a changed erosion) are never reused.
     """
-    key: dict[str, Any] = {"kind": "blindloc.visibility", "version": FORMAT_VERSION,
+    key: dict[str, Any] = {"kind": "blindloc.geometry.visibility", "version": FORMAT_VERSION,
                            "map_sha256": sha256, "epsilon": float(epsilon),
                            "robot_radius": float(robot_radius)}
     if cells is not None:
@@ -60,7 +60,7 @@ def cache_path(cache_dir: Path, key: dict[str, Any]) -> Path:
 
 def graph_key(visibility_key: dict[str, Any]) -> dict[str, Any]:
     """Return the key of the path graph cached beside the profiles with ``visibility_key``."""
-    return {**visibility_key, "kind": "blindloc.paths"}
+    return {**visibility_key, "kind": "blindloc.geometry.paths"}
 
 
 def save_graph(path: Path, graph: PathGraph, key: dict[str, Any]) -> None:
@@ -190,4 +190,4 @@ def load_profiles(path: Path, key: dict[str, Any], cells: int) -> Profiles:
 def save_cells(path: Path, cells: Cells, meta: dict[str, Any]) -> None:
     """Write cells to ``path`` (the ``discretize -o`` file)."""
     _write(path, {n: getattr(cells, n) for n in CELL_ARRAYS},
-           {**meta, "kind": "blindloc.cells", "version": FORMAT_VERSION})
+           {**meta, "kind": "blindloc.geometry.cells", "version": FORMAT_VERSION})

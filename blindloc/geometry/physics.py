@@ -1,6 +1,7 @@
 """The C-space simulated robots move in: the disk robot's own, not the model's.
 
-The model's C (:func:`blindloc.cspace.configuration_space`) cuts every arc round a corner of
+The model's C (:func:`~blindloc.geometry.cspace.configuration_space`)
+cuts every arc round a corner of
 W into chords up to epsilon long; a disk robot among the real obstacles meets the arcs
 themselves. The simulator, the plan's verification and the emulator use the same erosion
 with chords of at most :data:`PHYSICS_ARC`, whatever epsilon.
@@ -10,8 +11,8 @@ from __future__ import annotations
 
 import math
 
-from blindloc.cspace import MERGE_FRACTION, CSpace, configuration_space
-from blindloc.maps import Map
+from blindloc.geometry.cspace import MERGE_FRACTION, CSpace, configuration_space
+from blindloc.geometry.maps import Map
 
 #: Longest chord (metres) of an arc in the physics' C-space, the one simulated robots move
 #: in: 64 chords to a quarter circle of a Roomba's 0.17 m, 12 um inside the true arc.

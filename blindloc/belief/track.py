@@ -2,11 +2,11 @@
 
 Examples
 --------
->>> from blindloc.maps import parse_map
->>> from blindloc.cspace import configuration_space
->>> from blindloc.cells import discretize
->>> from blindloc.visibility import visibility_profiles
->>> from blindloc.belief import uniform_prior
+>>> from blindloc.geometry.maps import parse_map
+>>> from blindloc.geometry.cspace import configuration_space
+>>> from blindloc.geometry.cells import discretize
+>>> from blindloc.geometry.visibility import visibility_profiles
+>>> from blindloc.belief.cell import uniform_prior
 >>> c = configuration_space(parse_map("outer: [[0, 0], [4, 0], [4, 4], [0, 4]]", "sq"), 0.05)
 >>> cells = discretize(c)
 >>> beliefs = track(uniform_prior(cells), visibility_profiles(c, cells), [0.0, 1.5708])
@@ -25,13 +25,13 @@ import numpy as np
 import shapely
 from numpy.typing import NDArray
 
-from blindloc.belief import step
-from blindloc.cells import Cells
-from blindloc.clock import DriveClock, timed_paper_step, timed_step
+from blindloc.belief.cell import step
+from blindloc.belief.clock import DriveClock, timed_paper_step, timed_step
+from blindloc.belief.interior import anywhere_belief, landing_areas
+from blindloc.belief.joint import JointBelief, joint_prior, joint_step
 from blindloc.errors import InputError
-from blindloc.interior import anywhere_belief, landing_areas
-from blindloc.joint import JointBelief, joint_prior, joint_step
-from blindloc.visibility import Profiles
+from blindloc.geometry.cells import Cells
+from blindloc.geometry.visibility import Profiles
 
 
 def track(prior: NDArray[np.float64], profiles: Profiles, headings: Sequence[float],
@@ -57,7 +57,7 @@ def track(prior: NDArray[np.float64], profiles: Profiles, headings: Sequence[flo
     start : {"boundary", "anywhere"}
         "anywhere": the robot starts uniformly by area in C (inside ``region``, a convex
         polygon, if given) and ``prior`` is ignored; the first drive takes it to a wall
-        (:mod:`blindloc.interior`). Needs ``cells``.
+        (:mod:`blindloc.belief.interior`). Needs ``cells``.
     initial_sigma : float
         Std. dev. of the initial heading error, radians (stage k's error then has variance
         ``initial_sigma**2 + k sigma**2``).
@@ -132,7 +132,7 @@ def track_timed(prior: NDArray[np.float64], profiles: Profiles, cells: Cells,
     """Follow the belief through headings and the measured duration of each drive.
 
     As :func:`track`, each stage also weighted by the density of its measured duration
-    (:mod:`blindloc.clock`). From anywhere the first drive's duration is not used (the
+    (:mod:`blindloc.belief.clock`). From anywhere the first drive's duration is not used (the
     robot's distance to the first wall is not modelled).
 
     Parameters

@@ -16,9 +16,9 @@ from numpy.typing import NDArray
 from scipy.special import ndtr
 
 from blindloc._kernels import window_step
-from blindloc.cells import Cells
 from blindloc.errors import InputError
-from blindloc.visibility import Profiles
+from blindloc.geometry.cells import Cells
+from blindloc.geometry.visibility import Profiles
 
 #: Intervals farther than WINDOW * s_k from the heading are skipped: Phi(-6.5) ~ 4e-11.
 WINDOW = 6.5

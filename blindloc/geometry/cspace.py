@@ -29,8 +29,8 @@ from shapely.geometry import Polygon
 from shapely.geometry.polygon import orient
 
 from blindloc.errors import MapError
-from blindloc.maps import Map
-from blindloc.pieces import Piece, choose_piece
+from blindloc.geometry.maps import Map
+from blindloc.geometry.pieces import Piece, choose_piece
 
 #: Grid, metres, that C's vertices are snapped to (removes slits and pinches thinner than it).
 SNAP = 1e-9

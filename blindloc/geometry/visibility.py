@@ -3,10 +3,11 @@
 For the midpoint m_i of cell i the inward half-plane of headings (width pi) is cut at sorted
 breakpoints; inside each interval the first cell a ray meets is constant. The profile is the
 whole of Algorithm 1's geometry, computed once per map; a stage of the belief update then only
-integrates the heading density over the intervals (see :mod:`blindloc.belief`).
+integrates the heading density over the intervals (see :mod:`blindloc.belief.cell`).
 
 Construction, per source midpoint: the edges it may see come first, from a triangular
-expansion (:mod:`blindloc.expansion`: a superset, by a margin, of those some ray meets first).
+expansion
+(:mod:`~blindloc.geometry.expansion`: a superset, by a margin, of those some ray meets first).
 The directions to their vertices cut the half-plane into wedges inside which the first edge
 hit is constant, so one ray per wedge finds it; the cell endpoints on that edge that fall
 inside the wedge are then its only other breakpoints. An edge no ray meets first changes
@@ -21,9 +22,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from blindloc.cells import Cells
-from blindloc.cspace import CSpace
-from blindloc.expansion import Triangulation, seen_edges, triangulate
+from blindloc.geometry.cells import Cells
+from blindloc.geometry.cspace import CSpace
+from blindloc.geometry.expansion import Triangulation, seen_edges, triangulate
 
 #: Intervals narrower than this (radians) are dropped: they carry no measurable mass.
 MIN_WIDTH = 1e-12
@@ -130,9 +131,9 @@ def visibility_profiles(
 
     Examples
     --------
-    >>> from blindloc.maps import parse_map
-    >>> from blindloc.cspace import configuration_space
-    >>> from blindloc.cells import discretize
+    >>> from blindloc.geometry.maps import parse_map
+    >>> from blindloc.geometry.cspace import configuration_space
+    >>> from blindloc.geometry.cells import discretize
     >>> c = configuration_space(parse_map("outer: [[0, 0], [4, 0], [4, 4], [0, 4]]"), 0.5)
     >>> p = visibility_profiles(c, discretize(c))
     >>> lo, hi, target = p.intervals(0)     # cell 0 is [0, 1] on the bottom wall

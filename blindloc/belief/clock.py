@@ -27,11 +27,11 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.special import ndtr
 
-from blindloc.belief import WINDOW
-from blindloc.cells import Cells
+from blindloc.belief.cell import WINDOW
+from blindloc.belief.joint import PRUNE, JointBelief, _kernel
 from blindloc.errors import InputError
-from blindloc.joint import PRUNE, JointBelief, _kernel
-from blindloc.visibility import Profiles
+from blindloc.geometry.cells import Cells
+from blindloc.geometry.visibility import Profiles
 
 #: Where in a piece of a heading bin a drive's length is traced (3-point Gauss-Legendre on
 #: [-1/2, 1/2]), and the weights.

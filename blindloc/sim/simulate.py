@@ -18,10 +18,10 @@ import numpy as np
 import shapely
 from numpy.typing import NDArray
 
-from blindloc._edgegrid import drive_indexed, edge_grid
 from blindloc._kernels import drive
-from blindloc.cspace import CSpace
 from blindloc.errors import InputError
+from blindloc.geometry._edgegrid import drive_indexed, edge_grid
+from blindloc.geometry.cspace import CSpace
 
 #: A robot this close (metres) to a vertex stands in that corner, on both of its walls.
 CORNER = 1e-7
@@ -90,7 +90,7 @@ class Simulator:
     """The boundary of C prepared for many drives (edge arrays, neighbours, a grid of them).
 
     ``cell`` is the side of the grid's cells in metres (default: see
-    :func:`blindloc._edgegrid.edge_grid`); it changes the speed of a drive, not its result.
+    :func:`blindloc.geometry._edgegrid.edge_grid`); it changes the speed of a drive, not its result.
     A start point outside C but within ``snap`` metres of its boundary starts on it: a
     point on the boundary of another C of the same map (the model's chords) is one here.
     """

@@ -13,7 +13,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 from blindloc.errors import InputError
-from blindloc.simulate import Outcome
+from blindloc.sim.simulate import Outcome
 
 #: The sweep's multiples of the plan's sigma, and its spin-rate biases.
 NOISE_SCALES = (0.5, 1.0, 1.5, 2.0, 3.0)

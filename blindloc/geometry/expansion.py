@@ -9,7 +9,7 @@ every edge of C per source: on a building map that is tens of edges instead of t
 
 The windows are widened by :data:`MARGIN` radians at every side, so rounding can only add
 edges, never lose one: the result is a superset of the edges the source sees, and
-:mod:`blindloc.visibility` decides among those exactly as it would among all of them.
+:mod:`blindloc.geometry.visibility` decides among those exactly as it would among all of them.
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ import shapely
 from numba import njit
 from numpy.typing import NDArray
 
-from blindloc.cspace import CSpace
+from blindloc.geometry.cspace import CSpace
 
 #: Radians each window is widened by at every side it crosses (the angles' rounding is ~1e-15).
 MARGIN = 1e-9
@@ -72,8 +72,8 @@ def triangulate(cspace: CSpace) -> Triangulation | None:
 
     Examples
     --------
-    >>> from blindloc.maps import parse_map
-    >>> from blindloc.cspace import configuration_space
+    >>> from blindloc.geometry.maps import parse_map
+    >>> from blindloc.geometry.cspace import configuration_space
     >>> c = configuration_space(parse_map("outer: [[0, 0], [4, 0], [4, 4], [0, 4]]"), 0.5)
     >>> len(triangulate(c).xy)
     2

@@ -21,15 +21,15 @@ import numpy as np
 from numpy.typing import NDArray
 
 from blindloc._kernels import timed_beliefs
-from blindloc.belief import uniform_prior
-from blindloc.cells import Cells
-from blindloc.clock import DriveClock, diffuse, pieces, timed_step
-from blindloc.cspace import CSpace
+from blindloc.belief.cell import uniform_prior
+from blindloc.belief.clock import DriveClock, diffuse, pieces, timed_step
+from blindloc.belief.joint import JointBelief, joint_prior
+from blindloc.belief.track import INCONSISTENT
 from blindloc.errors import InputError
-from blindloc.joint import JointBelief, joint_prior
-from blindloc.simulate import Simulator, wilson
-from blindloc.track import INCONSISTENT
-from blindloc.visibility import Profiles
+from blindloc.geometry.cells import Cells
+from blindloc.geometry.cspace import CSpace
+from blindloc.geometry.visibility import Profiles
+from blindloc.sim.simulate import Simulator, wilson
 
 #: Masses below this share of the largest are left out of the lookahead (not the belief).
 LOOKAHEAD_FLOOR = 1e-6

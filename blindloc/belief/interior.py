@@ -21,10 +21,10 @@ import numpy as np
 import shapely
 from numpy.typing import NDArray
 
-from blindloc.belief import WINDOW
-from blindloc.cells import Cells
+from blindloc.belief.cell import WINDOW
+from blindloc.belief.joint import BINS_PER_SIGMA, JointBelief, joint_prior
 from blindloc.errors import InputError
-from blindloc.joint import BINS_PER_SIGMA, JointBelief, joint_prior
+from blindloc.geometry.cells import Cells
 
 #: Gauss-Legendre nodes per heading-error bin (bins are sigma / 2 wide by default).
 NODES = 3
@@ -140,7 +140,7 @@ def anywhere_belief(cells: Cells, heading: float, sigma: float, initial: float =
         N(0, initial^2 + sigma^2).
     stages : int
         The most stages the belief will be stepped through in all (sizes the error grid as
-        :func:`blindloc.joint.joint_prior` does).
+        :func:`blindloc.belief.joint.joint_prior` does).
     bins_per_sigma : float
         Resolution of the heading error.
     region : shapely polygon, optional

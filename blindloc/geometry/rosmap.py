@@ -29,7 +29,7 @@ from shapely import affinity
 from shapely.geometry import Polygon, box
 
 from blindloc.errors import MapError
-from blindloc.pieces import ABOUT_AS_LARGE, Piece, ambiguous
+from blindloc.geometry.pieces import ABOUT_AS_LARGE, Piece, ambiguous
 
 FREE, OCCUPIED, UNKNOWN = 0, 1, 2
 
@@ -165,7 +165,7 @@ def free_region(grid: NDArray[np.int8], meta: RosMeta, source: str,
     counts as a piece when it can hold the robot (a free pixel at least ``robot_radius`` from
     every other pixel); smaller specks are dropped silently. The region kept is the one around
     ``region``, or else the largest piece; without ``region``, a second piece of at least
-    :data:`~blindloc.pieces.ABOUT_AS_LARGE` of its area is an error naming the pieces.
+    :data:`~blindloc.geometry.pieces.ABOUT_AS_LARGE` of its area is an error naming the pieces.
 
     Returns
     -------

@@ -7,8 +7,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from blindloc.cspace import CSpace
 from blindloc.errors import InputError
+from blindloc.geometry.cspace import CSpace
 
 
 @dataclass(frozen=True)
@@ -88,8 +88,8 @@ def discretize(cspace: CSpace, max_cells: int = MAX_CELLS) -> Cells:
 
     Examples
     --------
-    >>> from blindloc.maps import parse_map
-    >>> from blindloc.cspace import configuration_space
+    >>> from blindloc.geometry.maps import parse_map
+    >>> from blindloc.geometry.cspace import configuration_space
     >>> world = parse_map("outer: [[0, 0], [4, 0], [4, 4], [0, 4]]")
     >>> cells = discretize(configuration_space(world, 0.5))
     >>> len(cells), cells.perimeter

@@ -9,11 +9,11 @@ import json
 import math
 from typing import Any
 
+from blindloc.belief.interior import MAX_INITIAL_SIGMA
 from blindloc.errors import InputError
-from blindloc.interior import MAX_INITIAL_SIGMA
-from blindloc.maps import Map
+from blindloc.geometry.maps import Map
 from blindloc.planning import Plan
-from blindloc.robustness import Robustness
+from blindloc.sim.robustness import Robustness
 
 FORMAT = "blindloc.plan/1"
 REQUIRED = {

@@ -15,7 +15,7 @@ from numpy.typing import NDArray
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import shortest_path
 
-from blindloc.cspace import CSpace
+from blindloc.geometry.cspace import CSpace
 
 #: C is grown by this much (metres) for segment tests: boundary points computed in floating
 #: point sit a hair outside C, and a segment along a wall must still count as inside.

@@ -20,9 +20,9 @@ from numpy.typing import NDArray
 from scipy.special import ndtr
 
 from blindloc._kernels import joint_stage
-from blindloc.belief import WINDOW, _chain
+from blindloc.belief.cell import WINDOW, _chain
 from blindloc.errors import InputError
-from blindloc.visibility import Profiles
+from blindloc.geometry.visibility import Profiles
 
 #: Default bins per sigma; tests compare the predictions with simulation at this width.
 BINS_PER_SIGMA = 2.0
