@@ -329,26 +329,49 @@ def test_execute_runs_a_plan_on_the_emulator_in_real_time(
 def test_calibrate_writes_the_rate_and_execute_reads_it(capsys: pytest.CaptureFixture[str],
                                                         tmp_path: Path,
                                                         small: tuple[Path, Path]) -> None:
-    out = tmp_path / "calib.yaml"
+    out = tmp_path / "robot.yaml"
     code, _, err = run(capsys, "calibrate", "--measured", "1300,1310,1290", "--turns", 4,
                        "-o", out)
     assert code == 0, err
-    cal = yaml.safe_load(out.read_text())
+    prof = yaml.safe_load(out.read_text())
+    assert prof["format"] == "blindloc.robot/1"
     nominal = 2 * 0.2 / CREATE2.wheelbase
-    assert cal["angular_rate"] == pytest.approx(math.radians(1300) / (4 * 2 * math.pi
-                                                                      / nominal), rel=1e-5)
-    assert cal["rate_factor"] == pytest.approx(1300 / 1440, rel=1e-5) and cal["sigma"] > 0
+    rate = math.radians(1300) / (4 * 2 * math.pi / nominal)
+    assert prof["spin_rate"] == pytest.approx(rate, rel=1e-5) and prof["sigma"] > 0
+    spin = prof["calibrated"]["spin"]
+    assert spin["rate_factor"] == pytest.approx(1300 / 1440, rel=1e-5)
+    # Three spins 10 deg apart: the rate's spread, and how well their mean knows it.
+    spread = math.radians(10) / spin["seconds"]
+    assert prof["spin_rate_sigma"] == pytest.approx(spread, rel=1e-4)
+    assert prof["bias_sigma"] == pytest.approx(spread / rate / math.sqrt(3), rel=1e-4)
     _, plan = small
-    code, text, _ = run(capsys, "execute", plan, "--dry-run", "--calibration", out)
     first = json.loads(plan.read_text())["steps"][0]["turn"]
-    seconds = abs(first) / (cal["angular_rate"])
+    seconds = abs(first) / rate
+    for flag in ("--robot", "--calibration"):  # --calibration: the old name, kept hidden
+        code, text, _ = run(capsys, "execute", plan, "--dry-run", flag, out)
+        assert code == 0 and f"for {seconds:.3f} s" in text
+    # At twice the speed the measured rate doubles, as the wheels' speed does.
+    code, text, _ = run(capsys, "execute", plan, "--dry-run", "--robot", out, "--speed", 0.4)
+    assert code == 0 and f"for {seconds / 2:.3f} s" in text
+    # The calibration files of earlier releases still load; a broken one is refused.
+    old = tmp_path / "calib.yaml"
+    old.write_text(f"format: blindloc.calibration/1\nangular_rate: {rate}\nspeed: 0.2\n")
+    code, text, _ = run(capsys, "execute", plan, "--dry-run", "--robot", old)
     assert code == 0 and f"for {seconds:.3f} s" in text
     bad = tmp_path / "bad.yaml"
     bad.write_text("format: blindloc.calibration/1\nangular_rate: -1\nspeed: 0.2\n")
     code, _, err = run(capsys, "execute", plan, "--dry-run", "--calibration", bad)
-    assert code == 1 and "angular_rate must be a finite number > 0" in err
+    assert code == 1 and "bad.yaml:2: angular_rate must be a finite number > 0" in err
     # The spin it timed is the nominal time of the turns asked for.
-    assert cal["seconds"] == pytest.approx(4 * 2 * math.pi / nominal, abs=1e-4)
+    assert spin["seconds"] == pytest.approx(4 * 2 * math.pi / nominal, abs=1e-4)
+    # A second calibration updates the profile: the drives join the spins, nothing is lost.
+    code, _, err = run(capsys, "calibrate", "--distance", 3, "--durations", "15.2,15.0,15.4",
+                       "-o", out)
+    assert code == 0, err
+    both = yaml.safe_load(out.read_text())
+    assert both["spin_rate"] == prof["spin_rate"] and both["sigma"] == prof["sigma"]
+    assert both["speed_factor"] == pytest.approx(3 / 15.2 / 0.2, rel=1e-5)
+    assert set(both["calibrated"]) == {"spin", "drives"}
 
 
 def test_firmware_that_reports_mode_plus_one_still_shows_passive(
@@ -509,8 +532,12 @@ def test_drive_calibration_recovers_the_emulators_speed_and_its_spread(
     assert 0.03 < doc["speed_sigma"] < 0.07
     out = tmp_path / "drive.yaml"
     assert main(["calibrate", "--distance", "4", "--durations",
-                 ",".join(f"{t:.4f}" for t in times), "-o", str(out)]) == 0
-    assert "--speed-sigma" in capsys.readouterr()[1]
-    assert "drive_speed" in out.read_text()
+                 ",".join(f"{t:.4f}" for t in times), "-o", str(out), "--drive-speed",
+                 "0.5"]) == 0
+    assert "speed factor" in capsys.readouterr()[1]
+    prof = yaml.safe_load(out.read_text())
+    assert prof["drive_speed"] == 0.5
+    assert prof["speed_factor"] == pytest.approx(doc["drive_speed"] / 0.5, rel=1e-5)
+    assert prof["speed_sigma"] == doc["speed_sigma"]
     assert main(["calibrate", "--distance", "4", "--durations", "20"]) == 1
     assert "at least 2 timed drives" in capsys.readouterr()[1]

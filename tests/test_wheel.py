@@ -38,8 +38,9 @@ def test_the_wheel_carries_the_example_maps_the_checkout_has(wheel: Path) -> Non
                for p in (ROOT / "maps").rglob("*") if p.is_file()}
     assert shipped and shipped <= names
     assert {"blindloc/maps/turtlebot3-world/SOURCE.md", "blindloc/maps/willow-garage/map.pgm",
-            "blindloc/maps/lab.yaml"} <= names
-    assert not any(n.startswith(("tests/", "maps/", "benchmarks/")) for n in names)
+            "blindloc/maps/lab.yaml", "blindloc/robots/create2.yaml",
+            "blindloc/robots/roomba500.yaml"} <= names
+    assert not any(n.startswith(("tests/", "maps/", "robots/", "benchmarks/")) for n in names)
 
 
 def test_an_installed_wheel_runs_outside_the_checkout(wheel: Path, tmp_path: Path) -> None:
@@ -73,6 +74,11 @@ def test_an_installed_wheel_runs_outside_the_checkout(wheel: Path, tmp_path: Pat
     cells = run(bin_dir / "blindloc", "discretize", "turtlebot3-world", "--json",
                 cwd=tmp_path, env=env)
     assert cells.returncode == 0 and json.loads(cells.stdout)["cells"] > 100, cells.stderr
+    # A shipped robot profile by name, its radius in place of the map's.
+    small = run(bin_dir / "blindloc", "discretize", "turtlebot3-world", "--json", "--robot",
+                "roomba500", "-r", "0.3", cwd=tmp_path, env=env)
+    assert small.returncode == 0, small.stderr
+    assert json.loads(small.stdout)["robot_radius"] == 0.3
 
     shown = run(bin_dir / "blindloc", "demo", "--trials", "2000", cwd=tmp_path, env=env)
     assert shown.returncode == 0, shown.stderr

@@ -70,8 +70,9 @@ EpsilonOpt = Annotated[float, typer.Option(
     "--epsilon", "-e", metavar="M", help="Cell half-length in metres: cells are at most "
     "2*epsilon long, and arcs of C are cut into segments no longer than epsilon.")]
 RadiusOpt = Annotated[float | None, typer.Option(
-    "--robot-radius", "-r", metavar="M", show_default="the map's own",
-    help="Robot radius in metres, overriding the map's (GeoJSON default: 0.17, a Roomba).")]
+    "--robot-radius", "-r", metavar="M", show_default="the profile's, else the map's own",
+    help="Robot radius in metres, overriding the profile's and the map's (GeoJSON "
+         "default: 0.17, a Roomba).")]
 CacheDirOpt = Annotated[Path | None, typer.Option(
     "--cache-dir", metavar="DIR", show_default="$XDG_CACHE_HOME/blindloc",
     help="Where visibility profiles are cached, keyed by map SHA-256, epsilon and radius.")]
@@ -99,12 +100,6 @@ SimplifyOpt = Annotated[float | None, typer.Option(
 MinHoleOpt = Annotated[float | None, typer.Option(
     "--min-hole-area", metavar="M2", show_default="4 pixels",
     help="ROS maps: drop obstacles (holes) smaller than this, square metres: SLAM specks.")]
-SigmaOpt = Annotated[float, typer.Option(
-    metavar="RAD",
-    help="Per-stage heading error std. dev., radians, 0..10 (it accumulates: "
-         "sigma*sqrt(k) at stage k).")]
-
-
 InitialSigmaOpt = Annotated[float, typer.Option(
     "--initial-heading-sigma", metavar="RAD",
     help="How well the robot faces the initial heading: the std. dev. of its initial "

@@ -32,18 +32,22 @@ from blindloc.cli.app import (
     parse_start,
 )
 from blindloc.cli.output import check_output, emit, err, progress_bar, write_bytes
-from blindloc.cli.timing import (
+from blindloc.cli.profile import (
     DriveSpeedOpt,
     LatencyOpt,
     LatencySigmaOpt,
-    LookaheadOpt,
     ResolutionOpt,
     SpeedSigmaOpt,
+    robot_profile,
+)
+from blindloc.cli.timing import (
+    LookaheadOpt,
     lookahead_score,
     make_clock,
 )
 from blindloc.errors import InputError
 from blindloc.planning.online import Policy, simulate_online
+from blindloc.robot.profile import nominal
 from blindloc.sim.robustness import summarize
 from blindloc.sim.robustness import sweep as robust_sweep
 from blindloc.sim.simulate import MAX_TRIALS, Outcome
@@ -66,8 +70,14 @@ def simulate(
         help="Simulated robots.")] = None,
     seed: Annotated[int, typer.Option(
         metavar="S", help="Random seed: the same seed gives the same numbers.")] = 1,
+    robot: Annotated[str | None, typer.Option(
+        "--robot", metavar="FILE", show_default="the plan's",
+        help="A robot profile (blindloc.robot/1, docs/robot-profile.md) or a shipped one's "
+             "name (create2, roomba500): the robots simulated are this one, not the one "
+             "the plan records. It gives every robot option not given on the command "
+             "line.")] = None,
     sigma: Annotated[float | None, typer.Option(
-        metavar="RAD", show_default="the plan's",
+        "--sigma", metavar="RAD", show_default="the profile's, else the plan's",
         help="Per-stage heading error std. dev., radians.")] = None,
     noise_scale: Annotated[float, typer.Option(
         metavar="X", help="Multiply the heading error's std. dev. by X (robustness).")] = 1.0,
@@ -76,7 +86,7 @@ def simulate(
                           "commanded one (0.02: 2% too far), as an uncalibrated robot "
                           "turns. The prediction does not model it.")] = 0.0,
     bias_sigma: Annotated[float | None, typer.Option(
-        metavar="F", show_default="the plan's",
+        "--bias-sigma", metavar="F", show_default="the profile's, else the plan's",
         help="Std. dev. of a spin-rate bias drawn for each robot, a fraction, added to "
              "--bias (a plan made with --bias-sigma is simulated with its own).")] = None,
     sweep: Annotated[bool, typer.Option(
@@ -113,11 +123,11 @@ def simulate(
              "loop blindloc execute --online runs. Reports the stages it took beside the "
              "plan's.")] = False,
     lookahead: LookaheadOpt = "reach",
-    drive_speed: DriveSpeedOpt = 0.2,
-    speed_sigma: SpeedSigmaOpt = 0.03,
-    latency: LatencyOpt = 0.1,
-    latency_sigma: LatencySigmaOpt = 0.02,
-    clock_resolution: ResolutionOpt = 0.015,
+    drive_speed: DriveSpeedOpt = None,
+    speed_sigma: SpeedSigmaOpt = None,
+    latency: LatencyOpt = None,
+    latency_sigma: LatencySigmaOpt = None,
+    clock_resolution: ResolutionOpt = None,
     region: RegionOpt = None,
     unknown_free: UnknownFreeOpt = False,
     simplify: SimplifyOpt = None,
@@ -137,7 +147,6 @@ def simulate(
     """
     if not (math.isfinite(noise_scale) and noise_scale >= 0):
         raise InputError(f"--noise-scale must be a number >= 0, got {noise_scale:g}")
-    clock = make_clock(drive_speed, speed_sigma, latency, latency_sigma, clock_resolution)
     score = lookahead_score(lookahead, online)
     if online and (sweep or plot is not None or bias != 0 or independent or start is not None
                    or initial_sigma is not None or model is not None):
@@ -163,8 +172,18 @@ def simulate(
     chosen = None if model is None else check_model(model)
     run = open_plan(plan_file, map_file, cache_dir, no_cache,
                     map_options(region, unknown_free, simplify, min_hole_area), quiet)
-    base = run.sigma if sigma is None else sigma
+    # The robot simulated: the options given, else --robot's, else the plan's own.
+    made = run.robot or nominal().override(sigma=run.sigma, bias_sigma=plan_bias_sigma(run.doc))
+    profile = robot_profile(robot, made, sigma=sigma, bias_sigma=bias_sigma,
+                            drive_speed=drive_speed, speed_sigma=speed_sigma, latency=latency,
+                            latency_sigma=latency_sigma, clock_resolution=clock_resolution)
+    clock = make_clock(profile)
+    base = profile.sigma
     check_sigma(base)
+    if profile.radius is not None and abs(profile.radius - run.world.map.robot_radius) > 1e-9:
+        raise InputError(f"the robot's radius {profile.radius:g} m differs from the plan's "
+                         f"({run.world.map.robot_radius:g} m): a plan runs on the C-space it "
+                         "was made for")
     noise = base * noise_scale
     if not noise <= 10:
         raise InputError(f"sigma x --noise-scale must be at most 10 radians, got {noise:g}")
@@ -183,9 +202,10 @@ def simulate(
         out = run.world.simulate(run.doc, trials, seed, sigma=noise, start=where,
                                  independent=independent, progress=update,
                                  initial_sigma=initial_sigma, bias=bias,
-                                 bias_sigma=bias_sigma)
+                                 bias_sigma=profile.bias_sigma)
     # The plan's own claim, unless asked to predict for other conditions.
-    recompute = chosen is not None or sigma is not None or noise_scale != 1.0 or \
+    recompute = chosen is not None or sigma is not None or base != run.sigma or \
+        noise_scale != 1.0 or \
         (isinstance(where, str) and where != run.start) or \
         (initial_sigma is not None and initial_sigma != run.initial_sigma)
     predictor = chosen or run.model
@@ -207,7 +227,7 @@ def simulate(
         "predicted": predicted, "difference": out.success - predicted,
         "stuck": [round(float(v), 6) for v in out.stuck],
         "sigma": noise, "noise_scale": noise_scale, "bias": bias,
-        "bias_sigma": plan_bias_sigma(run.doc) if bias_sigma is None else bias_sigma,
+        "bias_sigma": profile.bias_sigma,
         "independent_errors": independent,
         "start": list(where) if isinstance(where, tuple) else (where or run.start),
         "initial_heading_sigma": run.initial_sigma if initial_sigma is None else initial_sigma,

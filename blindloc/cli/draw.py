@@ -24,6 +24,7 @@ from blindloc.cli.app import (
     open_world,
 )
 from blindloc.cli.output import err, progress_bar, write_bytes
+from blindloc.cli.profile import RobotOpt, robot_profile
 from blindloc.errors import InputError
 
 #: Most panels in one figure (an animation shows every stage).
@@ -88,6 +89,7 @@ def render(
     epsilon: Annotated[float | None, typer.Option(
         "--epsilon", "-e", metavar="M", show_default="0.05, or the plan's",
         help="Cell half-length in metres (a plan brings its own).")] = None,
+    robot: RobotOpt = None,
     robot_radius: RadiusOpt = None,
     region: RegionOpt = None,
     unknown_free: UnknownFreeOpt = False,
@@ -116,9 +118,10 @@ def render(
         raise InputError(f"--dpi must lie in 20..600, got {dpi}")
     if not 0 <= trajectories <= MAX_PATHS:
         raise InputError(f"--trajectories must lie in 0..{MAX_PATHS}, got {trajectories}")
-    if plan_file is not None and (epsilon is not None or robot_radius is not None):
-        raise InputError("--epsilon and --robot-radius come from the plan when --plan is "
-                         "given")
+    if plan_file is not None and (epsilon is not None or robot_radius is not None
+                                  or robot is not None):
+        raise InputError("--epsilon, --robot-radius and --robot come from the plan when "
+                         "--plan is given")
     options = map_options(region, unknown_free, simplify, min_hole_area)
     run = None
     if plan_file is not None:
@@ -128,7 +131,8 @@ def render(
     else:
         if trajectories:
             raise InputError("--trajectories needs --plan")
-        w = open_world(map_file, 0.05 if epsilon is None else epsilon, robot_radius, cache_dir,
+        radius = robot_profile(robot, radius=robot_radius).radius
+        w = open_world(map_file, 0.05 if epsilon is None else epsilon, radius, cache_dir,
                        no_cache, options, quiet)
         headings, title = [], w.map.name
     with progress_bar("rendering", quiet):

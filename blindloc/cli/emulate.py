@@ -23,10 +23,12 @@ from blindloc.cli.app import (
     parse_floats,
 )
 from blindloc.cli.output import emit, err
-from blindloc.cli.robot import ModelOpt, _model, _on_sigterm, _Stop
-from blindloc.cli.timing import LatencyOpt, LatencySigmaOpt
+from blindloc.cli.profile import RobotModelOpt, robot_profile
+from blindloc.cli.robot import _on_sigterm, _Stop
 from blindloc.errors import InputError
+from blindloc.robot import oi
 from blindloc.robot.driver import SystemClock
+from blindloc.robot.profile import nominal
 
 
 @app.command(epilog="Example: blindloc emulate maps/lab.yaml --sigma 0.01 --poses poses.jsonl "
@@ -34,19 +36,30 @@ from blindloc.robot.driver import SystemClock
 def emulate(
     map_file: Annotated[str, typer.Argument(metavar="MAP", show_default=False,
                                             help="The map the virtual robot lives in.")],
-    sigma: Annotated[float, typer.Option(
-        metavar="RAD", help="Heading error added at the start of every straight drive, "
-                            "std. dev. in radians (it accumulates).")] = 0.01,
+    robot: Annotated[str | None, typer.Option(
+        "--robot", metavar="FILE", show_default="an ideal Create 2",
+        help="A robot profile (blindloc.robot/1) or a shipped one's name (create2, "
+             "roomba500): the virtual robot has its radius, heading error, drive-time errors, "
+             "model and baud. Without it: no drive-time errors at all.")] = None,
+    sigma: Annotated[float | None, typer.Option(
+        "--sigma", metavar="RAD", show_default="the profile's; 0.01",
+        help="Heading error added at the start of every straight drive, std. dev. in "
+             "radians (it accumulates).")] = None,
     rate_error: Annotated[float, typer.Option(
         metavar="F", help="Spin rate bias: the robot turns (1 + F) times the nominal "
                           "rate.")] = 0.0,
     seed: Annotated[int, typer.Option(metavar="S", help="Seed of the heading errors and "
                                                         "of the start point.")] = 1,
-    speed_sigma: Annotated[float, typer.Option(
-        metavar="F", help="Each straight drive's pace is off by N(0, F^2): 0.03 makes a 5 s "
-                          "drive last 5 s +- 0.15 s (the drive-time model).")] = 0.0,
-    latency: LatencyOpt = 0.0,
-    latency_sigma: LatencySigmaOpt = 0.0,
+    speed_sigma: Annotated[float | None, typer.Option(
+        "--speed-sigma", metavar="F", show_default="the profile's; 0",
+        help="Each straight drive's pace is off by N(0, F^2): 0.03 makes a 5 s drive last "
+             "5 s +- 0.15 s (the drive-time model).")] = None,
+    latency: Annotated[float | None, typer.Option(
+        "--latency", metavar="S", show_default="the profile's; 0",
+        help="Mean start-and-stop latency of a drive, seconds.")] = None,
+    latency_sigma: Annotated[float | None, typer.Option(
+        "--latency-sigma", metavar="S", show_default="the profile's; 0",
+        help="Std. dev. of that latency, seconds.")] = None,
     start: Annotated[str | None, typer.Option(
         metavar="X,Y[,HEADING]",
         help="Where the robot's centre starts, metres: against a wall or anywhere in the "
@@ -55,7 +68,7 @@ def emulate(
              "heading plus the placement error to rehearse.")] = None,
     heading: Annotated[float, typer.Option(
         metavar="RAD", help="The robot's true initial heading, radians.")] = 0.0,
-    model: ModelOpt = "create2",
+    model: RobotModelOpt = None,
     poses: Annotated[Path | None, typer.Option(
         metavar="FILE", help="Append the true pose as a JSON line at every drive command "
                              "and at exit (the side channel a test reads).")] = None,
@@ -72,7 +85,16 @@ def emulate(
     """Run a virtual Roomba on a pseudo-terminal; print the port path, serve until Ctrl-C."""
     from blindloc.robot.emulator import Emulator, Pose, PtyServer
 
-    robot_model = _model(model)
+    # Without a profile the virtual robot is ideal in time: tests and rehearsals of the
+    # heading error alone need drives that take exactly as long as their length says.
+    ideal = nominal().override(speed_sigma=0.0, latency=0.0, latency_sigma=0.0)
+    profile = robot_profile(robot, None if robot is not None else ideal, model=model,
+                            sigma=sigma, speed_sigma=speed_sigma, latency=latency,
+                            latency_sigma=latency_sigma)
+    robot_model = oi.MODELS[profile.model]
+    sigma, speed_sigma = profile.sigma, profile.speed_sigma
+    latency, latency_sigma = profile.latency, profile.latency_sigma
+    baud = profile.baud or robot_model.baud
     if not (math.isfinite(sigma) and sigma >= 0):
         raise InputError(f"--sigma must be a number of radians >= 0, got {sigma:g}")
     if seed < 0:
@@ -85,7 +107,7 @@ def emulate(
                          "in 0..10 seconds")
     if poses is not None and not poses.resolve().parent.is_dir():
         raise InputError(f"--poses {poses}: no such directory")
-    w = open_world(map_file, 0.05, None,
+    w = open_world(map_file, 0.05, profile.radius,
                    options=map_options(region, unknown_free, simplify, min_hole_area))
     if start is None:
         from blindloc.sim.simulate import Simulator
@@ -103,10 +125,10 @@ def emulate(
                    rate_error=rate_error, seed=seed, snap=w.snap, speed_sigma=speed_sigma,
                    latency=latency, latency_sigma=latency_sigma)
     clock = SystemClock()
-    server = PtyServer(emu, clock.now, robot_model.baud).start()
+    server = PtyServer(emu, clock.now, baud).start()
     emit(server.path)
     sys.stdout.flush()
-    err.print(f"virtual {robot_model.name} on {server.path} at {robot_model.baud} baud, "
+    err.print(f"virtual {robot_model.name} on {server.path} at {baud} baud, "
               f"centre ({emu.pose.x:.3f}, {emu.pose.y:.3f}); Ctrl-C to stop")
     written = 0
     previous = signal.signal(signal.SIGTERM, _on_sigterm)

@@ -34,7 +34,6 @@ from blindloc.cli.app import (
     QuietOpt,
     RadiusOpt,
     RegionOpt,
-    SigmaOpt,
     SimplifyOpt,
     UnknownFreeOpt,
     app,
@@ -56,15 +55,17 @@ from blindloc.cli.output import (
     put_text,
     status_line,
 )
-from blindloc.cli.timing import (
+from blindloc.cli.profile import (
     DriveSpeedOpt,
     LatencyOpt,
     LatencySigmaOpt,
     ResolutionOpt,
+    RobotOpt,
+    SigmaOpt,
     SpeedSigmaOpt,
-    make_clock,
-    read_durations,
+    robot_profile,
 )
+from blindloc.cli.timing import make_clock, read_durations
 from blindloc.errors import InputError
 from blindloc.planning import Settings
 from blindloc.sim.simulate import MAX_TRIALS
@@ -77,7 +78,8 @@ def track(
         "--headings", "-u", show_default=False, metavar="U1,U2,...",
         help="Commanded absolute headings, radians, comma-separated, one per stage; "
              "- reads them from stdin (commas or one per line).")],
-    sigma: SigmaOpt = 0.01,
+    robot: RobotOpt = None,
+    sigma: SigmaOpt = None,
     epsilon: EpsilonOpt = 0.05,
     robot_radius: RadiusOpt = None,
     start: Annotated[str | None, typer.Option(
@@ -98,11 +100,11 @@ def track(
              "writes, by their drive_s). The belief then weighs where each drive could have "
              "ended by how long it took (from --start anywhere, from the second drive on).")
     ] = None,
-    drive_speed: DriveSpeedOpt = 0.2,
-    speed_sigma: SpeedSigmaOpt = 0.03,
-    latency: LatencyOpt = 0.1,
-    latency_sigma: LatencySigmaOpt = 0.02,
-    clock_resolution: ResolutionOpt = 0.015,
+    drive_speed: DriveSpeedOpt = None,
+    speed_sigma: SpeedSigmaOpt = None,
+    latency: LatencyOpt = None,
+    latency_sigma: LatencySigmaOpt = None,
+    clock_resolution: ResolutionOpt = None,
     entropy_kind: EntropyOpt = "true",
     model: ModelOpt = "joint",
     region: RegionOpt = None,
@@ -128,14 +130,18 @@ def track(
     if headings == "-":
         headings = sys.stdin.read().replace("\n", ",")
     us = parse_floats(headings, "--headings")
-    clock = make_clock(drive_speed, speed_sigma, latency, latency_sigma, clock_resolution)
+    profile = robot_profile(robot, radius=robot_radius, sigma=sigma, drive_speed=drive_speed,
+                            speed_sigma=speed_sigma, latency=latency,
+                            latency_sigma=latency_sigma, clock_resolution=clock_resolution)
+    sigma = profile.sigma
+    clock = make_clock(profile)
     seconds = None if durations is None else read_durations(durations)
     if seconds is not None and len(seconds) != len(us):
         raise InputError(f"--durations: {len(seconds)} durations for {len(us)} headings; "
                          "give one per stage")
     check_sigma(sigma)
     kind = check_entropy(entropy_kind)
-    w = open_world(map_file, epsilon, robot_radius, cache_dir, no_cache,
+    w = open_world(map_file, epsilon, profile.radius, cache_dir, no_cache,
                    map_options(region, unknown_free, simplify, min_hole_area), quiet)
     where = parse_start(start)
     check_initial_sigma(initial_sigma)
@@ -209,9 +215,9 @@ def plan(
         "--output", "-o", metavar="FILE",
         help="Where to write the plan (JSON, the plan format); - for stdout.")] = "-",
     epsilon: EpsilonOpt = 0.05,
+    robot: RobotOpt = None,
     robot_radius: RadiusOpt = None,
-    sigma: Annotated[float, typer.Option(
-        metavar="RAD", help="Per-stage heading error std. dev., radians, 0..10.")] = 0.01,
+    sigma: SigmaOpt = None,
     alpha: Annotated[float, typer.Option(
         metavar="P", help="Largest allowed chance, in (0, 0.5], that a drive fails to leave "
                           "its wall (AdjustAction).")] = 0.1,
@@ -225,13 +231,13 @@ def plan(
     initial_heading: Annotated[float, typer.Option(
         metavar="RAD", help="The heading the robot faces at the start, radians.")] = 0.0,
     initial_sigma: InitialSigmaOpt = 0.0,
-    bias_sigma: Annotated[float, typer.Option(
-        metavar="F", help="Plan for a robot whose spin rate is off by a calibration residual "
-                          "B ~ N(0, F^2), a fraction (0.02: each turn 1 + B times the "
-                          "commanded one, B typically within 2%), 0..0.1; the plan prefers "
-                          "drives that survive it. The joint model only; its verification "
-                          "simulates robots whose bias is -F, 0 and +F and keeps the worst.")
-    ] = 0.0,
+    bias_sigma: Annotated[float | None, typer.Option(
+        metavar="F", show_default="the profile's; nominal 0",
+        help="Plan for a robot whose spin rate is off by a calibration residual "
+             "B ~ N(0, F^2), a fraction (0.02: each turn 1 + B times the commanded one, B "
+             "typically within 2%), 0..0.1; the plan prefers drives that survive it. The "
+             "joint model only; its verification simulates robots whose bias is -F, 0 and +F "
+             "and keeps the worst.")] = None,
     start: Annotated[str, typer.Option(
         metavar="boundary|anywhere",
         help="Where the robot is put down. boundary: against any wall (the paper's eq. 2). "
@@ -304,6 +310,8 @@ def plan(
     cell's mass, >= 1 - delta, predicted and, unless --verify 0, simulated), 3 when the
     planner stopped short (the plan is still written, with "localized": false).
     """
+    profile = robot_profile(robot, radius=robot_radius, sigma=sigma, bias_sigma=bias_sigma)
+    sigma, bias_sigma = profile.sigma, profile.bias_sigma
     check_sigma(sigma)
     kind = check_entropy(entropy_kind)
     where = parse_start(start, points=False)
@@ -327,7 +335,7 @@ def plan(
     if output != "-":
         check_output(Path(output))
     t0 = time.perf_counter()
-    w = open_world(map_file, epsilon, robot_radius, cache_dir, no_cache,
+    w = open_world(map_file, epsilon, profile.radius, cache_dir, no_cache,
                    map_options(region, unknown_free, simplify, min_hole_area), quiet)
     with progress_bar("visibility", quiet) as update:
         w.visibility(progress=update)
@@ -347,7 +355,9 @@ def plan(
 
         result = w.plan(settings, jobs=jobs, progress=update_plan, phase=update_phase,
                         verify=verify, verify_seed=verify_seed)
-    put_text(output, w.plan_json(result))
+    # Only a plan made for a given robot records one: default plans stay as they were.
+    put_text(output, w.plan_json(result, None if robot is None else
+                                 profile.override(radius=w.map.robot_radius)))
     if not quiet:
         x, y = result.point
         what = "peak" if result.goal is None else "goal cell"

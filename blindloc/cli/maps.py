@@ -26,6 +26,7 @@ from blindloc.cli.app import (
     open_world,
 )
 from blindloc.cli.output import emit, err, progress_bar, put_text, rounded, write_output
+from blindloc.cli.profile import RobotOpt, robot_profile
 from blindloc.geometry.cspace import configuration_space
 from blindloc.world import convert_ros_map
 from blindloc.world.cache import cache_key, save_cells, save_profiles
@@ -36,6 +37,7 @@ from blindloc.world.cache import cache_key, save_cells, save_profiles
 def discretize_cmd(
     map_file: MapArg,
     epsilon: EpsilonOpt = 0.05,
+    robot: RobotOpt = None,
     robot_radius: RadiusOpt = None,
     region: RegionOpt = None,
     unknown_free: UnknownFreeOpt = False,
@@ -53,7 +55,8 @@ def discretize_cmd(
     go to the -o file and, with --json, to stdout.
     """
     options = map_options(region, unknown_free, simplify, min_hole_area)
-    w = open_world(map_file, epsilon, robot_radius, options=options, quiet=quiet)
+    radius = robot_profile(robot, radius=robot_radius).radius
+    w = open_world(map_file, epsilon, radius, options=options, quiet=quiet)
     c = w.cells
     summary = {
         "map": {"name": w.map.name, "sha256": w.map.sha256},
@@ -85,6 +88,7 @@ def discretize_cmd(
 def visibility(
     map_file: MapArg,
     epsilon: EpsilonOpt = 0.05,
+    robot: RobotOpt = None,
     robot_radius: RadiusOpt = None,
     region: RegionOpt = None,
     unknown_free: UnknownFreeOpt = False,
@@ -102,7 +106,8 @@ def visibility(
     Profiles are cached (see --cache-dir); a summary goes to stderr.
     """
     t0 = time.perf_counter()
-    w = open_world(map_file, epsilon, robot_radius, cache_dir, no_cache,
+    radius = robot_profile(robot, radius=robot_radius).radius
+    w = open_world(map_file, epsilon, radius, cache_dir, no_cache,
                    map_options(region, unknown_free, simplify, min_hole_area), quiet)
     with progress_bar("visibility", quiet) as update:
         profiles = w.visibility(progress=update)
@@ -131,12 +136,14 @@ def convert(
     unknown_free: UnknownFreeOpt = False,
     simplify: SimplifyOpt = None,
     min_hole_area: MinHoleOpt = None,
+    robot: RobotOpt = None,
     robot_radius: RadiusOpt = None,
     quiet: QuietOpt = False,
 ) -> None:
     """Convert a ROS occupancy-grid map into a blindloc polygon map, to inspect and edit."""
     options = map_options(region, unknown_free, simplify, min_hole_area)
-    world, text = convert_ros_map(ros_map, robot_radius, options)
+    world, text = convert_ros_map(ros_map, robot_profile(robot, radius=robot_radius).radius,
+                                  options)
     cspace = configuration_space(world, 0.05)
     put_text(output, text)
     if not quiet:

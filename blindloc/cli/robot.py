@@ -8,7 +8,7 @@ import signal
 import sys
 from pathlib import Path
 from types import FrameType
-from typing import Annotated, Any, NoReturn
+from typing import Annotated, NoReturn
 
 import numpy as np
 import typer
@@ -26,20 +26,24 @@ from blindloc.cli.app import (
 )
 from blindloc.cli.closed import run_online
 from blindloc.cli.output import emit, err
-from blindloc.cli.timing import (
+from blindloc.cli.profile import (
+    BaudOpt,
+    DriveSpeedOpt,
     LatencyOpt,
     LatencySigmaOpt,
-    LookaheadOpt,
     ResolutionOpt,
+    RobotModelOpt,
+    SpeedAliasOpt,
     SpeedSigmaOpt,
-    lookahead_score,
-    make_clock,
+    drive_speed,
+    robot_profile,
 )
+from blindloc.cli.timing import LookaheadOpt, lookahead_score, make_clock
 from blindloc.errors import InputError
 from blindloc.planning.planio import parse_plan
 from blindloc.robot import oi
-from blindloc.robot.calibration import parse_calibration
 from blindloc.robot.driver import LinkError, Roomba, SafetyAbort, SystemClock, open_port
+from blindloc.robot.profile import RobotProfile, profile_from_dict
 from blindloc.world import read_text
 
 #: Drive time (s) allowed without a bump when no map says how far a drive can go.
@@ -49,27 +53,28 @@ PortOpt = Annotated[str, typer.Option(
     "--port", "-p", metavar="PORT", show_default=False,
     help="Serial port: /dev/ttyUSB0, a pty path from 'blindloc emulate', socket://host:port "
          "or any pyserial URL.")]
-ModelOpt = Annotated[str, typer.Option(
-    "--model", metavar="|".join(oi.MODELS),
-    help="Robot generation: sets the default baud and the wheelbase.")]
-SpeedOpt = Annotated[float, typer.Option(
-    "--speed", metavar="M/S", help="Wheel speed for drives and spins, metres per second "
-                                   "(0.02 .. 0.5).")]
+CalibrationOpt = Annotated[str | None, typer.Option(
+    "--calibration", metavar="FILE", hidden=True, help="The old name of --robot.")]
 
 
-def _model(name: str) -> oi.Model:
-    if name not in oi.MODELS:
-        raise InputError(f"--model must be one of {', '.join(oi.MODELS)}, got {name!r}")
-    return oi.MODELS[name]
-
-
-def _speed(speed: float) -> int:
+def wheel_speed(speed: float) -> int:
+    """Return the OI's wheel speed (mm/s) for a drive speed in m/s, checked."""
     if not (math.isfinite(speed) and 0.02 <= speed <= 0.5):
-        raise InputError(f"--speed must lie in 0.02 .. 0.5 m/s, got {speed:g}")
+        raise InputError(f"--drive-speed must lie in 0.02 .. 0.5 m/s, got {speed:g}")
     return round(speed * 1000)
 
 
-def _baud(text: str, model: oi.Model) -> int | None:
+def spin_rate(profile: RobotProfile) -> float:
+    """Return the spin rate at the profile's drive speed, rad/s: measured, else nominal."""
+    measured = profile.spin_rate_at(profile.drive_speed)
+    return measured if measured is not None else \
+        2 * profile.drive_speed / oi.MODELS[profile.model].wheelbase
+
+
+def _baud(text: str | None, profile: RobotProfile) -> int | None:
+    model = oi.MODELS[profile.model]
+    if text is None:
+        return profile.baud if profile.baud is not None else model.baud
     if text == "auto":
         return None
     if text == "default":
@@ -82,11 +87,6 @@ def _baud(text: str, model: oi.Model) -> int | None:
         raise InputError(f"--baud must be auto, default or one of 19200, 57600, 115200, "
                          f"got {text!r}")
     return rate
-
-
-def read_calibration(path: Path) -> dict[str, Any]:
-    """Read a calibration file written by ``blindloc calibrate``."""
-    return parse_calibration(*read_text(str(path), "calibration"))
 
 
 class _Stop(BaseException):
@@ -140,15 +140,17 @@ def execute(
     port: Annotated[str | None, typer.Option(
         "--port", "-p", metavar="PORT", help="Serial port (see 'calibrate --help'); not "
                                              "needed with --dry-run.")] = None,
-    baud: Annotated[str, typer.Option(
-        metavar="auto|default|115200|57600|19200",
-        help="Baud rate; auto probes 115200, 57600, 19200; default: the model's.")
-    ] = "default",
-    model: ModelOpt = "create2",
-    calibration: Annotated[Path | None, typer.Option(
-        metavar="FILE", help="calib.yaml from 'blindloc calibrate': the measured spin rate.")
-    ] = None,
-    speed: SpeedOpt = 0.2,
+    robot: Annotated[str | None, typer.Option(
+        "--robot", metavar="FILE", show_default="the plan's, else a nominal Create 2",
+        help="A robot profile (blindloc.robot/1, docs/robot-profile.md; blindloc calibrate "
+             "writes it) or a shipped one's name (create2, roomba500): the model, baud, "
+             "measured spin rate, drive speed and clock. It gives every robot option not "
+             "given on the command line.")] = None,
+    calibration: CalibrationOpt = None,
+    baud: BaudOpt = None,
+    model: RobotModelOpt = None,
+    speed: DriveSpeedOpt = None,
+    speed_alias: SpeedAliasOpt = None,
     map_file: Annotated[str | None, typer.Option(
         "--map", "-m", metavar="MAP",
         help="The plan's map: its SHA-256 must match, and it bounds how long a drive may "
@@ -173,23 +175,23 @@ def execute(
                          "cell and point. Exit 3 if it does not, 6 at an impossible drive.")
     ] = False,
     lookahead: LookaheadOpt = "reach",
-    speed_sigma: SpeedSigmaOpt = 0.03,
-    latency: LatencyOpt = 0.1,
-    latency_sigma: LatencySigmaOpt = 0.02,
-    clock_resolution: ResolutionOpt = 0.015,
+    speed_sigma: SpeedSigmaOpt = None,
+    latency: LatencyOpt = None,
+    latency_sigma: LatencySigmaOpt = None,
+    clock_resolution: ResolutionOpt = None,
     region: RegionOpt = None,
     unknown_free: UnknownFreeOpt = False,
     simplify: SimplifyOpt = None,
     min_hole_area: MinHoleOpt = None,
 ) -> None:
     """Replay a plan on a Roomba: per stage, spin by the turn, drive until the bump."""
-    robot_model = _model(model)
-    v = _speed(speed)
-    rate = 2 * speed / robot_model.wheelbase
-    if calibration is not None:
-        cal = read_calibration(calibration)
-        # The calibrated rate scales with wheel speed.
-        rate = float(cal["angular_rate"]) * speed / float(cal["speed"])
+    if robot is not None and calibration is not None:
+        raise InputError("--calibration is the old name of --robot: give one of them")
+    robot = robot if robot is not None else calibration
+    given = {"model": model, "drive_speed": drive_speed(speed, speed_alias),
+             "speed_sigma": speed_sigma, "latency": latency, "latency_sigma": latency_sigma,
+             "clock_resolution": clock_resolution}
+    run = None
     if map_file is not None:
         run = open_plan(plan_file, map_file, None, False,
                         map_options(region, unknown_free, simplify, min_hole_area), quiet=False)
@@ -197,15 +199,25 @@ def execute(
         lo, hi = np.min(run.world.cspace.rings[0], axis=0), np.max(run.world.cspace.rings[0],
                                                                    axis=0)
         longest = float(np.hypot(*(hi - lo)))
-        limit = max_drive_s if max_drive_s is not None else 1.5 * longest / speed + 2.0
+        made = run.robot
     else:
         text, source = read_text(plan_file, "plan")
         doc = parse_plan(text, source)
         turns = [float(s["turn"]) for s in doc["steps"]]
+        made = None if doc.get("robot") is None else \
+            profile_from_dict(doc["robot"], f"{source}: robot")
+    profile = robot_profile(robot, made, **given)
+    speed_ms = profile.drive_speed
+    v = wheel_speed(speed_ms)
+    rate = spin_rate(profile)
+    robot_model = oi.MODELS[profile.model]
+    if run is not None:
+        limit = max_drive_s if max_drive_s is not None else 1.5 * longest / speed_ms + 2.0
+    else:
         limit = max_drive_s if max_drive_s is not None else MAX_DRIVE_S
     if not (math.isfinite(limit) and limit > 0):
         raise InputError(f"--max-drive-s must be > 0 seconds, got {limit:g}")
-    clock = make_clock(speed, speed_sigma, latency, latency_sigma, clock_resolution)
+    clock = make_clock(profile)
     score = lookahead_score(lookahead, online)
     if online and (map_file is None or dry_run):
         raise InputError("--online needs --map (its belief lives on the map) and a robot, "
@@ -215,11 +227,11 @@ def execute(
         return
     if port is None:
         raise InputError("--port is needed to move a robot (or use --dry-run)")
-    rate_baud = _baud(baud, robot_model)
+    rate_baud = _baud(baud, profile)
     x, y = doc["result"]["point"]
     err.print(f"plan: {len(turns)} stages for map {doc['map']['name']!r}; the robot should end "
               f"within {doc['model']['epsilon']:g} m of ({x:.3f}, {y:.3f}) with probability "
-              f"{doc['result']['probability']:.3f}. Speed {speed:g} m/s, spin rate "
+              f"{doc['result']['probability']:.3f}. Speed {speed_ms:g} m/s, spin rate "
               f"{rate:.3f} rad/s, drives abort after {limit:.0f} s.")
     if not yes:
         if not sys.stdin.isatty():
@@ -236,31 +248,31 @@ def execute(
             sink = log.open("w", encoding="utf-8")
         except OSError as exc:
             raise InputError(f"--log {log}: cannot write: {exc.strerror or exc}") from None
-    robot: Roomba | None = None
+    roomba: Roomba | None = None
     previous = signal.signal(signal.SIGTERM, _on_sigterm)
     try:
-        robot = Roomba(open_port(port, rate_baud or robot_model.baud), robot_model,
-                       SystemClock())
+        roomba = Roomba(open_port(port, rate_baud or robot_model.baud), robot_model,
+                        SystemClock())
         if rate_baud is None:
-            found = robot.probe()
+            found = roomba.probe()
             err.print(f"the robot answers at {found} baud")
         else:
-            robot.connect()
+            roomba.connect()
         if full:
-            robot.full()
+            roomba.full()
         else:
-            robot.safe()
-        if online:
-            run_online(robot, run, clock, rate, v, limit, sink, score=score)
+            roomba.safe()
+        if online and run is not None:
+            run_online(roomba, run, clock, rate, v, limit, sink, score=score)
             return
         with Progress(TextColumn("{task.description}"), BarColumn(), TimeElapsedColumn(),
                       console=err, transient=True, disable=not err.is_terminal) as bar:
             task = bar.add_task("stage 1", total=len(turns))
             for k, turn in enumerate(turns, start=1):
                 bar.update(task, description=f"stage {k}/{len(turns)}: spin")
-                spun = robot.spin(turn, rate, v)
+                spun = roomba.spin(turn, rate, v)
                 bar.update(task, description=f"stage {k}/{len(turns)}: drive")
-                drove = robot.drive_until_bump(v, limit)
+                drove = roomba.drive_until_bump(v, limit)
                 if sink is not None:
                     sink.write(json.dumps({"stage": k, "turn": turn, "spin_s": round(spun, 4),
                                            "drive_s": round(drove.seconds, 4),
@@ -275,8 +287,8 @@ def execute(
         err.print(f"{what}: motors stopped, robot in Passive mode")
         raise typer.Exit(ExitCode.INTERRUPTED) from None
     finally:
-        if robot is not None:
-            robot.close()
+        if roomba is not None:
+            roomba.close()
         signal.signal(signal.SIGTERM, previous)
         if sink is not None:
             sink.close()

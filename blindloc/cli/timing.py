@@ -1,4 +1,4 @@
-"""The clock's options, shared by the commands that time drives, and reading durations."""
+"""The drive clock of a robot profile, the closed loop's lookahead, and reading durations."""
 
 from __future__ import annotations
 
@@ -12,22 +12,8 @@ import typer
 from blindloc.belief.clock import DriveClock
 from blindloc.cli.app import parse_floats
 from blindloc.errors import InputError
+from blindloc.robot.profile import RobotProfile
 
-DriveSpeedOpt = Annotated[float, typer.Option(
-    "--drive-speed", metavar="M/S",
-    help="The robot's drive speed, metres per second: the commanded one, or what "
-         "calibrate --distance measured.")]
-SpeedSigmaOpt = Annotated[float, typer.Option(
-    "--speed-sigma", metavar="F",
-    help="Std. dev. of a drive's speed error, a fraction of its duration (0.03: a 5 s "
-         "drive takes 5 s +- 0.15 s); blindloc calibrate --distance measures it.")]
-LatencyOpt = Annotated[float, typer.Option(
-    "--latency", metavar="S", help="Mean start-and-stop latency of a drive, seconds.")]
-LatencySigmaOpt = Annotated[float, typer.Option(
-    "--latency-sigma", metavar="S", help="Std. dev. of that latency, seconds.")]
-ResolutionOpt = Annotated[float, typer.Option(
-    "--clock-resolution", metavar="S",
-    help="The driver's sensor polling period, seconds: a bump is seen up to this late.")]
 LookaheadOpt = Annotated[str, typer.Option(
     "--lookahead", metavar="reach|peak|entropy",
     help="With --online, what each stage's one-step lookahead maximizes over the durations "
@@ -44,18 +30,20 @@ def lookahead_score(text: str, online: bool) -> Literal["reach", "peak", "entrop
     return text  # type: ignore[return-value]
 
 
-def make_clock(speed: float, speed_sigma: float, latency: float, latency_sigma: float,
-               resolution: float) -> DriveClock:
-    """Build the drive-time model from the options, naming the option that is wrong."""
+def make_clock(robot: RobotProfile) -> DriveClock:
+    """Build the drive-time model of a robot, naming the option that is wrong."""
+    speed = robot.clock_speed
     if not (math.isfinite(speed) and 0.02 <= speed <= 0.5):
         raise InputError(f"--drive-speed must lie in 0.02 .. 0.5 m/s, got {speed:g}")
-    if not (math.isfinite(speed_sigma) and 0 <= speed_sigma <= 0.5):
-        raise InputError(f"--speed-sigma must be a fraction in 0..0.5, got {speed_sigma:g}")
-    for name, value in (("--latency", latency), ("--latency-sigma", latency_sigma),
-                        ("--clock-resolution", resolution)):
+    if not (math.isfinite(robot.speed_sigma) and 0 <= robot.speed_sigma <= 0.5):
+        raise InputError(f"--speed-sigma must be a fraction in 0..0.5, got "
+                         f"{robot.speed_sigma:g}")
+    for name, value in (("--latency", robot.latency), ("--latency-sigma", robot.latency_sigma),
+                        ("--clock-resolution", robot.clock_resolution)):
         if not (math.isfinite(value) and 0 <= value <= 10):
             raise InputError(f"{name} must be a number of seconds in 0..10, got {value:g}")
-    return DriveClock(speed, speed_sigma, latency, latency_sigma, resolution)
+    return DriveClock(speed, robot.speed_sigma, robot.latency, robot.latency_sigma,
+                      robot.clock_resolution)
 
 
 def read_durations(text: str) -> list[float]:

@@ -27,11 +27,13 @@ REQUIRED = {
 
 
 def plan_document(plan: Plan, world: Map, epsilon: float,
-                  options: dict[str, Any] | None = None) -> dict[str, Any]:
+                  options: dict[str, Any] | None = None,
+                  robot: dict[str, Any] | None = None) -> dict[str, Any]:
     """Return the plan as the JSON object of the plan format.
 
     ``options`` are the map options the C-space was built with (``map.options``: the region
-    kept and how a ROS map was traced), so that the plan's users rebuild the same C-space.
+    kept and how a ROS map was traced), so that the plan's users rebuild the same C-space;
+    ``robot`` is the robot profile the plan was made for, when one was given.
     """
     s = plan.settings
     where: dict[str, Any] = {"name": world.name, "sha256": world.sha256}
@@ -43,6 +45,7 @@ def plan_document(plan: Plan, world: Map, epsilon: float,
         "model": {"epsilon": epsilon, "sigma": s.sigma, "robot_radius": world.robot_radius,
                   "entropy": s.entropy, "belief": s.model, "bins_per_sigma": s.bins_per_sigma,
                   "bias_sigma": s.bias_sigma},
+        **({} if robot is None else {"robot": robot}),
         "planner": {"alpha": s.alpha, "candidates": s.candidates, "delta": s.delta,
                     "max_steps": s.max_steps, "subplan_steps": s.subplan_steps,
                     "alphas": list(s.alphas), "widen": s.widen, "directions": s.directions,
@@ -70,9 +73,10 @@ def _robustness(r: Robustness) -> dict[str, Any]:
             "noise": [list(p) for p in r.noise], "bias_line": [list(p) for p in r.bias_line]}
 
 
-def dumps(plan: Plan, world: Map, epsilon: float, options: dict[str, Any] | None = None) -> str:
+def dumps(plan: Plan, world: Map, epsilon: float, options: dict[str, Any] | None = None,
+          robot: dict[str, Any] | None = None) -> str:
     """Serialize a plan; the same plan always gives the same bytes."""
-    return json.dumps(plan_document(plan, world, epsilon, options), indent=1) + "\n"
+    return json.dumps(plan_document(plan, world, epsilon, options, robot), indent=1) + "\n"
 
 
 def missing_fields(doc: Any) -> list[str]:

@@ -12,11 +12,18 @@ the caches, :mod:`~blindloc.world.plans` pairs a plan file with its map,
 """
 
 from blindloc.world.bundled import BundledMap, bundled_maps, maps_dir, resolve_map
-from blindloc.world.files import MapOptions, convert_ros_map, read_map, read_ros_map, read_text
+from blindloc.world.files import (
+    MapOptions,
+    convert_ros_map,
+    read_map,
+    read_robot,
+    read_ros_map,
+    read_text,
+)
 from blindloc.world.plans import PlanRun, load_plan, plan
 from blindloc.world.terms import plan_terms
 from blindloc.world.world import World, load
 
 __all__ = ["BundledMap", "MapOptions", "PlanRun", "World", "bundled_maps", "convert_ros_map",
-           "load", "load_plan", "maps_dir", "plan", "plan_terms", "read_map", "read_ros_map",
-           "read_text", "resolve_map"]
+           "load", "load_plan", "maps_dir", "plan", "plan_terms", "read_map", "read_robot",
+           "read_ros_map", "read_text", "resolve_map"]

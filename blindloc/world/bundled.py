@@ -1,4 +1,7 @@
-"""The example maps that ship with blindloc, found by name (``blindloc plan lab``).
+"""The example maps and robot profiles that ship with blindloc, found by name.
+
+``blindloc plan lab`` finds ``maps/lab.yaml``; ``--robot create2`` finds
+``robots/create2.yaml``.
 
 They live at the top of the repository (``maps/``), where users of a checkout find them, and
 the wheel carries the same files as package data (``blindloc/maps``, see pyproject.toml), so
@@ -26,12 +29,21 @@ def maps_dir() -> Path | None:
     An installed wheel holds them inside the package; an editable install or a checkout on
     ``sys.path`` finds them beside the package, at the top of the repository.
     """
-    if (_PACKAGE / "maps").is_dir():
-        return _PACKAGE / "maps"
-    # Only a checkout: beside an installed package, a maps/ folder is somebody else's.
+    return _shipped("maps")
+
+
+def robots_dir() -> Path | None:
+    """Return the folder of the shipped robot profiles, or None when this install has none."""
+    return _shipped("robots")
+
+
+def _shipped(folder: str) -> Path | None:
+    if (_PACKAGE / folder).is_dir():
+        return _PACKAGE / folder
+    # Only a checkout: beside an installed package, such a folder is somebody else's.
     checkout = _PACKAGE.parent
-    if (checkout / "maps").is_dir() and (checkout / "pyproject.toml").is_file():
-        return checkout / "maps"
+    if (checkout / folder).is_dir() and (checkout / "pyproject.toml").is_file():
+        return checkout / folder
     return None
 
 
@@ -120,4 +132,18 @@ def resolve_map(path: str) -> str:
     if not is_name(path) or root is None or Path(path).exists():
         return path
     found = _map_files(root).get(path)
+    return path if found is None else str(found)
+
+
+def shipped_robots() -> dict[str, Path]:
+    """Return the shipped robot profiles by name (``create2``: ``robots/create2.yaml``)."""
+    root = robots_dir()
+    return {} if root is None else {p.stem: p for p in sorted(root.glob("*.yaml"))}
+
+
+def resolve_robot(path: str) -> str:
+    """Return ``path``, or the shipped profile it names when no such file exists."""
+    if not is_name(path) or Path(path).exists():
+        return path
+    found = shipped_robots().get(path)
     return path if found is None else str(found)

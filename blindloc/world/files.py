@@ -24,7 +24,8 @@ from blindloc.geometry.rosmap import (
     polygonize,
     ros_sha256,
 )
-from blindloc.world.bundled import is_name, resolve_map
+from blindloc.robot.profile import RobotProfile, parse_profile
+from blindloc.world.bundled import is_name, resolve_map, resolve_robot, shipped_robots
 
 
 def read_text(path: str, what: str) -> tuple[str, str]:
@@ -42,6 +43,19 @@ def read_text(path: str, what: str) -> tuple[str, str]:
     except (OSError, UnicodeDecodeError) as exc:
         reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
         raise InputError(f"{path}: cannot read the {what}: {reason}") from None
+
+
+def read_robot(path: str) -> RobotProfile:
+    """Read a robot profile (``-``: stdin), or the shipped one it names (``create2``).
+
+    Calibration files of earlier releases load too, as their model's nominal profile with
+    what they measured.
+    """
+    found = resolve_robot(path)
+    if found == path and is_name(path) and not Path(path).exists():
+        names = ", ".join(shipped_robots()) or "none in this install"
+        raise InputError(f"{path}: no such robot profile (a file, or a shipped one: {names})")
+    return parse_profile(*read_text(found, "robot profile"))
 
 
 @dataclass(frozen=True)

@@ -13,6 +13,7 @@ from numpy.typing import NDArray
 from blindloc.errors import InputError
 from blindloc.planning import Model, Plan, Settings, Start
 from blindloc.planning.planio import parse_plan
+from blindloc.robot.profile import RobotProfile, profile_from_dict
 from blindloc.world.files import MapOptions, read_text
 from blindloc.world.terms import plan_initial_sigma, plan_start
 from blindloc.world.world import World, load
@@ -48,11 +49,14 @@ class PlanRun:
         The plan's map, at the plan's epsilon and robot radius.
     headings : list of float
         The commanded headings, radians.
+    robot : RobotProfile or None
+        The robot profile the plan was made for (None: made without one).
     """
 
     doc: dict[str, Any]
     world: World
     headings: list[float]
+    robot: RobotProfile | None = None
 
     @property
     def epsilon(self) -> float:
@@ -124,4 +128,6 @@ def load_plan(plan_file: str, map_file: str, cache: bool | str | Path | None = T
         raise InputError(f"{source} was made for the map {doc['map']['name']!r} "
                          f"(sha256 {str(want)[:12]}...), not for {map_file} "
                          f"(sha256 {w.map.sha256[:12]}...)")
-    return PlanRun(doc, w, [float(st["heading"]) for st in doc["steps"]])
+    robot = None if doc.get("robot") is None else profile_from_dict(doc["robot"],
+                                                                    f"{source}: robot")
+    return PlanRun(doc, w, [float(st["heading"]) for st in doc["steps"]], robot)

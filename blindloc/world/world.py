@@ -35,6 +35,7 @@ from blindloc.geometry.visibility import Profiles, visibility_profiles
 from blindloc.planning import Model, Plan, Settings, Start
 from blindloc.planning import plan as make_plan
 from blindloc.planning.planio import dumps
+from blindloc.robot.profile import RobotProfile
 from blindloc.sim.simulate import Outcome
 from blindloc.world.bundled import resolve_map
 from blindloc.world.cache import (
@@ -336,9 +337,13 @@ class World:
             raise InputError(f"--goal {x:g},{y:g} lies inside an obstacle or outside the map "
                              f"{self.map.name!r}; a goal is a point of the free space")
 
-    def plan_json(self, plan: Plan) -> str:
-        """Return a plan made on this world as plan-format JSON, with the map options."""
-        return dumps(plan, self.map, self.epsilon, self.options.record())
+    def plan_json(self, plan: Plan, robot: RobotProfile | None = None) -> str:
+        """Return a plan made on this world as plan-format JSON, with the map options.
+
+        ``robot``, when given, is recorded as the profile the plan was made for.
+        """
+        return dumps(plan, self.map, self.epsilon, self.options.record(),
+                     None if robot is None else robot.to_dict())
 
     def simulate(self, plan: Plan | Mapping[str, Any], trials: int = 10_000, seed: int = 1, *,
                  sigma: float | None = None,
