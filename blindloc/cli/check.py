@@ -36,6 +36,7 @@ from blindloc.cli.profile import (
     DriveSpeedOpt,
     LatencyOpt,
     LatencySigmaOpt,
+    PlanRobotOpt,
     ResolutionOpt,
     SpeedSigmaOpt,
     robot_profile,
@@ -70,12 +71,7 @@ def simulate(
         help="Simulated robots.")] = None,
     seed: Annotated[int, typer.Option(
         metavar="S", help="Random seed: the same seed gives the same numbers.")] = 1,
-    robot: Annotated[str | None, typer.Option(
-        "--robot", metavar="FILE", show_default="the plan's",
-        help="A robot profile (blindloc.robot/1, docs/robot-profile.md) or a shipped one's "
-             "name (create2, roomba500): the robots simulated are this one, not the one "
-             "the plan records. It gives every robot option not given on the command "
-             "line.")] = None,
+    robot: PlanRobotOpt = None,
     sigma: Annotated[float | None, typer.Option(
         "--sigma", metavar="RAD", show_default="the profile's, else the plan's",
         help="Per-stage heading error std. dev., radians.")] = None,

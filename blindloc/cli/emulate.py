@@ -23,7 +23,7 @@ from blindloc.cli.app import (
     parse_floats,
 )
 from blindloc.cli.output import emit, err
-from blindloc.cli.profile import RobotModelOpt, robot_profile
+from blindloc.cli.profile import EmulatedRobotOpt, RobotModelOpt, robot_profile
 from blindloc.cli.robot import _on_sigterm, _Stop
 from blindloc.errors import InputError
 from blindloc.robot import oi
@@ -36,11 +36,7 @@ from blindloc.robot.profile import nominal
 def emulate(
     map_file: Annotated[str, typer.Argument(metavar="MAP", show_default=False,
                                             help="The map the virtual robot lives in.")],
-    robot: Annotated[str | None, typer.Option(
-        "--robot", metavar="FILE", show_default="an ideal Create 2",
-        help="A robot profile (blindloc.robot/1) or a shipped one's name (create2, "
-             "roomba500): the virtual robot has its radius, heading error, drive-time errors, "
-             "model and baud. Without it: no drive-time errors at all.")] = None,
+    robot: EmulatedRobotOpt = None,
     sigma: Annotated[float | None, typer.Option(
         "--sigma", metavar="RAD", show_default="the profile's; 0.01",
         help="Heading error added at the start of every straight drive, std. dev. in "

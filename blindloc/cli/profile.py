@@ -17,11 +17,22 @@ from blindloc.world import read_robot
 
 _FROM = "the profile's; nominal"
 
+_PROFILE = ("A robot profile (blindloc.robot/1, docs/robot-profile.md), as blindloc calibrate "
+            "writes; or the name of a shipped one: create2, roomba500.")
+_GIVES = "It gives every robot option not given on the command line."
 RobotOpt = Annotated[str | None, typer.Option(
     "--robot", metavar="FILE", show_default="a nominal Create 2",
-    help="A robot profile (blindloc.robot/1, docs/robot-profile.md), as blindloc calibrate "
-         "writes; or the name of a shipped one: create2, roomba500. It gives every robot "
-         "option below that is not given on the command line.")]
+    help=f"{_PROFILE} {_GIVES}")]
+#: simulate and execute: the robot a plan records is the default.
+PlanRobotOpt = Annotated[str | None, typer.Option(
+    "--robot", metavar="FILE", show_default="the plan's, else a nominal Create 2",
+    help=f"{_PROFILE} The robot simulated or driven is this one, not the one the plan "
+         f"records: its model, baud, measured spin rate, drive speed and clock. {_GIVES}")]
+#: emulate: the virtual robot's own numbers.
+EmulatedRobotOpt = Annotated[str | None, typer.Option(
+    "--robot", metavar="FILE", show_default="an ideal Create 2",
+    help=f"{_PROFILE} The virtual robot has its radius, heading error, drive-time errors, "
+         "model and baud. Without it: no drive-time errors at all.")]
 SigmaOpt = Annotated[float | None, typer.Option(
     "--sigma", metavar="RAD", show_default=f"{_FROM} 0.01",
     help="Per-stage heading error std. dev., radians, 0..10 (it accumulates: "

@@ -31,6 +31,7 @@ from blindloc.cli.profile import (
     DriveSpeedOpt,
     LatencyOpt,
     LatencySigmaOpt,
+    PlanRobotOpt,
     ResolutionOpt,
     RobotModelOpt,
     SpeedAliasOpt,
@@ -140,12 +141,7 @@ def execute(
     port: Annotated[str | None, typer.Option(
         "--port", "-p", metavar="PORT", help="Serial port (see 'calibrate --help'); not "
                                              "needed with --dry-run.")] = None,
-    robot: Annotated[str | None, typer.Option(
-        "--robot", metavar="FILE", show_default="the plan's, else a nominal Create 2",
-        help="A robot profile (blindloc.robot/1, docs/robot-profile.md; blindloc calibrate "
-             "writes it) or a shipped one's name (create2, roomba500): the model, baud, "
-             "measured spin rate, drive speed and clock. It gives every robot option not "
-             "given on the command line.")] = None,
+    robot: PlanRobotOpt = None,
     calibration: CalibrationOpt = None,
     baud: BaudOpt = None,
     model: RobotModelOpt = None,
