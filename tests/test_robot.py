@@ -314,7 +314,7 @@ def test_execute_runs_a_plan_on_the_emulator_in_real_time(
     log = tmp_path / "run.jsonl"
     try:
         code, _, err = run(capsys, "execute", plan, "--port", server.path, "--yes", "--map",
-                           room, "--speed", 0.5, "--log", log)
+                           room, "--drive-speed", 0.5, "--log", log)
     finally:
         server.close()
     doc = json.loads(plan.read_text())
@@ -350,7 +350,7 @@ def test_calibrate_writes_the_rate_and_execute_reads_it(capsys: pytest.CaptureFi
     for flag in ("--robot", "--calibration"):  # --calibration: the old name, kept hidden
         code, text, _ = run(capsys, "execute", plan, "--dry-run", flag, out)
         assert code == 0 and f"for {seconds:.3f} s" in text
-    # At twice the speed the measured rate doubles, as the wheels' speed does.
+    # At twice the speed (--speed: the old name of --drive-speed) the measured rate doubles.
     code, text, _ = run(capsys, "execute", plan, "--dry-run", "--robot", out, "--speed", 0.4)
     assert code == 0 and f"for {seconds / 2:.3f} s" in text
     # The calibration files of earlier releases still load; a broken one is refused.
