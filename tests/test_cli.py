@@ -660,9 +660,9 @@ def test_track_on_every_shipped_map(capsys: pytest.CaptureFixture[str], tmp_path
     assert all(0 < r["peak"] <= 1 for r in rows)
 
 
-def test_readme_tour_output_is_what_track_prints(capsys: pytest.CaptureFixture[str],
-                                                 tmp_path: Path) -> None:
-    readme = (MAPS.parent / "README.md").read_text()
+def test_the_docs_track_output_is_what_track_prints(capsys: pytest.CaptureFixture[str],
+                                                    tmp_path: Path) -> None:
+    readme = (MAPS.parent / "docs" / "cli.md").read_text()
     shown = next(line for line in readme.splitlines() if line.startswith('{"stage": 7'))
     code, out, _ = run(capsys, "track", LAB, "--headings",
                        "-1.5708,0,0,-1.8326,0.2618,-1.8326,0.2618", "--json",
