@@ -1,9 +1,11 @@
 """Open loop against closed loop: ``make results`` (docs/results.md, ``clock`` markers).
 
-For every shipped map: the default open-loop plan at delta 0.01 (its stages, and its success
-over 20,000 robots, seed 7) against ``blindloc simulate PLAN --online``: the closed loop on
-``ROBOTS`` simulated robots (seed 7) whose drives are timed by the drive-time model at speed
-errors of 1%, 3% and 10% (latency 0.1 s +- 0.02 s, a 15 ms poll). The many-robot rows of
+For every shipped map: the default open-loop plan at delta 0.01 (``blindloc plan MAP --delta
+0.01``: its stages, and its success over 20,000 robots, seed 7) against ``blindloc simulate
+PLAN --map MAP --online --trials ROBOTS --seed 7 --speed-sigma S``: the closed loop on
+``ROBOTS`` simulated robots whose drives are timed by the drive-time model at speed errors S
+of 1%, 3% and 10% (a nominal robot's clock: latency 0.1 s +- 0.02 s, a 15 ms poll), with the
+plan's sigma and delta, as that command runs it. The many-robot rows of
 docs/results.md: ``--maps lab --robots 400 --seed 11 --speed-errors 0.03`` (and the office
 with 383), printed instead of written.
 """
@@ -17,12 +19,12 @@ from pathlib import Path
 import numpy as np
 
 from benchmarks.markers import fill
+from benchmarks.shipped import MAPS, label, world
 from blindloc.belief.clock import DriveClock
 from blindloc.planning.online import Policy, simulate_online
 from blindloc.world import load
 
 ROOT = Path(__file__).resolve().parent.parent
-MAPS = ["square", "lab", "two-holes", "jagged", "arms", "office", "turtlebot3-world/map"]
 ROBOTS = 20
 SEED = 7
 DELTA = 0.01
@@ -35,41 +37,45 @@ def table(robots: int, maps: list[str] = MAPS, seed: int = SEED,
              "| 95th pct | localized | success | seconds per robot |",
              "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for name in maps:
-        world = load(ROOT / "maps" / f"{name}.yaml",
-                     robot_radius=0.105 if name.startswith("turtlebot") else None)
-        world.visibility()
-        plan = world.plan(delta=DELTA)
-        open_loop = world.simulate(plan, 20_000, SEED)
+        w = world(name)
+        w.visibility()
+        plan = w.plan(delta=DELTA)
+        open_loop = w.simulate(plan, 20_000, SEED)
         for speed_sigma in speed_errors:
             t0 = time.perf_counter()
-            out = simulate_online(world.physics, world.cells, world.profiles, 0.01,
-                                  DriveClock(speed_sigma=speed_sigma), Policy(delta=DELTA),
-                                  trials=robots, seed=seed)
+            # As simulate --online runs it: the plan's sigma and delta, the nominal clock
+            # (DriveClock's defaults are the nominal profile's) at this speed error.
+            out = simulate_online(w.physics, w.cells, w.profiles, plan.settings.sigma,
+                                  DriveClock(speed_sigma=speed_sigma),
+                                  Policy(delta=plan.settings.delta), trials=robots, seed=seed)
             seconds = (time.perf_counter() - t0) / robots
             lo, hi = out.ci95
             p50, p95 = np.percentile(out.stages, [50, 95])
-            lines.append(f"| {name} | {len(plan.steps)} | {open_loop.success:.4f} "
+            lines.append(f"| {label(name)} | {len(plan.steps)} | {open_loop.success:.4f} "
                          f"| {speed_sigma:.0%} | {p50:g} | {p95:.0f} "
                          f"| {out.localized.mean():.3f} | {out.rate:.3f} ({lo:.3f} .. "
                          f"{hi:.3f}) | {seconds:.1f} |")
             print(lines[-1], flush=True)
-    intro = (f"The default open-loop plan (delta {DELTA}) against the closed loop (`blindloc "
-             f"simulate PLAN --online`) on {robots} simulated robots (seed {seed}) per speed "
-             "error; *median*, *95th pct*: stages until the belief's peak reached 0.99; "
+    intro = (f"The default open-loop plan (`blindloc plan MAP --delta {DELTA}`, MAP as in the "
+             "first column) against the closed loop (`blindloc simulate PLAN --map MAP "
+             f"--online --trials {robots} --seed {seed} --speed-sigma S`) on {robots} "
+             f"simulated robots per speed error; *median*, *95th pct*: stages until the "
+             "belief's peak reached 0.99; "
              "*success*: robots within epsilon of that peak cell (95% interval). The open "
              "loop's stages are the same for every robot; its success is over 20,000 "
-             "robots. Seconds: the policy's lookahead per robot, this 2-core machine.")
+             f"robots (`--trials 20000 --seed {SEED}`). Seconds: the policy's lookahead per "
+             "robot, this 2-core machine.")
     return intro + "\n\n" + "\n".join(lines) + "\n"
 
 
 def willow_rows(robots: int, speed_errors: tuple[float, ...]) -> list[str]:
     """The closed loop on the Willow Garage building: a table row per speed error."""
-    world = load(ROOT / "maps" / "willow-garage" / "map.yaml")
-    world.visibility()
+    w = load(ROOT / "maps" / "willow-garage" / "map.yaml")
+    w.visibility()
     rows = []
     for speed_sigma in speed_errors:
         t0 = time.perf_counter()
-        out = simulate_online(world.physics, world.cells, world.profiles, 0.01,
+        out = simulate_online(w.physics, w.cells, w.profiles, 0.01,
                               DriveClock(speed_sigma=speed_sigma), Policy(delta=DELTA),
                               trials=robots, seed=SEED,
                               progress=lambda r, n: print(f"robot {r} of {n}", flush=True))

@@ -22,7 +22,7 @@ import shapely
 from benchmarks.bench_plan import bench_plan_phases, bench_plan_scaling
 from benchmarks.bench_sim import bench_drive
 from benchmarks.bench_vis import bench_visibility_scale
-from benchmarks.paper_table import RADIUS, ROWS
+from benchmarks.shipped import MAPS, world
 from benchmarks.sim_table import TRIALS
 from blindloc import __version__
 from blindloc.belief.cell import step, uniform_prior
@@ -31,10 +31,10 @@ from blindloc.geometry.cells import Cells
 from blindloc.geometry.cspace import CSpace
 from blindloc.geometry.paths import Geometry, path_graph
 from blindloc.geometry.visibility import Profiles, visibility_profiles
-from blindloc.planning import Plan, Settings, auto_searches, plan
+from blindloc.planning import Plan, Settings, auto_searches
 from blindloc.planning.state import _outcome, _Planner
 from blindloc.sim.simulate import Simulator, simulate
-from blindloc.world import load
+from blindloc.world import World, load
 from tests.reference import visible_pieces
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -159,13 +159,16 @@ def bench_joint(lines: list[str]) -> None:
         "Planning time with each model, search by search, is in the next section.", ""]
 
 
-def _timed_plan(cells: Cells, profiles: Profiles, geometry: Geometry,
-                settings: Settings) -> tuple[Plan, float]:
-    """Plan; the median seconds of three runs, or one run when it takes over 5 s."""
+def _timed_plan(w: World, settings: Settings) -> tuple[Plan, float]:
+    """Plan unverified; the median seconds of three runs, or one run when it takes over 5 s.
+
+    ``blindloc plan MAP --verify 0`` with the settings: the planning alone, which is what
+    the two models' costs differ in (a world without a cache, so each run plans afresh).
+    """
     times = []
     for _ in range(3):
         t0 = time.perf_counter()
-        result = plan(cells, profiles, geometry, settings)
+        result = w.plan(settings, verify=0)
         times.append(time.perf_counter() - t0)
         if times[-1] > 5:
             break   # one run of a long plan is enough: its noise is small
@@ -197,15 +200,15 @@ def bench_planning(lines: list[str]) -> None:
     ratios: list[float] = []
     auto_ratios: list[float] = []
     same_ratios: list[float] = []
-    for name in dict.fromkeys(row[0] for row in ROWS):
-        w = load(ROOT / "maps" / f"{name}.yaml", 0.05, RADIUS.get(name), cache=False)
+    for name in MAPS:
+        w = world(name, cache=False)
         cells, profiles, geometry = w.cells, w.profiles, w.geometry
+        w.physics  # noqa: B018 - World.plan reads it: built before the timing
         # The searches the joint model's auto runs: greedy, then each next one while the
         # joint plan so far does not localize.
         count, running = 0, True
         for search in ("greedy", "beam", "rooms"):
-            (p, t_p), (j, t_j) = (_timed_plan(cells, profiles, geometry,
-                                              Settings(model=model, search=search))
+            (p, t_p), (j, t_j) = (_timed_plan(w, Settings(model=model, search=search))
                                   for model in ("paper", "joint"))
             if running:
                 count += 1
@@ -218,9 +221,8 @@ def bench_planning(lines: list[str]) -> None:
         same = _same_searches(cells, profiles, geometry, count + running)
         cols = []
         for model in ("paper", "joint"):
-            result, seconds = _timed_plan(cells, profiles, geometry, Settings(model=model))
-            out = simulate(w.physics, [st.heading for st in result.steps], result.settings.sigma,
-                           result.point, 0.05, trials=TRIALS, seed=1)
+            result, seconds = _timed_plan(w, Settings(model=model))
+            out = w.simulate(result, TRIALS, 1)
             cols.append(f"{len(result.steps)} | {result.probability:.4f} | "
                         f"{out.success:.4f} | {seconds:.2f} s")
             auto_ratios.append(seconds)
@@ -231,7 +233,9 @@ def bench_planning(lines: list[str]) -> None:
     auto = [b / a for a, b in zip(auto_ratios[::2], auto_ratios[1::2], strict=True)]
     lines += [
         "## Planning time: joint model against paper model, search by search", "",
-        "Each shipped map planned with the default settings (delta = 0.05), one worker, "
+        "Each shipped map planned with the default settings (delta = 0.05), unverified "
+        "(`blindloc plan MAP --model MODEL --search SEARCH --verify 0`; the ROS map with "
+        "`-r 0.105`), one worker, "
         "profiles and paths built beforehand (the beam's all-pairs distances are counted); "
         "the median of three runs, or one run when it takes over 5 s. Both models run the "
         "same search, so the ratio is the cost of the model. A search stops when its plan "
@@ -243,9 +247,11 @@ def bench_planning(lines: list[str]) -> None:
         "|---|---|---:|---:|---:|---:|---:|---:|", *rows, "",
         f"Median ratio {statistics.median(ratios):.1f}, largest {max(ratios):.1f}.", "",
         "## The default planner with each model", "",
-        "`--search auto` (greedy, then the beam, rooms and wider greedy searches while the "
-        "plan does not localize), timed as above, and each plan run "
-        f"{TRIALS:,} times with one accumulated heading error (seed 1). auto stops at the "
+        "`blindloc plan MAP --model MODEL --verify 0` (`--search auto`: greedy, then the "
+        "beam, rooms and wider greedy searches while the plan does not localize; unverified, "
+        "so that the time is the planning's), timed as above, and each plan run "
+        f"{TRIALS:,} times with one accumulated heading error (`blindloc simulate PLAN --map "
+        f"MAP --trials {TRIALS} --seed 1`). auto stops at the "
         "first plan that localizes in its own model, so the two models can run different "
         "searches: where the paper model's prediction clears 1 - delta but its plan does not "
         "in simulation, it stops there, and the joint model, which predicts that plan "

@@ -6,8 +6,7 @@ down anywhere (``--start anywhere``), for one against a wall whose heading is kn
 within 0.05 rad (``--initial-heading-sigma 0.05``), and for both at once; each plan is then
 simulated afresh (20,000 robots, seed 7: not the planner's own check) under the conditions
 it was made for. The goal table plans the office with one goal per room and the lab with
-two. docs/results.md holds both (``start`` and ``goals`` markers); README.md the first
-(``anywhere`` markers).
+two. docs/results.md holds both (``start`` and ``goals`` markers).
 """
 
 from __future__ import annotations
@@ -17,11 +16,11 @@ import time
 from pathlib import Path
 
 from benchmarks.markers import fill
+from benchmarks.shipped import MAPS, label, world
 from blindloc.planning import Plan, Settings
-from blindloc.world import World, load
+from blindloc.world import World
 
 ROOT = Path(__file__).resolve().parent.parent
-MAPS = ["square", "lab", "two-holes", "jagged", "arms", "office", "turtlebot3-world/map"]
 #: (start, initial heading sigma) of each condition.
 CONDITIONS = [("anywhere", 0.0), ("boundary", 0.05), ("anywhere", 0.05)]
 TRIALS = 20_000
@@ -47,33 +46,32 @@ def _row(world: World, made: Plan, seconds: float) -> list[str]:
             f"{seconds:.1f}"]
 
 
-def starts() -> tuple[str, str]:
-    """The start-anywhere and rough-heading table, and the README's copy of it."""
+def starts() -> str:
+    """The start-anywhere and rough-heading table."""
     head = ("| map | start | initial sigma | stages | predicted | verified | simulated "
             "| difference | localized | seconds |")
     lines = [head, "|---|---|---:|---:|---:|---:|---:|---:|---|---:|"]
-    short = ["| map | start | initial sigma | stages | predicted | verified | simulated |",
-             "|---|---|---:|---:|---:|---:|---:|"]
     for name in MAPS:
-        world = load(ROOT / "maps" / f"{name}.yaml",
-                     robot_radius=0.105 if name.startswith("turtlebot") else None)
-        world.visibility()
+        w = world(name)
+        w.visibility()
         for start, initial in CONDITIONS:
             t0 = time.perf_counter()
-            made = world.plan(Settings(start=start, initial_sigma=initial))  # type: ignore[arg-type]
-            row = _row(world, made, time.perf_counter() - t0)
-            lines.append(f"| {name} | {start} | {initial:g} | " + " | ".join(row) + " |")
-            short.append(f"| {name} | {start} | {initial:g} | " + " | ".join(row[:4]) + " |")
+            made = w.plan(Settings(start=start, initial_sigma=initial))  # type: ignore[arg-type]
+            row = _row(w, made, time.perf_counter() - t0)
+            lines.append(f"| {label(name)} | {start} | {initial:g} | " + " | ".join(row) + " |")
             print(lines[-1], flush=True)
     intro = ("The default planner for a robot put down anywhere in the free space (uniformly "
              "by area), for one against a wall whose initial heading is off by N(0, 0.05^2) "
-             "(about 3 degrees), and for both. *verified*: the planner's own simulation "
+             "(about 3 degrees), and for both: `blindloc plan MAP --start START "
+             "--initial-heading-sigma S`, MAP as in the first column. *verified*: the "
+             "planner's own simulation "
              "(20,000 robots, seed 1; a plan counts as localized only if it confirms the "
              f"prediction); *simulated*: {TRIALS:,} robots afresh (seed {SEED}) under the "
-             "plan's conditions, ± half the 95% interval; *difference*: simulated minus "
-             "predicted. Seconds: planning and its verification, the default --jobs, this "
-             "2-core machine (`python -m benchmarks.start_table`).")
-    return intro + "\n\n" + "\n".join(lines) + "\n", "\n".join(short) + "\n"
+             f"plan's conditions (`blindloc simulate PLAN --map MAP --trials {TRIALS} --seed "
+             f"{SEED}`), ± half the 95% interval; *difference*: simulated minus "
+             "predicted. Seconds: planning, verification and robustness, the default --jobs, "
+             "this 2-core machine (`python -m benchmarks.start_table`).")
+    return intro + "\n\n" + "\n".join(lines) + "\n"
 
 
 def goals() -> str:
@@ -82,12 +80,12 @@ def goals() -> str:
              "| difference | localized | seconds |",
              "|---|---|---|---:|---:|---:|---:|---:|---:|---|---:|"]
     for name, what, point in GOALS:
-        world = load(ROOT / "maps" / f"{name}.yaml")
-        world.visibility()
+        w = world(name)
+        w.visibility()
         t0 = time.perf_counter()
-        made = world.plan(Settings(goal=point))
-        row = _row(world, made, time.perf_counter() - t0)
-        lines.append(f"| {name} | {what} | ({point[0]:g}, {point[1]:g}) | {made.cell} | "
+        made = w.plan(Settings(goal=point))
+        row = _row(w, made, time.perf_counter() - t0)
+        lines.append(f"| {label(name)} | {what} | ({point[0]:g}, {point[1]:g}) | {made.cell} | "
                      + " | ".join(row) + " |")
         print(lines[-1], flush=True)
     intro = ("`blindloc plan MAP --goal X,Y` (the default planner, verified): each plan "
@@ -101,9 +99,7 @@ def main() -> None:
     parser.add_argument("--only", choices=("starts", "goals"), help="one of the two tables")
     args = parser.parse_args()
     if args.only != "goals":
-        full, short = starts()
-        fill(ROOT / "docs" / "results.md", "start", full)
-        fill(ROOT / "README.md", "anywhere", short)
+        fill(ROOT / "docs" / "results.md", "start", starts())
     if args.only != "starts":
         fill(ROOT / "docs" / "results.md", "goals", goals())
 
