@@ -66,7 +66,7 @@ def test_simulate_online_reports_stages_beside_the_plans(capsys: pytest.CaptureF
     assert report["delta"] == 0.05 and report["success"] >= 0.95
     code = main(["simulate", str(lab_plan), "--map", str(MAPS / "lab.yaml"), "--online",
                  "--sweep"])
-    assert code == 1 and "--online starts robots along the walls" in capsys.readouterr()[1]
+    assert code == 1 and "--online chooses its own headings" in capsys.readouterr()[1]
 
 
 def test_bad_policies_are_refused() -> None:

@@ -13,7 +13,6 @@ from numpy.typing import NDArray
 from rich.table import Table
 
 from blindloc.belief.cell import within
-from blindloc.belief.clock import DriveClock
 from blindloc.cli.app import (
     CacheDirOpt,
     ExitCode,
@@ -31,6 +30,7 @@ from blindloc.cli.app import (
     open_plan,
     parse_start,
 )
+from blindloc.cli.online import Closed, simulate_closed
 from blindloc.cli.output import check_output, emit, err, progress_bar, write_bytes
 from blindloc.cli.profile import (
     DriveSpeedOpt,
@@ -43,11 +43,16 @@ from blindloc.cli.profile import (
 )
 from blindloc.cli.timing import (
     LookaheadOpt,
+    LoopDeltaOpt,
+    MaxStagesOpt,
+    OnLostOpt,
+    RestartsOpt,
+    StartHeadingOpt,
     lookahead_score,
-    make_clock,
+    on_lost_choice,
+    parse_range,
 )
 from blindloc.errors import InputError
-from blindloc.planning.online import Policy, simulate_online
 from blindloc.robot.profile import nominal
 from blindloc.sim.robustness import summarize
 from blindloc.sim.robustness import sweep as robust_sweep
@@ -61,11 +66,12 @@ from blindloc.world.terms import plan_bias_sigma
                     "jq .success")
 def simulate(
     plan_file: Annotated[str, typer.Argument(
-        metavar="PLAN", help="Plan file (JSON, the plan format), or - for stdin.",
-        show_default=False)],
-    map_file: Annotated[str, typer.Option(
+        metavar="PLAN|MAP", show_default=False,
+        help="Plan file (JSON, the plan format), or - for stdin; with --online and no --map, "
+             "the map instead: the closed loop needs no plan.")],
+    map_file: Annotated[str | None, typer.Option(
         "--map", "-m", metavar="MAP", show_default=False,
-        help="The map the plan was made for (its SHA-256 must match the plan's).")],
+        help="The map the plan was made for (its SHA-256 must match the plan's).")] = None,
     trials: Annotated[int | None, typer.Option(
         metavar="N", show_default="10000; 100 with --online",
         help="Simulated robots.")] = None,
@@ -77,10 +83,17 @@ def simulate(
         help="Per-stage heading error std. dev., radians.")] = None,
     noise_scale: Annotated[float, typer.Option(
         metavar="X", help="Multiply the heading error's std. dev. by X (robustness).")] = 1.0,
-    bias: Annotated[float, typer.Option(
-        metavar="B", help="Spin-rate bias, a fraction: every turn is (1 + B) times the "
-                          "commanded one (0.02: 2% too far), as an uncalibrated robot "
-                          "turns. The prediction does not model it.")] = 0.0,
+    bias_text: Annotated[str, typer.Option(
+        "--bias", metavar="B|LO,HI",
+        help="Spin-rate bias, a fraction: every turn is (1 + B) times the commanded one "
+             "(0.02: 2% too far), as an uncalibrated robot turns. The prediction does not "
+             "model it. With --online also a range LO,HI: each robot's B drawn uniformly "
+             "in it.")] = "0",
+    speed_bias_text: Annotated[str, typer.Option(
+        "--speed-bias", metavar="S|LO,HI",
+        help="With --online: every drive's true speed is (1 + S) times the robot's drive "
+             "speed (its clock expects the latter); a range LO,HI draws each robot's S "
+             "uniformly in it.")] = "0",
     bias_sigma: Annotated[float | None, typer.Option(
         "--bias-sigma", metavar="F", show_default="the profile's, else the plan's",
         help="Std. dev. of a spin-rate bias drawn for each robot, a fraction, added to "
@@ -119,6 +132,18 @@ def simulate(
              "loop blindloc execute --online runs. Reports the stages it took beside the "
              "plan's.")] = False,
     lookahead: LookaheadOpt = "reach",
+    delta: LoopDeltaOpt = None,
+    initial_heading: StartHeadingOpt = None,
+    max_stages: MaxStagesOpt = 40,
+    on_lost: OnLostOpt = "stop",
+    restarts: RestartsOpt = 3,
+    kidnap: Annotated[int | None, typer.Option(
+        metavar="K", help="With --online: after stage K carry each robot to a point on the "
+                          "walls at least 2 m away (a kidnapping, to see it noticed).")
+    ] = None,
+    epsilon: Annotated[float | None, typer.Option(
+        "--epsilon", "-e", metavar="M", show_default="0.05",
+        help="With --online and a map: the cell half-length, metres.")] = None,
     drive_speed: DriveSpeedOpt = None,
     speed_sigma: SpeedSigmaOpt = None,
     latency: LatencyOpt = None,
@@ -144,16 +169,38 @@ def simulate(
     if not (math.isfinite(noise_scale) and noise_scale >= 0):
         raise InputError(f"--noise-scale must be a number >= 0, got {noise_scale:g}")
     score = lookahead_score(lookahead, online)
-    if online and (sweep or plot is not None or bias != 0 or independent or start is not None
-                   or initial_sigma is not None or model is not None):
-        raise InputError("--online starts robots along the walls with the plan's sigma: drop "
-                         "--sweep, --plot, --bias, --independent-errors, --start, "
-                         "--initial-heading-sigma and --model")
     trials = trials if trials is not None else (100 if online else 10_000)
     if not 1 <= trials <= MAX_TRIALS:
         raise InputError(f"--trials must lie in 1..{MAX_TRIALS:,}, got {trials}")
-    if not (math.isfinite(bias) and -0.5 <= bias <= 0.5):
-        raise InputError(f"--bias must be a fraction in -0.5..0.5, got {bias:g}")
+    bias_range = parse_range(bias_text, "--bias")
+    if online:
+        if sweep or plot is not None or independent or model is not None:
+            raise InputError("--online chooses its own headings: drop --sweep, --plot, "
+                             "--independent-errors and --model")
+        if initial_sigma is not None:
+            check_initial_sigma(initial_sigma)
+        closed = Closed(trials, seed, noise_scale, parse_start(start), initial_sigma,
+                        initial_heading, bias_range, parse_range(speed_bias_text,
+                                                                 "--speed-bias"),
+                        kidnap, delta, max_stages, score, on_lost_choice(on_lost, restarts),
+                        restarts, epsilon, as_json, quiet)
+        simulate_closed(plan_file, map_file, robot, {
+            "sigma": sigma, "bias_sigma": bias_sigma, "drive_speed": drive_speed,
+            "speed_sigma": speed_sigma, "latency": latency, "latency_sigma": latency_sigma,
+            "clock_resolution": clock_resolution},
+            closed, map_options(region, unknown_free, simplify, min_hole_area),
+            (cache_dir, no_cache))
+        return
+    unused = [name for name, v in (("--speed-bias", speed_bias_text != "0"),
+                                   ("--delta", delta is not None),
+                                   ("--initial-heading", initial_heading is not None),
+                                   ("--kidnap", kidnap is not None),
+                                   ("--epsilon", epsilon is not None)) if v]
+    if unused or bias_range[0] != bias_range[1]:
+        raise InputError(f"{', '.join(unused) or '--bias LO,HI'} only with --online")
+    if map_file is None:
+        raise InputError("--map is needed: the map the plan was made for")
+    bias = bias_range[0]
     if bias_sigma is not None and not (math.isfinite(bias_sigma) and 0 <= bias_sigma <= 0.5):
         raise InputError(f"--bias-sigma must be a fraction in 0..0.5, got {bias_sigma:g}")
     if sweep and (bias != 0 or noise_scale != 1 or plot is not None or model is not None):
@@ -173,7 +220,6 @@ def simulate(
     profile = robot_profile(robot, made, sigma=sigma, bias_sigma=bias_sigma,
                             drive_speed=drive_speed, speed_sigma=speed_sigma, latency=latency,
                             latency_sigma=latency_sigma, clock_resolution=clock_resolution)
-    clock = make_clock(profile)
     base = profile.sigma
     check_sigma(base)
     if profile.radius is not None and abs(profile.radius - run.world.map.robot_radius) > 1e-9:
@@ -187,10 +233,6 @@ def simulate(
     if initial_sigma is not None:
         check_initial_sigma(initial_sigma)
     target = run.target
-    if online:
-        _online(run, trials, seed, base * noise_scale, clock, Policy(
-            delta=float(run.doc["planner"]["delta"]), score=score), as_json, quiet)
-        return
     if sweep:
         _sweep(run, trials, seed, base, where, independent, initial_sigma, as_json, quiet)
         return
@@ -249,40 +291,6 @@ def simulate(
     if plot is not None and not quiet:
         err.print(f"wrote {plot}")
     if not passed:
-        raise typer.Exit(ExitCode.NOT_REACHED)
-
-
-def _online(run: PlanRun, trials: int, seed: int, sigma: float, clock: DriveClock,
-            policy: Policy, as_json: bool, quiet: bool) -> None:
-    # The closed loop on simulated robots; exit 3 when its success is below 1 - delta.
-    delta = policy.delta
-    w = run.world
-    w.visibility()
-    with progress_bar("closed loop", quiet) as update:
-        out = simulate_online(w.physics, w.cells, w.profiles, sigma, clock, policy, trials,
-                              seed, progress=update)
-    p50, p95 = (float(v) for v in np.percentile(out.stages, [50, 95]))
-    lo, hi = out.ci95
-    report = {"trials": trials, "seed": seed, "sigma": sigma, "delta": delta,
-              "speed_sigma": clock.speed_sigma, "lookahead": policy.score,
-              "stages_median": p50, "stages_p95": p95,
-              "open_loop_stages": len(run.headings), "localized": float(out.localized.mean()),
-              "success": out.rate, "ci95_interval": [lo, hi],
-              "passed": out.rate >= 1 - delta}
-    if as_json:
-        emit(json.dumps(report))
-    else:
-        table = Table(title=f"{w.map.name}: closed loop, {trials} simulated robots (speed "
-                            f"error {clock.speed_sigma:g}, sigma {sigma:g} rad)")
-        table.add_column("quantity")
-        table.add_column("value", justify="right")
-        table.add_row("stages to 1 - delta: median / 95th percentile", f"{p50:g} / {p95:g}")
-        table.add_row("the plan's open-loop stages", str(len(run.headings)))
-        table.add_row("localized (peak reached 1 - delta)", f"{out.localized.mean():.4f}")
-        table.add_row("success (within epsilon of the peak cell)",
-                      f"{out.rate:.4f}  (95%: {lo:.4f} .. {hi:.4f})")
-        emit(table)
-    if out.rate < 1 - delta:
         raise typer.Exit(ExitCode.NOT_REACHED)
 
 

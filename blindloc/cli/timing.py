@@ -73,3 +73,43 @@ def read_durations(text: str) -> list[float]:
             raise InputError(f"--durations: stage {k}'s duration must be >= 0 seconds, "
                              f"got {v:g}")
     return values
+
+
+OnLostOpt = Annotated[str, typer.Option(
+    "--on-lost", metavar="stop|restart",
+    help="With the closed loop, what a robot does when a drive's duration says it is lost "
+         "(no hypothesis explains it: the robot was moved, a chair was, the map or the "
+         "robot's numbers are wrong): stop (exit 6, saying at which stage and why), or "
+         "restart (drop the belief to one along every wall and localize again, at most "
+         "--restarts times).")]
+RestartsOpt = Annotated[int, typer.Option(
+    "--restarts", metavar="N", help="With --on-lost restart: the most restarts.")]
+MaxStagesOpt = Annotated[int, typer.Option(
+    "--max-stages", metavar="K", help="The closed loop stops after K stages, localized or "
+                                      "not.")]
+LoopDeltaOpt = Annotated[float | None, typer.Option(
+    "--delta", metavar="P", show_default="the plan's; 0.01 without a plan",
+    help="The closed loop stops once one cell holds at least 1 - P of the mass.")]
+StartHeadingOpt = Annotated[float | None, typer.Option(
+    "--initial-heading", metavar="RAD", show_default="the plan's; 0 without a plan",
+    help="The heading the robot faces at the start, radians.")]
+
+
+def on_lost_choice(text: str, restarts: int) -> Literal["stop", "restart"]:
+    """Check --on-lost and --restarts."""
+    if text not in ("stop", "restart"):
+        raise InputError(f"--on-lost must be stop or restart, got {text!r}")
+    if not 0 <= restarts <= 100:
+        raise InputError(f"--restarts must lie in 0..100, got {restarts}")
+    return text  # type: ignore[return-value]
+
+
+def parse_range(text: str, name: str) -> tuple[float, float]:
+    """Parse a fraction B, or a range LO,HI drawn from uniformly (``-0.1,0.1``)."""
+    values = parse_floats(text, name)
+    if len(values) not in (1, 2):
+        raise InputError(f"{name} takes a fraction B or a range LO,HI, got {text!r}")
+    lo, hi = min(values), max(values)
+    if not -0.5 <= lo <= hi <= 0.5:
+        raise InputError(f"{name} must lie in -0.5..0.5, got {text!r}")
+    return lo, hi

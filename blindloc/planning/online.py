@@ -2,159 +2,52 @@
 
 An open-loop plan fixes every heading before the robot moves. With the clock each drive's
 duration narrows the belief, so the next heading can be chosen for the robot it now
-describes: a one-step lookahead over evenly spaced headings that maximizes the chance that
-the next belief's peak reaches ``1 - delta`` (plus its expected peak; or the expected peak
-alone, or the least expected entropy) over the durations the drive could measure, estimated
-from a fixed number of sampled outcomes. The loop stops when the peak
-reaches ``1 - delta``. :func:`simulate_online` runs that policy on simulated robots of the
-physics, each timed by the drive-time model.
+describes (:mod:`~blindloc.planning.lookahead`). The loop stops when the peak reaches
+``1 - delta``, and it knows when it is lost: a drive whose duration the model explains far
+worse than a duration drawn at random (a kidnapped robot, a moved chair, a wrong map, an
+error beyond the model) stops it, or starts it again (:class:`Localizer`).
+:func:`simulate_online` runs that policy on simulated robots of the physics, with the errors
+a real robot has: a start anywhere, an initial heading known roughly, a spin rate and a drive
+speed off by a bias, a kidnapping.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
-from blindloc._kernels import timed_beliefs
 from blindloc.belief.cell import uniform_prior
-from blindloc.belief.clock import DriveClock, diffuse, pieces, timed_step
+from blindloc.belief.clock import DriveClock, timed_step
+from blindloc.belief.interior import anywhere_belief
 from blindloc.belief.joint import JointBelief, joint_prior
 from blindloc.belief.track import INCONSISTENT
 from blindloc.errors import InputError
 from blindloc.geometry.cells import Cells
 from blindloc.geometry.cspace import CSpace
 from blindloc.geometry.visibility import Profiles
+from blindloc.planning.adjust import wrap
+from blindloc.planning.lookahead import LOOKAHEAD_FLOOR, Policy, choose, lookahead, outcomes
 from blindloc.sim.simulate import Simulator, wilson
 
-#: Masses below this share of the largest are left out of the lookahead (not the belief).
-LOOKAHEAD_FLOOR = 1e-6
+__all__ = ["LOOKAHEAD_FLOOR", "Localizer", "OnlineOutcome", "Policy", "RobotErrors",
+           "choose", "lookahead", "outcomes", "simulate_online"]
 
 #: A peak that grew by less than this in two stages has stalled.
 STALL = 1e-3
 
-
-@dataclass(frozen=True)
-class Policy:
-    """The closed-loop policy's settings.
-
-    Attributes
-    ----------
-    delta : float
-        Stop when the belief's peak reaches ``1 - delta``.
-    max_stages : int
-        Stop after this many stages whatever the peak.
-    headings : int
-        Evenly spaced candidate headings per stage.
-    samples : int
-        Sampled durations per candidate that estimate its expected score.
-    score : {"reach", "peak", "entropy"}
-        Maximize the chance that the next belief's peak reaches ``1 - delta`` plus its
-        expected peak, maximize its expected peak alone, or minimize its expected entropy.
-    """
-
-    delta: float = 0.01
-    max_stages: int = 40
-    headings: int = 32
-    samples: int = 64
-    score: Literal["peak", "entropy", "reach"] = "reach"
-
-    def __post_init__(self) -> None:
-        if not 0 < self.delta < 1:
-            raise InputError(f"delta must lie in (0, 1), got {self.delta}")
-        if self.max_stages < 1 or self.headings < 1 or self.samples < 1:
-            raise InputError("max stages, headings and samples must each be >= 1")
-        if self.score not in ("peak", "entropy", "reach"):
-            raise InputError("the lookahead score must be peak, entropy or reach, got "
-                             f"{self.score!r}")
-
-
-def outcomes(spread: NDArray[np.float64], errors: NDArray[np.float64], width: float,
-             heading: float, profiles: Profiles, cells: Cells, clock: DriveClock,
-             samples: int, rng: np.random.Generator, identify: bool = False
-             ) -> NDArray[np.float64] | None:
-    """Return the beliefs a drive at ``heading`` could leave, one column per duration.
-
-    ``samples`` durations are drawn from the drive's predictive law (a ray drawn by its
-    mass, its length and duration by the clock) from the diffused mass ``spread``, whose
-    bins are ``errors`` (radians) wide ``width``. With ``identify`` the beliefs are over
-    where the drive started instead of where it ends. None: no mass moves.
-    """
-    p = pieces(spread, np.asarray(heading + errors, dtype=np.float64), width, profiles, cells)
-    total = p.weight.sum()
-    if not total > 0:
-        return None
-    pick = rng.choice(len(p.weight), size=samples, p=p.weight / total)
-    length = p.distance[pick] + p.within[pick] * (2 * rng.random(samples) - 1)
-    seconds = clock.sample(length, rng)
-    # Rays to the same cell at lengths within a millimetre say the same: merged.
-    key = (p.source if identify else p.target) * 100_000 + \
-        np.round(p.distance * 1000).astype(np.int64)
-    groups, inverse = np.unique(key, return_inverse=True)
-    weight = np.bincount(inverse, weights=p.weight).astype(np.float64)
-    dist = np.bincount(inverse, weights=p.weight * p.distance) / np.maximum(weight, 1e-300)
-    within = np.bincount(inverse, weights=p.weight * p.within) / np.maximum(weight, 1e-300)
-    mean, var = clock.rough(dist, within)
-    # Without outliers no floor hides a far tail, and a far tail may be all there is.
-    return timed_beliefs(groups // 100_000, weight, mean, var, seconds, clock.outlier,
-                         clock.horizon, len(cells), 40.0 if clock.outlier > 0 else math.inf)
-
-
-def lookahead(belief: JointBelief, sigma: float, floor: float = LOOKAHEAD_FLOOR
-              ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Return the belief's mass after the next stage's heading error, and its bins' errors.
-
-    Masses below ``floor`` times the largest are dropped: they cannot change a score.
-    """
-    spread, first = diffuse(belief, sigma)
-    top = spread.max()
-    if top > 0:
-        spread = np.where(spread >= floor * top, spread, 0.0)
-    errors = (first + np.arange(spread.shape[1]) - belief.centre) * belief.width
-    return spread, np.asarray(errors, dtype=np.float64)
-
-
-def choose(belief: JointBelief, profiles: Profiles, cells: Cells, sigma: float,
-           clock: DriveClock, policy: Policy, rng: np.random.Generator,
-           identify: bool = False) -> float:
-    """Return the heading whose drive is expected to sharpen the belief most.
-
-    Each candidate heading is scored over the beliefs its sampled durations leave
-    (:func:`outcomes`): their mean peak, their mean entropy, or the share whose peak
-    reaches ``1 - delta`` plus their mean peak. With ``identify`` the beliefs scored are
-    over where the drive started: the drive that best tells the hypotheses apart,
-    wherever it ends. Ties go to the first candidate.
-    """
-    spread, errors = lookahead(belief, sigma)
-    best, best_score = 0.0, -math.inf
-    for c in range(policy.headings):
-        u = 2 * math.pi * c / policy.headings - math.pi
-        post = outcomes(spread, errors, belief.width, u, profiles, cells, clock,
-                        policy.samples, rng, identify)
-        if post is None:
-            continue
-        top = post.max(axis=0)
-        if policy.score == "peak":
-            score = float(top.sum())
-        elif policy.score == "reach":
-            # The peak alone breaks ties among drives that rarely localize, and keeps
-            # the policy from gambling on one lucky duration.
-            score = float((top >= 1 - policy.delta).sum() + top.sum())
-        else:
-            with np.errstate(divide="ignore", invalid="ignore"):
-                h = np.where(post > 0, post * np.log(post / cells.length[:, None]), 0.0)
-            score = float(h.sum())
-        if score > best_score + 1e-12:
-            best, best_score = u, score
-    return best
+#: A drive is unexplained when the model's density of its duration is below that of a
+#: duration drawn uniformly over the clock's horizon, and lost when it is below a hundredth
+#: of it (a normal's 4.5 sigma tail for a 5 s drive), or unexplained twice running.
+UNEXPLAINED, LOST = 1.0, 1e-2
 
 
 class Localizer:
-    """One robot's closed loop: its belief, and the next heading it should drive.
+    """One robot's closed loop: its belief, the next heading, and whether it is lost.
 
     Parameters
     ----------
@@ -170,36 +63,65 @@ class Localizer:
         Draws the lookahead's sampled durations.
     first : float, optional
         The first heading, if already chosen (it depends only on the prior).
+    start : {"boundary", "anywhere"}
+        Where the robot was put down: against a wall, or anywhere in the free space (its
+        first drive is then straight ahead, at ``initial_heading``, to the nearest wall).
+    initial_sigma : float
+        Std. dev. of its initial heading error, radians.
+    initial_heading : float
+        The heading it faces at the start, radians.
     """
 
     def __init__(self, cells: Cells, profiles: Profiles, sigma: float, clock: DriveClock,
-                 policy: Policy, rng: np.random.Generator, first: float | None = None) -> None:
+                 policy: Policy, rng: np.random.Generator, first: float | None = None, *,
+                 start: Literal["boundary", "anywhere"] = "boundary",
+                 initial_sigma: float = 0.0, initial_heading: float = 0.0) -> None:
         self.cells, self.profiles, self.sigma = cells, profiles, sigma
         self.clock, self.policy, self.rng = clock, policy, rng
-        self.belief = joint_prior(uniform_prior(cells), sigma, policy.max_stages)
+        self.start, self.initial_sigma = start, initial_sigma
+        self.first = initial_heading if start == "anywhere" else first
+        self.belief: JointBelief | None = None if start == "anywhere" else \
+            joint_prior(uniform_prior(cells), sigma, policy.max_stages, initial=initial_sigma)
         self.stage = 0
         self.peaks: list[float] = []
-        self.first = first
-        #: False once a drive's duration could not have happened (the loop must stop).
-        self.consistent = True
+        #: Per stage since the last start: whether the model explained its duration.
+        self.explained: list[bool] = []
+        #: The stage at which its drives said it is lost (None: not lost).
+        self.lost_at: int | None = None
+        self.restarts = 0
+
+    @property
+    def consistent(self) -> bool:
+        """False once a drive said the robot is lost (and it has not started again)."""
+        return self.lost_at is None
+
+    @property
+    def marginal(self) -> NDArray[np.float64]:
+        """P(cell); before the first drive from anywhere, along the walls uniformly."""
+        return uniform_prior(self.cells) if self.belief is None else self.belief.marginal()
 
     @property
     def peak(self) -> tuple[int, float]:
         """The most probable cell and its mass."""
-        p = self.belief.marginal()
+        p = self.marginal
         cell = int(np.argmax(p))
         return cell, float(p[cell])
 
     @property
+    def localized(self) -> bool:
+        """Whether the peak reached ``1 - delta`` on a belief the last drive did not contradict."""
+        return (self.consistent and self.stage > 0 and bool(self.explained)
+                and self.explained[-1] and self.peak[1] >= 1 - self.policy.delta)
+
+    @property
     def done(self) -> bool:
-        """Whether to stop: localized, out of stages, or inconsistent."""
-        return (not self.consistent or self.stage >= self.policy.max_stages
-                or (self.stage > 0 and self.peak[1] >= 1 - self.policy.delta))
+        """Whether to stop: localized, out of stages, or lost (with no restart left)."""
+        return not self.consistent or self.stage >= self.policy.max_stages or self.localized
 
     def next_heading(self) -> float:
         """Return the heading of the next drive."""
-        if self.stage == 0 and self.first is not None:
-            return self.first
+        if self.belief is None or (self.stage == 0 and self.first is not None):
+            return float(self.first if self.first is not None else 0.0)
         # A peak that has stopped growing for two stages: the next drive should tell the
         # remaining hypotheses apart instead (the myopic score hops in a corner).
         p = self.peaks
@@ -208,16 +130,83 @@ class Localizer:
                       self.policy, self.rng, identify=stalled)
 
     def update(self, heading: float, seconds: float) -> float:
-        """Take the drive at ``heading`` that lasted ``seconds``; return its evidence."""
+        """Take the drive at ``heading`` that lasted ``seconds``; return its evidence.
+
+        The evidence is the duration's density under the belief, per second (NaN for the
+        first drive from anywhere, whose length from an unknown point says little). A drive
+        the model explains far worse than a random duration makes the robot lost; with
+        ``on_lost="restart"`` it starts again from a belief along every wall, where the
+        drive has just left it.
+        """
+        self.stage += 1
+        if self.belief is None:
+            self.belief = anywhere_belief(self.cells, heading, self.sigma, self.initial_sigma,
+                                          self.policy.max_stages)
+            self.explained.append(True)
+            self.peaks.append(self.peak[1])
+            return math.nan
         belief, evidence = timed_step(self.belief, self.profiles, self.cells, heading,
                                       self.sigma, seconds, self.clock)
-        self.stage += 1
-        if evidence < INCONSISTENT:
-            self.consistent = False
+        odds = evidence * self.clock.horizon
+        explained = odds >= UNEXPLAINED
+        lost = evidence < INCONSISTENT or odds < LOST or (
+            not explained and bool(self.explained) and not self.explained[-1])
+        self.explained.append(explained)
+        if lost:
+            if self.policy.on_lost == "restart" and self.restarts < self.policy.restarts:
+                self.restarts += 1
+                # Heading known again only as well as the turns since the start tell it.
+                self.belief = joint_prior(uniform_prior(self.cells), self.sigma,
+                                          self.policy.max_stages,
+                                          initial=math.hypot(self.initial_sigma,
+                                                             self.sigma * math.sqrt(self.stage)))
+                self.explained, self.peaks = [True], [self.peak[1]]
+            else:
+                self.lost_at = self.stage
             return evidence
         self.belief = belief
         self.peaks.append(self.peak[1])
         return evidence
+
+
+@dataclass(frozen=True)
+class RobotErrors:
+    """The errors of the simulated robots beyond the per-stage heading noise.
+
+    Attributes
+    ----------
+    start : "boundary", "anywhere" or (x, y)
+        Where each robot is put down: uniformly along the walls, uniformly by area, or at
+        one point (metres).
+    initial_heading : float
+        The heading it is meant to face, radians.
+    initial_sigma : float
+        Std. dev. of how far off it faces, radians.
+    bias : (float, float)
+        Its spin-rate bias B is drawn uniformly in this range (equal ends: that bias): every
+        turn is 1 + B times the commanded one.
+    speed_bias : (float, float)
+        Its speed bias S likewise: every drive's true speed is 1 + S times the model's.
+    kidnap : int or None
+        After this stage it is carried to a point on the walls at least ``kidnap_m`` away.
+    kidnap_m : float
+        How far, metres.
+    """
+
+    start: Literal["boundary", "anywhere"] | tuple[float, float] = "boundary"
+    initial_heading: float = 0.0
+    initial_sigma: float = 0.0
+    bias: tuple[float, float] = (0.0, 0.0)
+    speed_bias: tuple[float, float] = (0.0, 0.0)
+    kidnap: int | None = None
+    kidnap_m: float = 2.0
+
+    def __post_init__(self) -> None:
+        for name in ("bias", "speed_bias"):
+            lo, hi = getattr(self, name)
+            if not (math.isfinite(lo) and math.isfinite(hi) and -0.5 <= lo <= hi <= 0.5):
+                raise InputError(f"the {name.replace('_', ' ')} must be a range within "
+                                 f"-0.5..0.5, got {lo:g}..{hi:g}")
 
 
 @dataclass(frozen=True)
@@ -228,15 +217,20 @@ class OnlineOutcome:
     ----------
     stages : ndarray of int
         Stages each robot drove before its belief's peak reached ``1 - delta`` (or it
-        stopped: ``max_stages``, or an inconsistent drive).
+        stopped: ``max_stages``, or lost).
     localized : ndarray of bool
-        Whether its peak reached ``1 - delta``.
+        Whether it said localized: the peak reached ``1 - delta`` on a belief its drives
+        did not contradict.
     success : ndarray of bool
         Whether it then stood within epsilon of its peak cell's midpoint.
     trials, seed : int
         Simulated robots and the seed.
     final : ndarray of shape (trials, 2)
         Where each robot stopped, metres.
+    lost : ndarray of bool
+        Whether it stopped because its drives said it was lost.
+    restarts : ndarray of int
+        How often it started again.
     """
 
     stages: NDArray[np.int64]
@@ -245,6 +239,9 @@ class OnlineOutcome:
     trials: int
     seed: int
     final: NDArray[np.float64] = field(repr=False, default_factory=lambda: np.zeros((0, 2)))
+    lost: NDArray[np.bool_] = field(repr=False, default_factory=lambda: np.zeros(0, bool))
+    restarts: NDArray[np.int64] = field(repr=False,
+                                        default_factory=lambda: np.zeros(0, np.int64))
 
     @property
     def rate(self) -> float:
@@ -256,59 +253,109 @@ class OnlineOutcome:
         """Wilson 95% interval of :attr:`rate`."""
         return wilson(int(self.success.sum()), self.trials)
 
+    @property
+    def wrong(self) -> int:
+        """Robots that said localized and stood elsewhere: sure and wrong."""
+        return int((self.localized & ~self.success).sum())
+
+    @property
+    def right_ci95(self) -> tuple[float, float]:
+        """Wilson 95% interval of the share of localized robots that stood where believed."""
+        return wilson(int(self.success.sum()), max(int(self.localized.sum()), 1))
+
 
 def simulate_online(physics: CSpace, cells: Cells, profiles: Profiles, sigma: float,
                     clock: DriveClock, policy: Policy, trials: int = 200, seed: int = 1,
                     progress: Callable[[int, int], None] | None = None,
-                    log: Callable[[int, dict[str, float | int]], None] | None = None
-                    ) -> OnlineOutcome:
+                    log: Callable[[int, dict[str, float | int]], None] | None = None,
+                    errors: RobotErrors | None = None) -> OnlineOutcome:
     """Localize simulated robots with the closed-loop policy.
 
-    Each robot starts uniformly along the boundary of ``physics`` facing heading 0; at each
-    stage it adds N(0, sigma^2) to the heading error it carries, drives at the policy's
-    heading plus that error to the wall, and its drive is timed by ``clock``. Its belief
-    is a joint belief over ``cells`` updated with the duration.
+    Each robot starts uniformly along the boundary of ``physics`` (or as ``errors`` says)
+    facing the initial heading; at each stage it turns from its last heading to the
+    policy's, 1 + B times as far, adds N(0, sigma^2) to its heading, drives to the wall,
+    and its drive is timed by ``clock`` at 1 + S times the model's speed. Its belief is a
+    joint belief over ``cells`` updated with the duration.
 
     Parameters
     ----------
     log : callable, optional
         ``log(robot, row)`` after each stage: the heading, the duration, the peak and
         its cell.
+    errors : RobotErrors, optional
+        The robots' errors beyond the heading noise (default: none).
     """
     if trials < 1 or seed < 0:
         raise InputError(f"needs trials >= 1 and a seed >= 0, got {trials} and {seed}")
+    e = errors or RobotErrors()
     rng = np.random.default_rng(seed)
     sim = Simulator(physics)
-    starts, edges = sim.uniform_starts(trials, rng)
+    if isinstance(e.start, tuple):
+        q0, edge0 = sim.locate(e.start)
+        starts, edges = np.tile(q0, (trials, 1)), np.full(trials, edge0, dtype=np.int64)
+        begin: Literal["boundary", "anywhere"] = "boundary" if edge0 >= 0 else "anywhere"
+    elif e.start == "anywhere":
+        starts, edges = sim.area_starts(trials, rng)
+        begin = "anywhere"
+    else:
+        starts, edges = sim.uniform_starts(trials, rng)
+        begin = "boundary"
+
+    def localizer(r: int | None, first: float | None = None) -> Localizer:
+        return Localizer(cells, profiles, sigma, clock, policy,
+                         np.random.default_rng(seed if r is None else [seed, r]), first,
+                         start=begin, initial_sigma=e.initial_sigma,
+                         initial_heading=e.initial_heading)
+
     # Every robot's first choice is made from the same prior: once.
-    first = Localizer(cells, profiles, sigma, clock, policy,
-                      np.random.default_rng(seed)).next_heading()
-    stages = np.zeros(trials, dtype=np.int64)
-    localized = np.zeros(trials, dtype=bool)
-    success = np.zeros(trials, dtype=bool)
-    final = np.zeros((trials, 2))
+    first = localizer(None).next_heading()
+    out = {"stages": np.zeros(trials, np.int64), "localized": np.zeros(trials, bool),
+           "success": np.zeros(trials, bool), "final": np.zeros((trials, 2)),
+           "lost": np.zeros(trials, bool), "restarts": np.zeros(trials, np.int64)}
     for r in range(trials):
+        # A stream of its own, so that drawing them leaves the robots' other draws as they
+        # were without them.
+        own = np.random.default_rng([seed, r, 1])
+        b, s = (float(own.uniform(*rng_range)) for rng_range in (e.bias, e.speed_bias))
+        timer = replace(clock, speed=clock.speed * (1 + s)) if s else clock
         q, edge = starts[r:r + 1].copy(), edges[r:r + 1].copy()
-        robot = Localizer(cells, profiles, sigma, clock, policy,
-                          np.random.default_rng([seed, r]), first)
-        error = 0.0
+        robot = localizer(r, first)
+        facing = e.initial_heading
+        theta = facing + (e.initial_sigma * float(own.standard_normal())
+                          if e.initial_sigma else 0.0)
         while not robot.done:
             u = robot.next_heading()
-            error += sigma * float(rng.standard_normal())
+            theta += (1 + b) * wrap(u - facing) + sigma * float(rng.standard_normal())
+            facing = u
             before = q.copy()
-            sim.drive(q, edge, np.array([u + error]))
-            seconds = float(clock.sample(np.array([float(np.hypot(*(q - before)[0]))]),
+            sim.drive(q, edge, np.array([theta]))
+            seconds = float(timer.sample(np.array([float(np.hypot(*(q - before)[0]))]),
                                          rng)[0])
             robot.update(u, seconds)
+            if e.kidnap is not None and robot.stage == e.kidnap:
+                q, edge = _carried(sim, q, e.kidnap_m, own)
             cell, mass = robot.peak
             if log is not None:
                 log(r, {"stage": robot.stage, "heading": u, "duration": seconds,
                         "peak": mass, "cell": cell})
-        stages[r], final[r] = robot.stage, q[0]
-        cell, mass = robot.peak
-        if robot.consistent and mass >= 1 - policy.delta:
-            localized[r] = True
-            success[r] = float(np.hypot(*(q[0] - cells.mid[cell]))) <= cells.epsilon + 1e-9
+        out["stages"][r], out["final"][r] = robot.stage, q[0]
+        out["lost"][r], out["restarts"][r] = not robot.consistent, robot.restarts
+        if robot.localized:
+            cell = robot.peak[0]
+            out["localized"][r] = True
+            out["success"][r] = float(np.hypot(*(q[0] - cells.mid[cell]))) <= \
+                cells.epsilon + 1e-9
         if progress is not None:
             progress(r + 1, trials)
-    return OnlineOutcome(stages, localized, success, trials, seed, final)
+    return OnlineOutcome(out["stages"], out["localized"], out["success"], trials, seed,
+                         out["final"], out["lost"], out["restarts"])
+
+
+def _carried(sim: Simulator, q: NDArray[np.float64], metres: float,
+             rng: np.random.Generator) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+    """Return a point on the walls at least ``metres`` from ``q`` (else the farthest of 64)."""
+    points, edges = sim.uniform_starts(64, rng)
+    gap = np.hypot(*(points - q[0]).T)
+    far = np.flatnonzero(gap >= metres)
+    k = int(far[0]) if len(far) else int(np.argmax(gap))
+    return points[k:k + 1].copy(), edges[k:k + 1].copy()

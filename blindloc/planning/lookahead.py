@@ -1,0 +1,153 @@
+"""The closed loop's choice of the next drive: a one-step lookahead over the clock's outcomes.
+
+Each stage the next heading is the one of evenly spaced candidates that maximizes the chance
+that the next belief's peak reaches ``1 - delta`` (plus its expected peak; or the expected
+peak alone, or the least expected entropy) over the durations the drive could measure,
+estimated from a fixed number of sampled outcomes (:func:`choose`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from blindloc._kernels import timed_beliefs
+from blindloc.belief.clock import DriveClock, diffuse, pieces
+from blindloc.belief.joint import JointBelief
+from blindloc.errors import InputError
+from blindloc.geometry.cells import Cells
+from blindloc.geometry.visibility import Profiles
+
+#: Masses below this share of the largest are left out of the lookahead (not the belief).
+LOOKAHEAD_FLOOR = 1e-6
+
+
+@dataclass(frozen=True)
+class Policy:
+    """The closed-loop policy's settings.
+
+    Attributes
+    ----------
+    delta : float
+        Stop when the belief's peak reaches ``1 - delta``.
+    max_stages : int
+        Stop after this many stages whatever the peak.
+    headings : int
+        Evenly spaced candidate headings per stage.
+    samples : int
+        Sampled durations per candidate that estimate its expected score.
+    score : {"reach", "peak", "entropy"}
+        Maximize the chance that the next belief's peak reaches ``1 - delta`` plus its
+        expected peak, maximize its expected peak alone, or minimize its expected entropy.
+    on_lost : {"stop", "restart"}
+        What a robot does once its drives say it is lost: stop, or start again from a
+        belief spread over every wall (its drive has just ended at one).
+    restarts : int
+        The most times it starts again.
+    """
+
+    delta: float = 0.01
+    max_stages: int = 40
+    headings: int = 32
+    samples: int = 64
+    score: Literal["peak", "entropy", "reach"] = "reach"
+    on_lost: Literal["stop", "restart"] = "stop"
+    restarts: int = 3
+
+    def __post_init__(self) -> None:
+        if not 0 < self.delta < 1:
+            raise InputError(f"delta must lie in (0, 1), got {self.delta}")
+        if self.max_stages < 1 or self.headings < 1 or self.samples < 1:
+            raise InputError("max stages, headings and samples must each be >= 1")
+        if self.on_lost not in ("stop", "restart") or self.restarts < 0:
+            raise InputError(f"on lost must be stop or restart (at most restarts >= 0 "
+                             f"times), got {self.on_lost!r} and {self.restarts}")
+        if self.score not in ("peak", "entropy", "reach"):
+            raise InputError("the lookahead score must be peak, entropy or reach, got "
+                             f"{self.score!r}")
+
+
+def outcomes(spread: NDArray[np.float64], errors: NDArray[np.float64], width: float,
+             heading: float, profiles: Profiles, cells: Cells, clock: DriveClock,
+             samples: int, rng: np.random.Generator, identify: bool = False
+             ) -> NDArray[np.float64] | None:
+    """Return the beliefs a drive at ``heading`` could leave, one column per duration.
+
+    ``samples`` durations are drawn from the drive's predictive law (a ray drawn by its
+    mass, its length and duration by the clock) from the diffused mass ``spread``, whose
+    bins are ``errors`` (radians) wide ``width``. With ``identify`` the beliefs are over
+    where the drive started instead of where it ends. None: no mass moves.
+    """
+    p = pieces(spread, np.asarray(heading + errors, dtype=np.float64), width, profiles, cells)
+    total = p.weight.sum()
+    if not total > 0:
+        return None
+    pick = rng.choice(len(p.weight), size=samples, p=p.weight / total)
+    length = p.distance[pick] + p.within[pick] * (2 * rng.random(samples) - 1)
+    seconds = clock.sample(length, rng)
+    # Rays to the same cell at lengths within a millimetre say the same: merged.
+    key = (p.source if identify else p.target) * 100_000 + \
+        np.round(p.distance * 1000).astype(np.int64)
+    groups, inverse = np.unique(key, return_inverse=True)
+    weight = np.bincount(inverse, weights=p.weight).astype(np.float64)
+    dist = np.bincount(inverse, weights=p.weight * p.distance) / np.maximum(weight, 1e-300)
+    within = np.bincount(inverse, weights=p.weight * p.within) / np.maximum(weight, 1e-300)
+    mean, var = clock.rough(dist, within)
+    # Without outliers no floor hides a far tail, and a far tail may be all there is.
+    return timed_beliefs(groups // 100_000, weight, mean, var, seconds, clock.outlier,
+                         clock.horizon, len(cells), 40.0 if clock.outlier > 0 else math.inf)
+
+
+def lookahead(belief: JointBelief, sigma: float, floor: float = LOOKAHEAD_FLOOR
+              ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Return the belief's mass after the next stage's heading error, and its bins' errors.
+
+    Masses below ``floor`` times the largest are dropped: they cannot change a score.
+    """
+    spread, first = diffuse(belief, sigma)
+    top = spread.max()
+    if top > 0:
+        spread = np.where(spread >= floor * top, spread, 0.0)
+    errors = (first + np.arange(spread.shape[1]) - belief.centre) * belief.width
+    return spread, np.asarray(errors, dtype=np.float64)
+
+
+def choose(belief: JointBelief, profiles: Profiles, cells: Cells, sigma: float,
+           clock: DriveClock, policy: Policy, rng: np.random.Generator,
+           identify: bool = False) -> float:
+    """Return the heading whose drive is expected to sharpen the belief most.
+
+    Each candidate heading is scored over the beliefs its sampled durations leave
+    (:func:`outcomes`): their mean peak, their mean entropy, or the share whose peak
+    reaches ``1 - delta`` plus their mean peak. With ``identify`` the beliefs scored are
+    over where the drive started: the drive that best tells the hypotheses apart,
+    wherever it ends. Ties go to the first candidate.
+    """
+    spread, errors = lookahead(belief, sigma)
+    best, best_score = 0.0, -math.inf
+    for c in range(policy.headings):
+        u = 2 * math.pi * c / policy.headings - math.pi
+        post = outcomes(spread, errors, belief.width, u, profiles, cells, clock,
+                        policy.samples, rng, identify)
+        if post is None:
+            continue
+        top = post.max(axis=0)
+        if policy.score == "peak":
+            score = float(top.sum())
+        elif policy.score == "reach":
+            # The peak alone breaks ties among drives that rarely localize, and keeps
+            # the policy from gambling on one lucky duration.
+            score = float((top >= 1 - policy.delta).sum() + top.sum())
+        else:
+            with np.errstate(divide="ignore", invalid="ignore"):
+                h = np.where(post > 0, post * np.log(post / cells.length[:, None]), 0.0)
+            score = float(h.sum())
+        if score > best_score + 1e-12:
+            best, best_score = u, score
+    return best
+
+
