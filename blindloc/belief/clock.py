@@ -383,7 +383,14 @@ def diffuse(belief: JointBelief, sigma: float) -> tuple[NDArray[np.float64], int
         for d, k in zip(range(-reach, reach + 1), kernel, strict=True):
             # Mass pushed past the grid's ends stays in its end bins (the grid clamps).
             dest = np.clip(belief.first + np.arange(nb) + d, lo, hi) - lo
-            np.add.at(spread.T, dest, k * belief.mass.T)
+            # Columns that land alone are one slice; only the clamped ones share a bin.
+            inside = np.flatnonzero((dest > 0) & (dest < hi - lo))
+            if len(inside):
+                a, z = int(inside[0]), int(inside[-1]) + 1
+                spread[:, dest[a]:dest[a] + z - a] += k * belief.mass[:, a:z]
+            ends = np.flatnonzero((dest == 0) | (dest == hi - lo))
+            if len(ends):
+                np.add.at(spread.T, dest[ends], k * belief.mass[:, ends].T)
         first = lo
     spread[spread < PRUNE] = 0.0
     return spread, first

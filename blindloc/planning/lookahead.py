@@ -9,6 +9,7 @@ estimated from a fixed number of sampled outcomes (:func:`choose`).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal
 
@@ -128,11 +129,25 @@ def choose(belief: JointBelief, profiles: Profiles, cells: Cells, sigma: float,
     wherever it ends. Ties go to the first candidate.
     """
     spread, errors = lookahead(belief, sigma)
+    return choose_from(lambda u: (spread, errors), belief.width, profiles, cells, clock,
+                       policy, rng, identify)
+
+
+def choose_from(spread_of: Callable[[float], tuple[NDArray[np.float64], NDArray[np.float64]]],
+                width: float, profiles: Profiles, cells: Cells, clock: DriveClock,
+                policy: Policy, rng: np.random.Generator, identify: bool = False) -> float:
+    """:func:`choose` from the mass each candidate heading would drive.
+
+    ``spread_of(u)`` is the mass after the next heading error for a drive at ``u``, and
+    its bins' errors (radians, bins ``width`` wide): a belief over several robots (spin
+    rates, say) gives each candidate its own.
+    """
     best, best_score = 0.0, -math.inf
     for c in range(policy.headings):
         u = 2 * math.pi * c / policy.headings - math.pi
-        post = outcomes(spread, errors, belief.width, u, profiles, cells, clock,
-                        policy.samples, rng, identify)
+        spread, errors = spread_of(u)
+        post = outcomes(spread, errors, width, u, profiles, cells, clock, policy.samples,
+                        rng, identify)
         if post is None:
             continue
         top = post.max(axis=0)
@@ -149,5 +164,3 @@ def choose(belief: JointBelief, profiles: Profiles, cells: Cells, sigma: float,
         if score > best_score + 1e-12:
             best, best_score = u, score
     return best
-
-

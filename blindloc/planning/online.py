@@ -21,21 +21,26 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from blindloc.belief.cell import uniform_prior
-from blindloc.belief.clock import DriveClock, timed_step
-from blindloc.belief.interior import anywhere_belief
-from blindloc.belief.joint import JointBelief, joint_prior
+from blindloc.belief.clock import DriveClock
 from blindloc.belief.track import INCONSISTENT
 from blindloc.errors import InputError
 from blindloc.geometry.cells import Cells
 from blindloc.geometry.cspace import CSpace
 from blindloc.geometry.visibility import Profiles
 from blindloc.planning.adjust import wrap
-from blindloc.planning.lookahead import LOOKAHEAD_FLOOR, Policy, choose, lookahead, outcomes
+from blindloc.planning.lookahead import (
+    LOOKAHEAD_FLOOR,
+    Policy,
+    choose,
+    choose_from,
+    lookahead,
+    outcomes,
+)
+from blindloc.planning.rates import RatePrior, Rates
 from blindloc.sim.simulate import Simulator, wilson
 
-__all__ = ["LOOKAHEAD_FLOOR", "Localizer", "OnlineOutcome", "Policy", "RobotErrors",
-           "choose", "lookahead", "outcomes", "simulate_online"]
+__all__ = ["LOOKAHEAD_FLOOR", "Localizer", "OnlineOutcome", "Policy", "RatePrior",
+           "RobotErrors", "choose", "lookahead", "outcomes", "simulate_online"]
 
 #: A peak that grew by less than this in two stages has stalled.
 STALL = 1e-3
@@ -70,19 +75,25 @@ class Localizer:
         Std. dev. of its initial heading error, radians.
     initial_heading : float
         The heading it faces at the start, radians.
+    rates : RatePrior, optional
+        What is known of its spin-rate and speed biases (default: both exactly 0); with a
+        spread, it estimates them as it goes (:mod:`~blindloc.planning.rates`).
     """
 
     def __init__(self, cells: Cells, profiles: Profiles, sigma: float, clock: DriveClock,
                  policy: Policy, rng: np.random.Generator, first: float | None = None, *,
                  start: Literal["boundary", "anywhere"] = "boundary",
-                 initial_sigma: float = 0.0, initial_heading: float = 0.0) -> None:
+                 initial_sigma: float = 0.0, initial_heading: float = 0.0,
+                 rates: RatePrior | None = None) -> None:
         self.cells, self.profiles, self.sigma = cells, profiles, sigma
         self.clock, self.policy, self.rng = clock, policy, rng
-        self.start, self.initial_sigma = start, initial_sigma
+        self.initial_sigma = initial_sigma
         self.first = initial_heading if start == "anywhere" else first
-        self.belief: JointBelief | None = None if start == "anywhere" else \
-            joint_prior(uniform_prior(cells), sigma, policy.max_stages, initial=initial_sigma)
+        self.prior = rates or RatePrior(spin=0.0, speed=0.0)
+        self.rates = Rates(cells, profiles, sigma, clock, policy.max_stages, self.prior, start,
+                           initial_sigma)
         self.stage = 0
+        self.facing, self.turned = initial_heading, 0.0
         self.peaks: list[float] = []
         #: Per stage since the last start: whether the model explained its duration.
         self.explained: list[bool] = []
@@ -98,7 +109,7 @@ class Localizer:
     @property
     def marginal(self) -> NDArray[np.float64]:
         """P(cell); before the first drive from anywhere, along the walls uniformly."""
-        return uniform_prior(self.cells) if self.belief is None else self.belief.marginal()
+        return self.rates.marginal()
 
     @property
     def peak(self) -> tuple[int, float]:
@@ -118,16 +129,22 @@ class Localizer:
         """Whether to stop: localized, out of stages, or lost (with no restart left)."""
         return not self.consistent or self.stage >= self.policy.max_stages or self.localized
 
+    def estimates(self) -> tuple[tuple[float, float], tuple[float, float]]:
+        """Return the spin-rate and speed biases' posterior mean and std. dev., fractions."""
+        return self.rates.estimate()
+
     def next_heading(self) -> float:
         """Return the heading of the next drive."""
-        if self.belief is None or (self.stage == 0 and self.first is not None):
-            return float(self.first if self.first is not None else 0.0)
+        if self.rates.nodes[0].belief is None or (self.stage == 0 and self.first is not None):
+            return float(self.first if self.first is not None else self.facing)
         # A peak that has stopped growing for two stages: the next drive should tell the
         # remaining hypotheses apart instead (the myopic score hops in a corner).
         p = self.peaks
         stalled = len(p) >= 3 and p[-1] <= max(p[-3:-1]) + STALL
-        return choose(self.belief, self.profiles, self.cells, self.sigma, self.clock,
-                      self.policy, self.rng, identify=stalled)
+        mix = self.rates.spreads(self.sigma, LOOKAHEAD_FLOOR)
+        return choose_from(lambda u: mix.at(self.turned + wrap(u - self.facing)), mix.width,
+                           self.profiles, self.cells, mix.clock, self.policy, self.rng,
+                           identify=stalled)
 
     def update(self, heading: float, seconds: float) -> float:
         """Take the drive at ``heading`` that lasted ``seconds``; return its evidence.
@@ -136,17 +153,16 @@ class Localizer:
         first drive from anywhere, whose length from an unknown point says little). A drive
         the model explains far worse than a random duration makes the robot lost; with
         ``on_lost="restart"`` it starts again from a belief along every wall, where the
-        drive has just left it.
+        drive has just left it, keeping what it has learnt of its rates.
         """
         self.stage += 1
-        if self.belief is None:
-            self.belief = anywhere_belief(self.cells, heading, self.sigma, self.initial_sigma,
-                                          self.policy.max_stages)
+        self.turned += wrap(heading - self.facing)
+        self.facing = heading
+        evidence = self.rates.update(heading, self.turned, seconds)
+        if math.isnan(evidence):
             self.explained.append(True)
             self.peaks.append(self.peak[1])
-            return math.nan
-        belief, evidence = timed_step(self.belief, self.profiles, self.cells, heading,
-                                      self.sigma, seconds, self.clock)
+            return evidence
         odds = evidence * self.clock.horizon
         explained = odds >= UNEXPLAINED
         lost = evidence < INCONSISTENT or odds < LOST or (
@@ -154,19 +170,25 @@ class Localizer:
         self.explained.append(explained)
         if lost:
             if self.policy.on_lost == "restart" and self.restarts < self.policy.restarts:
-                self.restarts += 1
-                # Heading known again only as well as the turns since the start tell it.
-                self.belief = joint_prior(uniform_prior(self.cells), self.sigma,
-                                          self.policy.max_stages,
-                                          initial=math.hypot(self.initial_sigma,
-                                                             self.sigma * math.sqrt(self.stage)))
-                self.explained, self.peaks = [True], [self.peak[1]]
+                self._restart()
             else:
                 self.lost_at = self.stage
             return evidence
-        self.belief = belief
         self.peaks.append(self.peak[1])
         return evidence
+
+    def _restart(self) -> None:
+        self.restarts += 1
+        (m1, d1), (m2, d2) = self.rates.estimate()
+        p = self.prior
+        rates = RatePrior(spin=min(2 * d1, p.spin), speed=min(2 * d2, p.speed),
+                          spin_mean=m1, speed_mean=m2, spin_nodes=p.spin_nodes,
+                          speed_nodes=p.speed_nodes)
+        # The heading is known again only as well as the turns since the start tell it.
+        initial = math.hypot(self.initial_sigma, self.sigma * math.sqrt(self.stage))
+        self.rates = Rates(self.cells, self.profiles, self.sigma, self.clock,
+                           self.policy.max_stages, rates, "boundary", initial)
+        self.explained, self.peaks = [True], [self.peak[1]]
 
 
 @dataclass(frozen=True)
@@ -231,6 +253,8 @@ class OnlineOutcome:
         Whether it stopped because its drives said it was lost.
     restarts : ndarray of int
         How often it started again.
+    spin, speed : ndarray of shape (trials, 3)
+        Its spin-rate and speed biases: the truth, the final estimate and its std. dev.
     """
 
     stages: NDArray[np.int64]
@@ -242,6 +266,8 @@ class OnlineOutcome:
     lost: NDArray[np.bool_] = field(repr=False, default_factory=lambda: np.zeros(0, bool))
     restarts: NDArray[np.int64] = field(repr=False,
                                         default_factory=lambda: np.zeros(0, np.int64))
+    spin: NDArray[np.float64] = field(repr=False, default_factory=lambda: np.zeros((0, 3)))
+    speed: NDArray[np.float64] = field(repr=False, default_factory=lambda: np.zeros((0, 3)))
 
     @property
     def rate(self) -> float:
@@ -268,7 +294,8 @@ def simulate_online(physics: CSpace, cells: Cells, profiles: Profiles, sigma: fl
                     clock: DriveClock, policy: Policy, trials: int = 200, seed: int = 1,
                     progress: Callable[[int, int], None] | None = None,
                     log: Callable[[int, dict[str, float | int]], None] | None = None,
-                    errors: RobotErrors | None = None) -> OnlineOutcome:
+                    errors: RobotErrors | None = None,
+                    rates: RatePrior | None = None) -> OnlineOutcome:
     """Localize simulated robots with the closed-loop policy.
 
     Each robot starts uniformly along the boundary of ``physics`` (or as ``errors`` says)
@@ -284,6 +311,9 @@ def simulate_online(physics: CSpace, cells: Cells, profiles: Profiles, sigma: fl
         its cell.
     errors : RobotErrors, optional
         The robots' errors beyond the heading noise (default: none).
+    rates : RatePrior, optional
+        What each robot knows of its spin-rate and speed biases (default: that both are
+        0); with a spread it estimates them as it localizes.
     """
     if trials < 1 or seed < 0:
         raise InputError(f"needs trials >= 1 and a seed >= 0, got {trials} and {seed}")
@@ -305,13 +335,14 @@ def simulate_online(physics: CSpace, cells: Cells, profiles: Profiles, sigma: fl
         return Localizer(cells, profiles, sigma, clock, policy,
                          np.random.default_rng(seed if r is None else [seed, r]), first,
                          start=begin, initial_sigma=e.initial_sigma,
-                         initial_heading=e.initial_heading)
+                         initial_heading=e.initial_heading, rates=rates)
 
     # Every robot's first choice is made from the same prior: once.
     first = localizer(None).next_heading()
     out = {"stages": np.zeros(trials, np.int64), "localized": np.zeros(trials, bool),
            "success": np.zeros(trials, bool), "final": np.zeros((trials, 2)),
-           "lost": np.zeros(trials, bool), "restarts": np.zeros(trials, np.int64)}
+           "lost": np.zeros(trials, bool), "restarts": np.zeros(trials, np.int64),
+           "spin": np.zeros((trials, 3)), "speed": np.zeros((trials, 3))}
     for r in range(trials):
         # A stream of its own, so that drawing them leaves the robots' other draws as they
         # were without them.
@@ -340,6 +371,8 @@ def simulate_online(physics: CSpace, cells: Cells, profiles: Profiles, sigma: fl
                         "peak": mass, "cell": cell})
         out["stages"][r], out["final"][r] = robot.stage, q[0]
         out["lost"][r], out["restarts"][r] = not robot.consistent, robot.restarts
+        (m1, d1), (m2, d2) = robot.estimates()
+        out["spin"][r], out["speed"][r] = (b, m1, d1), (s, m2, d2)
         if robot.localized:
             cell = robot.peak[0]
             out["localized"][r] = True
@@ -348,7 +381,8 @@ def simulate_online(physics: CSpace, cells: Cells, profiles: Profiles, sigma: fl
         if progress is not None:
             progress(r + 1, trials)
     return OnlineOutcome(out["stages"], out["localized"], out["success"], trials, seed,
-                         out["final"], out["lost"], out["restarts"])
+                         out["final"], out["lost"], out["restarts"], out["spin"],
+                         out["speed"])
 
 
 def _carried(sim: Simulator, q: NDArray[np.float64], metres: float,

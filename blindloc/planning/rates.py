@@ -1,0 +1,310 @@
+"""Self-calibration while localizing: the spin rate and drive speed as unknowns.
+
+A robot out of the box turns ``1 + b`` times as far as commanded and drives ``1 + s`` times
+as fast as assumed, ``b`` and ``s`` unknown. Given them, the closed loop's joint belief is
+exact: the drive of stage k heads ``u_k + b T_k``, ``T_k`` the commanded turns so far, and is
+timed by a clock ``1 + s`` times faster. Over them the belief is a mixture, and this module
+computes it by adaptive Gauss-Hermite quadrature: nodes ``(b_i, s_j)`` placed on a normal
+approximation of their posterior, each with the joint belief of its own robot and the
+likelihood of every duration so far; a node's weight is its Gauss-Hermite weight times
+prior times likelihood over the normal it was placed on. When the posterior has moved away
+from the normal the nodes were placed on, they are placed anew and each new node's belief
+is replayed from the prior through every stage, so every weight is exact for its node.
+
+The lookahead sees every spin node: the candidate's spread is the nodes' spreads, each
+shifted by ``b_i`` times the candidate's turn, added; the speed's spread widens its clock.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from blindloc.belief.cell import uniform_prior
+from blindloc.belief.clock import DriveClock, diffuse, timed_step
+from blindloc.belief.interior import anywhere_belief
+from blindloc.belief.joint import JointBelief, joint_prior
+from blindloc.errors import InputError
+from blindloc.geometry.cells import Cells
+from blindloc.geometry.visibility import Profiles
+
+#: Nodes whose weight falls below this are dropped until the nodes are placed anew.
+PRUNE = 1e-9
+
+
+@dataclass(frozen=True)
+class RatePrior:
+    """What is known of the spin-rate and speed biases before the first drive.
+
+    Attributes
+    ----------
+    spin, speed : float
+        Std. dev. of each bias's normal prior, a fraction (0: known exactly, one node).
+    spin_mean, speed_mean : float
+        Their means.
+    spin_nodes, speed_nodes : int
+        Gauss-Hermite nodes per bias.
+    """
+
+    spin: float = 0.1
+    speed: float = 0.1
+    spin_mean: float = 0.0
+    speed_mean: float = 0.0
+    spin_nodes: int = 5
+    speed_nodes: int = 3
+
+    def __post_init__(self) -> None:
+        for name in ("spin", "speed"):
+            s = getattr(self, name)
+            if not (math.isfinite(s) and 0 <= s <= 0.3):
+                raise InputError(f"the {name} prior's std. dev. must lie in 0..0.3, got {s}")
+        if self.spin_nodes < 1 or self.speed_nodes < 1:
+            raise InputError("the rates need at least one node each")
+
+
+@dataclass
+class _Node:
+    spin: float
+    speed: float
+    belief: JointBelief | None
+    #: log of the likelihood of every duration so far (outliers included).
+    loglik: float = 0.0
+
+
+@dataclass(frozen=True)
+class _Stage:
+    heading: float
+    turned: float
+    seconds: float
+
+
+@dataclass
+class Rates:
+    """The mixture over the two biases: its nodes, their weights, and the stages so far.
+
+    Parameters
+    ----------
+    cells, profiles : Cells, Profiles
+        The map's cells and visibility profiles.
+    sigma : float
+        Per-stage heading error std. dev., radians.
+    clock : DriveClock
+        The drive-time model at the assumed speed.
+    stages : int
+        The most stages (sizes the heading-error grids).
+    prior : RatePrior
+        What is known of the biases.
+    start : {"boundary", "anywhere"}
+        Where the robot was put down.
+    initial_sigma : float
+        Std. dev. of its initial heading error, radians.
+    """
+
+    cells: Cells
+    profiles: Profiles
+    sigma: float
+    clock: DriveClock
+    stages: int
+    prior: RatePrior = field(default_factory=RatePrior)
+    start: Literal["boundary", "anywhere"] = "boundary"
+    initial_sigma: float = 0.0
+    history: list[_Stage] = field(default_factory=list)
+    nodes: list[_Node] = field(default_factory=list)
+    #: The normal the nodes were placed on: spin mean and sd, speed mean and sd.
+    placed: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        p = self.prior
+        self._place(p.spin_mean, p.spin, p.speed_mean, p.speed)
+
+    def _clock(self, speed: float) -> DriveClock:
+        return self.clock if speed == 0 else replace(self.clock, speed=self.clock.speed
+                                                     * (1 + speed))
+
+    def _start(self) -> JointBelief | None:
+        if self.start == "anywhere":
+            return None
+        return joint_prior(uniform_prior(self.cells), self.sigma, self.stages,
+                           initial=self.initial_sigma)
+
+    def _place(self, m1: float, s1: float, m2: float, s2: float) -> None:
+        """Put the nodes on N(m1, s1^2) x N(m2, s2^2) and replay every stage for each."""
+        self.placed = (m1, s1, m2, s2)
+        self._rules = [_rule(n if s > 0 else 1) for n, s in
+                       ((self.prior.spin_nodes, s1), (self.prior.speed_nodes, s2))]
+        self.nodes = []
+        for z1 in self._rules[0][0]:
+            for z2 in self._rules[1][0]:
+                node = _Node(m1 + math.sqrt(2) * s1 * z1, m2 + math.sqrt(2) * s2 * z2,
+                             self._start())
+                for st in self.history:
+                    self._step(node, st)
+                self.nodes.append(node)
+
+    def _step(self, node: _Node, st: _Stage) -> float:
+        """Drive one node's robot through a stage; return the duration's model density."""
+        if node.loglik == -math.inf:
+            return 0.0
+        if node.belief is None:
+            node.belief = anywhere_belief(self.cells, st.heading + node.spin * st.turned,
+                                          self.sigma, self.initial_sigma, self.stages)
+            return math.nan
+        moved, f = timed_step(node.belief, self.profiles, self.cells,
+                              st.heading + node.spin * st.turned, self.sigma, st.seconds,
+                              self._clock(node.speed))
+        c = self.clock
+        node.loglik += math.log((1 - c.outlier) * f + c.outlier / c.horizon)
+        if f > 0:
+            node.belief = moved
+        return f
+
+    def weights(self) -> NDArray[np.float64]:
+        """Each node's posterior weight (they sum to 1)."""
+        m1, s1, m2, s2 = self.placed
+        log = []
+        n2 = len(self._rules[1][0])
+        for i in range(len(self._rules[0][0])):
+            for j in range(n2):
+                node = self.nodes[i * n2 + j]
+                # Gauss-Hermite weight over the placement normal, times prior / placement.
+                w = math.log(self._rules[0][1][i]) + math.log(self._rules[1][1][j])
+                w += _log_ratio(node.spin, self.prior.spin_mean, self.prior.spin, m1, s1)
+                w += _log_ratio(node.speed, self.prior.speed_mean, self.prior.speed, m2, s2)
+                log.append(w + node.loglik)
+        a = np.asarray(log)
+        a = np.exp(a - a.max()) if np.isfinite(a.max()) else np.ones_like(a)
+        return np.asarray(a / a.sum(), dtype=np.float64)
+
+    def update(self, heading: float, turned: float, seconds: float) -> float:
+        """Take a drive (its commanded heading, the commanded turns so far, its duration).
+
+        Returns the duration's density under the mixture, per second, outliers left out
+        (NaN for the first drive from anywhere). The nodes are then placed anew where the
+        posterior has moved.
+        """
+        w_before = self.weights()
+        for wi, node in zip(w_before, self.nodes, strict=True):
+            # A node this far behind the best cannot come back: it is no longer driven.
+            if wi < PRUNE:
+                node.loglik = -math.inf
+        st = _Stage(heading, turned, seconds)
+        self.history.append(st)
+        f = np.array([self._step(n, st) for n in self.nodes])
+        if np.isnan(f).any():
+            return math.nan
+        evidence = float(np.dot(w_before, f))
+        self._replace()
+        return evidence
+
+    def _replace(self) -> None:
+        # A few zooms at most: each narrows or widens the nodes at most twofold, so that a
+        # posterior narrower than the nodes' spacing is closed in on, never jumped past.
+        for _ in range(3):
+            m1, s1, m2, s2 = self.placed
+            (n1, d1), (n2, d2) = self.estimate()
+            moved = any(s > 0 and (abs(m - mo) > 0.5 * s or not 0.5 * s < d < 2 * s)
+                        for m, mo, s, d in ((n1, m1, s1, d1), (n2, m2, s2, d2)))
+            if not moved:
+                return
+            self._place(n1, min(max(d1, s1 / 2, 1e-4), 2 * s1), n2,
+                        min(max(d2, s2 / 2, 1e-4), 2 * s2))
+
+    def estimate(self) -> tuple[tuple[float, float], tuple[float, float]]:
+        """Return the posterior mean and std. dev. of the spin-rate and speed biases."""
+        w = self.weights()
+        out = []
+        for values in ([n.spin for n in self.nodes], [n.speed for n in self.nodes]):
+            v = np.asarray(values)
+            mean = float(np.dot(w, v))
+            out.append((mean, math.sqrt(max(float(np.dot(w, (v - mean) ** 2)), 0.0))))
+        return out[0], out[1]
+
+    def marginal(self) -> NDArray[np.float64]:
+        """P(cell), the nodes' beliefs weighted; along the walls before the first drive."""
+        w = self.weights()
+        out = np.zeros(len(self.cells))
+        for wi, node in zip(w, self.nodes, strict=True):
+            out += wi * (uniform_prior(self.cells) if node.belief is None
+                         else node.belief.marginal())
+        return out
+
+    def spreads(self, sigma: float, floor: float) -> Mixture:
+        """Every node's mass after the next heading error, for :meth:`Mixture.at`.
+
+        Masses below ``floor`` times the largest are dropped: they cannot change a score.
+        """
+        w = self.weights()
+        parts = []
+        for wi, node in zip(w, self.nodes, strict=True):
+            if wi < 1e-9 or node.belief is None:
+                continue
+            spread, first = diffuse(node.belief, sigma)
+            parts.append((float(wi), spread * wi, first, node.spin))
+        if not parts:
+            raise InputError("no node of the rates holds a belief yet")
+        top = max(float(p[1].max()) for p in parts)
+        parts = [(wi, np.where(s >= floor * top, s, 0.0), f, b) for wi, s, f, b in parts]
+        ref = next(n.belief for n in self.nodes if n.belief is not None)
+        (_, _), (ms, ds) = self.estimate()
+        clock = replace(self._clock(ms), speed_sigma=min(math.hypot(self.clock.speed_sigma,
+                                                                     ds), 0.5))
+        return Mixture(parts, ref.width, ref.centre, len(self.cells), clock)
+
+
+@dataclass(frozen=True)
+class Mixture:
+    """The nodes' diffused masses, to add up for a candidate drive's turns.
+
+    Attributes
+    ----------
+    parts : list of (weight, mass, first bin, spin bias)
+        Each node's weighted mass over (cell, heading-error bin from ``first``).
+    width : float
+        The bins' width, radians.
+    centre : int
+        The bin of error 0.
+    cells : int
+        How many cells.
+    clock : DriveClock
+        The clock at the speed's posterior mean, its error widened by the speed's spread.
+    """
+
+    parts: list[tuple[float, NDArray[np.float64], int, float]]
+    width: float
+    centre: int
+    cells: int
+    clock: DriveClock
+
+    def at(self, turned: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Return the mass for a drive after ``turned`` turns in all, and its bins' errors.
+
+        Each node's mass is shifted by its spin bias times the turns (to the nearest bin).
+        """
+        shifted = [(m, f + int(round(b * turned / self.width))) for _, m, f, b in self.parts]
+        lo = min(f for _, f in shifted)
+        hi = max(f + m.shape[1] for m, f in shifted)
+        mass = np.zeros((self.cells, hi - lo))
+        for m, f in shifted:
+            mass[:, f - lo:f - lo + m.shape[1]] += m
+        errors = (lo + np.arange(hi - lo) - self.centre) * self.width
+        return mass, np.asarray(errors, dtype=np.float64)
+
+
+def _rule(n: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Gauss-Hermite roots and weights for the weight exp(-z^2), normalized to sum 1."""
+    if n == 1:
+        return np.zeros(1), np.ones(1)
+    z, w = np.polynomial.hermite.hermgauss(n)
+    return z, w / w.sum()
+
+
+def _log_ratio(x: float, mean: float, sd: float, m: float, s: float) -> float:
+    """log(prior(x) / placement(x)) for two normals (an sd of 0: a point, ratio 1)."""
+    if sd == 0 or s == 0:
+        return 0.0
+    return (-0.5 * ((x - mean) / sd) ** 2 - math.log(sd)) - \
+        (-0.5 * ((x - m) / s) ** 2 - math.log(s))
