@@ -45,5 +45,5 @@ def test_help_lists_the_commands_in_the_order_of_the_pipeline(
     assert main(["--help"]) == 0
     listed = [line.split()[0] for line in capsys.readouterr().out.split("Commands:")[1]
               .splitlines() if line.startswith("  ") and line.split()]
-    assert listed[:10] == ["discretize", "visibility", "convert", "track", "plan", "simulate",
-                           "render", "execute", "emulate", "calibrate"]
+    assert listed[:11] == ["discretize", "visibility", "convert", "track", "plan", "simulate",
+                           "render", "execute", "emulate", "calibrate", "localize"]

@@ -8,6 +8,7 @@ import re
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 
@@ -388,10 +389,10 @@ def test_firmware_that_reports_mode_plus_one_still_shows_passive(
 
 def test_robot_command_errors_are_caught_before_moving(
         capsys: pytest.CaptureFixture[str], tmp_path: Path, small: tuple[Path, Path]) -> None:
-    from blindloc.cli.robot import _Stop
+    from blindloc.cli.link import Stop
 
     # SIGTERM must not look like a link error to the driver's except clauses.
-    assert not issubclass(_Stop, Exception)
+    assert not issubclass(Stop, Exception)
     _, plan = small
     cal = tmp_path / "inf.yaml"
     cal.write_text("format: blindloc.calibration/1\nangular_rate: .inf\nspeed: 0.2\n")
@@ -465,7 +466,8 @@ def test_the_closed_loop_drives_the_emulator_to_the_cell_it_believes(
     # 3% and starts each drive late; the headings come from the belief its measured
     # durations sharpen, and it stops where the belief says, within 2 epsilon.
     from blindloc.belief.clock import DriveClock
-    from blindloc.cli.closed import run_online
+    from blindloc.cli.loop import run_online
+    from blindloc.planning.online import Localizer, Policy
     from blindloc.world import load_plan
 
     plan = tmp_path / "lab.json"
@@ -482,8 +484,10 @@ def test_the_closed_loop_drives_the_emulator_to_the_cell_it_believes(
         robot.connect()
         robot.safe()
         with log.open("w") as sink:
-            run_online(robot, run, DriveClock(0.2, 0.03, 0.05, 0.01, 0.015), RATE, 200, 60,
-                       sink)
+            clock_model = DriveClock(0.2, 0.03, 0.05, 0.01, 0.015)
+            loc = Localizer(run.world.cells, run.world.profiles, run.sigma, clock_model,
+                            Policy(delta=0.05), np.random.default_rng(1))
+            run_online(robot, run.world, loc, RATE, 200, 60, sink)
         server.settle()
     finally:
         robot.close()

@@ -15,6 +15,7 @@ import typer
 import yaml
 
 from blindloc.cli.app import ExitCode, app, parse_floats
+from blindloc.cli.link import robot_failed, wheel_speed
 from blindloc.cli.output import err, write_output
 from blindloc.cli.profile import (
     DriveSpeedOpt,
@@ -24,7 +25,6 @@ from blindloc.cli.profile import (
     drive_speed,
     robot_profile,
 )
-from blindloc.cli.robot import _robot_failed, wheel_speed
 from blindloc.errors import InputError
 from blindloc.robot import oi
 from blindloc.robot.calibration import calibration, drive_calibration
@@ -87,7 +87,7 @@ def _calibrate_drives(port: str | None, profile: RobotProfile, records: dict[str
                     roomba.spin(math.pi, nominal, v)
                 times.append(roomba.drive_until_bump(v, 3 * distance / speed + 5).seconds)
         except (SafetyAbort, LinkError) as exc:
-            _robot_failed(exc)
+            robot_failed(exc)
         finally:
             roomba.close()
     doc = drive_calibration(robot_model.name, speed, distance, times)
@@ -157,13 +157,13 @@ def calibrate(
         try:
             roomba = Roomba(open_port(port, baud), robot_model, SystemClock())
         except LinkError as exc:
-            _robot_failed(exc)
+            robot_failed(exc)
         try:
             roomba.connect()
             roomba.safe()
             roomba.spin(turns * 2 * math.pi, nominal, v)
         except (SafetyAbort, LinkError) as exc:
-            _robot_failed(exc)
+            robot_failed(exc)
         finally:
             roomba.close()
         if values is None:

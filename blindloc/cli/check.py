@@ -47,6 +47,8 @@ from blindloc.cli.timing import (
     MaxStagesOpt,
     OnLostOpt,
     RestartsOpt,
+    SpeedPriorOpt,
+    SpinPriorOpt,
     StartHeadingOpt,
     lookahead_score,
     on_lost_choice,
@@ -137,6 +139,8 @@ def simulate(
     max_stages: MaxStagesOpt = 40,
     on_lost: OnLostOpt = "stop",
     restarts: RestartsOpt = 3,
+    spin_prior: SpinPriorOpt = None,
+    speed_prior: SpeedPriorOpt = None,
     kidnap: Annotated[int | None, typer.Option(
         metavar="K", help="With --online: after stage K carry each robot to a point on the "
                           "walls at least 2 m away (a kidnapping, to see it noticed).")
@@ -183,7 +187,7 @@ def simulate(
                         initial_heading, bias_range, parse_range(speed_bias_text,
                                                                  "--speed-bias"),
                         kidnap, delta, max_stages, score, on_lost_choice(on_lost, restarts),
-                        restarts, epsilon, as_json, quiet)
+                        restarts, spin_prior, speed_prior, epsilon, as_json, quiet)
         simulate_closed(plan_file, map_file, robot, {
             "sigma": sigma, "bias_sigma": bias_sigma, "drive_speed": drive_speed,
             "speed_sigma": speed_sigma, "latency": latency, "latency_sigma": latency_sigma,

@@ -1,68 +1,218 @@
-"""``execute --online``: the closed loop on a real (or emulated) robot."""
+"""``localize MAP``: the closed loop on a real (or emulated) robot from the map alone."""
 
 from __future__ import annotations
 
-import json
-from typing import IO, Literal
+import math
+import signal
+import sys
+from pathlib import Path
+from typing import Annotated
 
 import numpy as np
 import typer
 
-from blindloc.belief.clock import DriveClock
-from blindloc.cli.app import ExitCode
+from blindloc.cli.app import (
+    EpsilonOpt,
+    ExitCode,
+    InitialSigmaOpt,
+    MinHoleOpt,
+    RadiusOpt,
+    RegionOpt,
+    SimplifyOpt,
+    UnknownFreeOpt,
+    app,
+    check_initial_sigma,
+    map_options,
+    open_world,
+    parse_start,
+)
+from blindloc.cli.link import Stop, baud_of, on_sigterm, robot_failed, wheel_speed
+from blindloc.cli.loop import learnt, run_online
 from blindloc.cli.output import err
-from blindloc.planning import wrap
+from blindloc.cli.profile import (
+    BaudOpt,
+    DriveSpeedOpt,
+    LatencyOpt,
+    LatencySigmaOpt,
+    ResolutionOpt,
+    RobotModelOpt,
+    RobotOpt,
+    SpeedAliasOpt,
+    SpeedSigmaOpt,
+    drive_speed,
+    robot_profile,
+)
+from blindloc.cli.timing import (
+    LookaheadOpt,
+    LoopDeltaOpt,
+    MaxStagesOpt,
+    OnLostOpt,
+    RestartsOpt,
+    SpeedPriorOpt,
+    SpinPriorOpt,
+    StartHeadingOpt,
+    lookahead_score,
+    make_clock,
+    on_lost_choice,
+    rate_prior,
+)
+from blindloc.errors import InputError
 from blindloc.planning.online import Localizer, Policy
-from blindloc.robot.driver import Roomba
-from blindloc.world import PlanRun
+from blindloc.planning.pose import pose_message
+from blindloc.robot import oi
+from blindloc.robot.driver import LinkError, Roomba, SafetyAbort, SystemClock, open_port
+from blindloc.robot.profile import dump_profile
+from blindloc.world.cache import atomic_write
 
 
-def run_online(robot: Roomba, run: PlanRun, clock: DriveClock, rate: float, speed_mm_s: int,
-               limit: float, sink: IO[str] | None, seed: int = 1,
-               score: Literal["reach", "peak", "entropy"] = "reach") -> None:
-    """Localize the robot stage by stage from the durations it measures.
+@app.command(epilog="Example: blindloc localize maps/lab.yaml --port /dev/ttyUSB0 --log "
+                    "run.jsonl --pose-out pose.yaml. Exit codes: 0 localized, 3 not within "
+                    "--max-stages, 4 aborted for safety, 5 link error, 6 lost.")
+def localize(
+    map_file: Annotated[str, typer.Argument(metavar="MAP", show_default=False,
+                                            help="The map the robot is in.")],
+    port: Annotated[str, typer.Option(
+        "--port", "-p", metavar="PORT", show_default=False,
+        help="Serial port: /dev/ttyUSB0, a pty from 'blindloc emulate', or any pyserial "
+             "URL.")],
+    robot: RobotOpt = None,
+    baud: BaudOpt = None,
+    model: RobotModelOpt = None,
+    speed: DriveSpeedOpt = None,
+    speed_alias: SpeedAliasOpt = None,
+    speed_sigma: SpeedSigmaOpt = None,
+    latency: LatencyOpt = None,
+    latency_sigma: LatencySigmaOpt = None,
+    clock_resolution: ResolutionOpt = None,
+    sigma: Annotated[float | None, typer.Option(
+        "--sigma", metavar="RAD", show_default="the profile's; nominal 0.01",
+        help="Per-stage heading error std. dev., radians.")] = None,
+    start: Annotated[str, typer.Option(
+        metavar="boundary|anywhere",
+        help="Where the robot was put down: against a wall, or anywhere in the free space "
+             "(its first drive is then straight ahead).")] = "boundary",
+    initial_heading: StartHeadingOpt = None,
+    initial_sigma: InitialSigmaOpt = 0.0,
+    delta: LoopDeltaOpt = None,
+    max_stages: MaxStagesOpt = 40,
+    lookahead: LookaheadOpt = "reach",
+    on_lost: OnLostOpt = "stop",
+    restarts: RestartsOpt = 3,
+    spin_prior: SpinPriorOpt = None,
+    speed_prior: SpeedPriorOpt = None,
+    log: Annotated[Path | None, typer.Option(
+        metavar="FILE", help="Write the run's record here: what it assumed, a JSON line per "
+                             "stage, the final belief.")] = None,
+    pose_out: Annotated[Path | None, typer.Option(
+        metavar="FILE", help="When localized, write the pose as a ROS geometry_msgs/"
+                             "PoseWithCovarianceStamped in YAML (frame map), for ros2 topic "
+                             "pub --once /initialpose geometry_msgs/msg/"
+                             "PoseWithCovarianceStamped \"$(cat FILE)\".")] = None,
+    update_profile: Annotated[Path | None, typer.Option(
+        metavar="FILE", help="When localized, write the robot profile with the spin rate "
+                             "and drive speed the loop estimated (FILE may be --robot's).")
+    ] = None,
+    max_drive_s: Annotated[float | None, typer.Option(
+        metavar="S", show_default="from the map",
+        help="Abort if a drive runs this many seconds without a bump.")] = None,
+    yes: Annotated[bool, typer.Option(
+        "--yes", "-y", help="Do not ask before moving the robot.")] = False,
+    epsilon: EpsilonOpt = 0.05,
+    robot_radius: RadiusOpt = None,
+    region: RegionOpt = None,
+    unknown_free: UnknownFreeOpt = False,
+    simplify: SimplifyOpt = None,
+    min_hole_area: MinHoleOpt = None,
+) -> None:
+    """Localize a robot from the map alone, learning its spin rate and speed as it goes.
 
-    Each stage: the heading the belief calls for, a spin to it from the last, a drive to
-    the bump, the belief updated with the drive's duration. One JSON line per stage to
-    ``sink``: stage, heading, turn, seconds spun and driven, bump bits, peak, its cell and
-    point. Stops when the peak reaches the plan's 1 - delta (exit 0), after the plan's
-    most stages (exit 3), or at a drive that could not have happened (exit 6).
+    No plan and no calibration: each stage's heading is chosen from the belief that the
+    drives' measured durations have sharpened, over every spin rate and drive speed the
+    robot may have (within +-20% unless its profile measured them), until one cell holds
+    1 - delta. A drive that nothing explains stops it (exit 6) or starts it again.
     """
-    w = run.world
-    w.visibility()
-    delta = float(run.doc["planner"]["delta"])
-    most = int(run.doc["planner"].get("max_steps", 40))
-    policy = Policy(delta=delta, max_stages=min(most, 200), score=score)
-    loc = Localizer(w.cells, w.profiles, run.sigma, clock, policy, np.random.default_rng(seed))
-    facing = float(run.doc.get("initial_heading", 0.0))
-    while not loc.done:
-        u = loc.next_heading()
-        turn = wrap(u - facing)
-        spun = robot.spin(turn, rate, speed_mm_s)
-        drove = robot.drive_until_bump(speed_mm_s, limit)
-        facing = u
-        evidence = loc.update(u, drove.seconds)
-        cell, mass = loc.peak
-        x, y = (float(v) for v in w.cells.mid[cell])
+    profile = robot_profile(robot, None, model=model, radius=robot_radius, sigma=sigma,
+                            drive_speed=drive_speed(speed, speed_alias),
+                            speed_sigma=speed_sigma, latency=latency,
+                            latency_sigma=latency_sigma, clock_resolution=clock_resolution)
+    where = parse_start(start, points=False)
+    check_initial_sigma(initial_sigma)
+    clock = make_clock(profile)
+    policy = Policy(delta=0.01 if delta is None else delta, max_stages=max_stages,
+                    score=lookahead_score(lookahead, True),
+                    on_lost=on_lost_choice(on_lost, restarts), restarts=restarts)
+    prior = rate_prior(profile, spin_prior, speed_prior)
+    v = wheel_speed(profile.drive_speed)
+    nominal = 2 * profile.drive_speed / oi.MODELS[profile.model].wheelbase
+    rate = profile.spin_rate_at(profile.drive_speed) or nominal
+    w = open_world(map_file, epsilon, profile.radius,
+                   options=map_options(region, unknown_free, simplify, min_hole_area))
+    lo, hi = np.min(w.cspace.rings[0], axis=0), np.max(w.cspace.rings[0], axis=0)
+    longest = float(np.hypot(*(hi - lo)))
+    limit = max_drive_s if max_drive_s is not None else \
+        1.5 * longest / (profile.clock_speed * 0.8) + 2.0
+    if not (math.isfinite(limit) and limit > 0):
+        raise InputError(f"--max-drive-s must be > 0 seconds, got {limit:g}")
+    heading = 0.0 if initial_heading is None else initial_heading
+    loc = Localizer(w.cells, w.profiles, profile.sigma, clock, policy,
+                    np.random.default_rng(1), start="anywhere" if where == "anywhere"
+                    else "boundary", initial_sigma=initial_sigma, initial_heading=heading,
+                    rates=prior)
+    err.print(f"{w.map.name}: the closed loop until one cell holds {1 - policy.delta:g}, at "
+              f"most {max_stages} stages; speed {profile.drive_speed:g} m/s, spin rate "
+              f"{rate:.3f} rad/s +- {100 * prior.spin:g}%, drive speed +- "
+              f"{100 * prior.speed:g}%; drives abort after {limit:.0f} s.", highlight=False)
+    if not yes:
+        if not sys.stdin.isatty():
+            raise InputError("refusing to move the robot without a confirmation: pass --yes")
+        place = "anywhere in the room" if where == "anywhere" else "against a wall"
+        if not typer.confirm(f"Place the robot {place}, facing {heading:.3f} rad. Start?",
+                             err=True):
+            raise typer.Exit(ExitCode.OK)
+    sink = None
+    for path in (log, pose_out, update_profile):
+        if path is not None and not path.resolve().parent.is_dir():
+            raise InputError(f"{path}: no such directory")
+    if log is not None:
+        try:
+            sink = log.open("w", encoding="utf-8")
+        except OSError as exc:
+            raise InputError(f"--log {log}: cannot write: {exc.strerror or exc}") from None
+    assumed = {"map": w.map.name, "sha256": w.map.sha256, "robot": profile.to_dict(),
+               "delta": policy.delta, "max_stages": max_stages, "start": start,
+               "initial_heading": heading, "initial_heading_sigma": initial_sigma,
+               "spin_prior": prior.spin, "speed_prior": prior.speed, "on_lost": on_lost}
+    roomba: Roomba | None = None
+    previous = signal.signal(signal.SIGTERM, on_sigterm)
+    try:
+        rate_baud = baud_of(baud, profile)
+        roomba = Roomba(open_port(port, rate_baud or oi.MODELS[profile.model].baud),
+                        oi.MODELS[profile.model], SystemClock())
+        if rate_baud is None:
+            err.print(f"the robot answers at {roomba.probe()} baud")
+        else:
+            roomba.connect()
+        roomba.safe()
+        run_online(roomba, w, loc, rate, v, limit, sink, assumed)
+    except (SafetyAbort, LinkError) as exc:
+        robot_failed(exc)
+    except (Stop, KeyboardInterrupt) as exc:
+        what = "terminated" if isinstance(exc, Stop) else "interrupted"
+        err.print(f"{what}: motors stopped, robot in Passive mode")
+        raise typer.Exit(ExitCode.INTERRUPTED) from None
+    finally:
+        if roomba is not None:
+            roomba.close()
+        signal.signal(signal.SIGTERM, previous)
         if sink is not None:
-            sink.write(json.dumps({
-                "stage": loc.stage, "heading": u, "turn": turn, "spin_s": round(spun, 4),
-                "drive_s": round(drove.seconds, 4), "bumps": drove.bumps,
-                "peak": round(mass, 6), "cell": cell, "point": [round(x, 6), round(y, 6)],
-                "evidence": float(f"{evidence:.6g}")}) + "\n")
-            sink.flush()
-        err.print(f"stage {loc.stage}: heading {u:.3f} rad, drove {drove.seconds:.2f} s; "
-                  f"peak {mass:.4f} at ({x:.3f}, {y:.3f})", highlight=False)
-    cell, mass = loc.peak
-    x, y = (float(v) for v in w.cells.mid[cell])
-    if not loc.consistent:
-        err.print(f"stage {loc.stage}: a drive of {drove.seconds:g} s could not have happened "
-                  "on this map: the robot was moved, or the map or the clock options are "
-                  "wrong", highlight=False)
-        raise typer.Exit(ExitCode.INCONSISTENT)
-    if mass < 1 - delta:
-        err.print(f"not localized after {loc.stage} stages: peak {mass:.4f} at ({x:.3f}, "
-                  f"{y:.3f})", highlight=False)
-        raise typer.Exit(ExitCode.NOT_REACHED)
-    err.print(f"localized in {loc.stage} stages: within {w.epsilon:g} m of ({x:.3f}, {y:.3f}) "
-              f"with probability {mass:.4f}", highlight=False)
+            sink.close()
+    mean, var = loc.rates.heading_error(loc.turned)
+    if pose_out is not None:
+        text = pose_message(loc.marginal, w.cells, loc.facing, mean, var)
+        atomic_write(pose_out, text.encode())
+        err.print(f"wrote {pose_out}: ros2 topic pub --once /initialpose "
+                  f"geometry_msgs/msg/PoseWithCovarianceStamped \"$(cat {pose_out})\"",
+                  highlight=False)
+    if update_profile is not None:
+        atomic_write(update_profile, dump_profile(learnt(profile, loc, rate)).encode())
+        err.print(f"wrote the robot profile {update_profile} with the rates it learnt")

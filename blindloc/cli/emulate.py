@@ -22,9 +22,9 @@ from blindloc.cli.app import (
     open_world,
     parse_floats,
 )
+from blindloc.cli.link import Stop, on_sigterm
 from blindloc.cli.output import emit, err
 from blindloc.cli.profile import EmulatedRobotOpt, RobotModelOpt, robot_profile
-from blindloc.cli.robot import _on_sigterm, _Stop
 from blindloc.errors import InputError
 from blindloc.robot import oi
 from blindloc.robot.driver import SystemClock
@@ -127,7 +127,7 @@ def emulate(
     err.print(f"virtual {robot_model.name} on {server.path} at {baud} baud, "
               f"centre ({emu.pose.x:.3f}, {emu.pose.y:.3f}); Ctrl-C to stop")
     written = 0
-    previous = signal.signal(signal.SIGTERM, _on_sigterm)
+    previous = signal.signal(signal.SIGTERM, on_sigterm)
     began = clock.now()
     try:
         while True:
@@ -139,7 +139,7 @@ def emulate(
                 if cliff_after is not None and elapsed >= cliff_after and not emu.cliff:
                     emu.inject(cliff=True)
             written = _dump(poses, emu, written)
-    except (KeyboardInterrupt, _Stop):
+    except (KeyboardInterrupt, Stop):
         pass
     finally:
         signal.signal(signal.SIGTERM, previous)

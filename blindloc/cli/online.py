@@ -8,12 +8,13 @@ from typing import Literal
 
 import numpy as np
 import typer
+from numpy.typing import NDArray
 from rich.table import Table
 
 from blindloc.cli.app import ExitCode, open_plan, open_world
 from blindloc.cli.output import emit, progress_bar
 from blindloc.cli.profile import robot_profile
-from blindloc.cli.timing import make_clock
+from blindloc.cli.timing import make_clock, rate_prior
 from blindloc.errors import InputError
 from blindloc.planning.online import Policy, RobotErrors, simulate_online
 from blindloc.robot.profile import RobotProfile, nominal
@@ -41,6 +42,8 @@ class Closed:
     score: Literal["reach", "peak", "entropy"]
     on_lost: Literal["stop", "restart"]
     restarts: int
+    spin_prior: float | None
+    speed_prior: float | None
     epsilon: float | None
     as_json: bool
     quiet: bool
@@ -89,13 +92,14 @@ def simulate_closed(source: str, map_file: str | None, robot: str | None,
         raise InputError(f"the closed loop needs a heading error sigma in (0, 10] radians, "
                          f"got {sigma:g}")
     clock = make_clock(profile)
+    prior = rate_prior(profile, ask.spin_prior, ask.speed_prior)
     policy = Policy(delta=delta, max_stages=ask.max_stages, score=ask.score,
                     on_lost=ask.on_lost, restarts=ask.restarts)
     with progress_bar("visibility", ask.quiet) as update:
         w.visibility(progress=update)
     with progress_bar("closed loop", ask.quiet) as update:
         out = simulate_online(w.physics, w.cells, w.profiles, sigma, clock, policy, ask.trials,
-                              ask.seed, progress=update, errors=e)
+                              ask.seed, progress=update, errors=e, rates=prior)
     p50, p95 = (float(v) for v in np.percentile(out.stages, [50, 95]))
     lo, hi = out.ci95
     right = out.right_ci95
@@ -108,6 +112,9 @@ def simulate_closed(source: str, map_file: str | None, robot: str | None,
               "open_loop_stages": open_stages, "localized": float(out.localized.mean()),
               "lost": float(out.lost.mean()), "restarts": int(out.restarts.sum()),
               "wrong": out.wrong, "right_where_believed": right,
+              "spin_prior": prior.spin, "speed_prior": prior.speed,
+              "spin_error": _error_summary(out.spin, out.localized),
+              "speed_error": _error_summary(out.speed, out.localized),
               "success": out.rate, "ci95_interval": [lo, hi],
               "passed": out.rate >= 1 - delta}
     if ask.as_json:
@@ -126,8 +133,25 @@ def simulate_closed(source: str, map_file: str | None, robot: str | None,
         table.add_row("said lost (stopped)", f"{out.lost.mean():.4f}")
         if policy.on_lost == "restart":
             table.add_row("restarts", str(int(out.restarts.sum())))
+        if prior.spin > 0:
+            spin = _error_summary(out.spin, out.localized)
+            table.add_row("spin-rate estimate's error: median / 90th percentile",
+                          f"{spin['p50']:.4f} / {spin['p90']:.4f}")
         table.add_row("success (within epsilon of the peak cell)",
                       f"{out.rate:.4f}  (95%: {lo:.4f} .. {hi:.4f})")
         emit(table)
     if out.rate < 1 - delta:
         raise typer.Exit(ExitCode.NOT_REACHED)
+
+
+def _error_summary(rows: NDArray[np.float64], localized: NDArray[np.bool_]
+                   ) -> dict[str, float]:
+    """Return how far the localized robots' final bias estimates are from the truth.
+
+    The median and 90th percentile of the error, and the share within 1%.
+    """
+    if not localized.any():
+        return {"p50": float("nan"), "p90": float("nan"), "within_1pct": float("nan")}
+    e = np.abs(rows[localized, 1] - rows[localized, 0])
+    return {"p50": float(np.median(e)), "p90": float(np.quantile(e, 0.9)),
+            "within_1pct": float((e <= 0.01).mean())}

@@ -7,8 +7,7 @@ import math
 import signal
 import sys
 from pathlib import Path
-from types import FrameType
-from typing import Annotated, NoReturn
+from typing import Annotated
 
 import numpy as np
 import typer
@@ -24,7 +23,8 @@ from blindloc.cli.app import (
     map_options,
     open_plan,
 )
-from blindloc.cli.closed import run_online
+from blindloc.cli.link import Stop, baud_of, on_sigterm, robot_failed, spin_rate, wheel_speed
+from blindloc.cli.loop import run_online
 from blindloc.cli.output import emit, err
 from blindloc.cli.profile import (
     BaudOpt,
@@ -39,12 +39,20 @@ from blindloc.cli.profile import (
     drive_speed,
     robot_profile,
 )
-from blindloc.cli.timing import LookaheadOpt, lookahead_score, make_clock
+from blindloc.cli.timing import (
+    LookaheadOpt,
+    SpeedPriorOpt,
+    SpinPriorOpt,
+    lookahead_score,
+    make_clock,
+    rate_prior,
+)
 from blindloc.errors import InputError
+from blindloc.planning.online import Localizer, Policy
 from blindloc.planning.planio import parse_plan
 from blindloc.robot import oi
 from blindloc.robot.driver import LinkError, Roomba, SafetyAbort, SystemClock, open_port
-from blindloc.robot.profile import RobotProfile, profile_from_dict
+from blindloc.robot.profile import profile_from_dict
 from blindloc.world import read_text
 
 #: Drive time (s) allowed without a bump when no map says how far a drive can go.
@@ -56,59 +64,6 @@ PortOpt = Annotated[str, typer.Option(
          "or any pyserial URL.")]
 CalibrationOpt = Annotated[str | None, typer.Option(
     "--calibration", metavar="FILE", hidden=True, help="The old name of --robot.")]
-
-
-def wheel_speed(speed: float) -> int:
-    """Return the OI's wheel speed (mm/s) for a drive speed in m/s, checked."""
-    if not (math.isfinite(speed) and 0.02 <= speed <= 0.5):
-        raise InputError(f"--drive-speed must lie in 0.02 .. 0.5 m/s, got {speed:g}")
-    return round(speed * 1000)
-
-
-def spin_rate(profile: RobotProfile) -> float:
-    """Return the spin rate at the profile's drive speed, rad/s: measured, else nominal."""
-    measured = profile.spin_rate_at(profile.drive_speed)
-    return measured if measured is not None else \
-        2 * profile.drive_speed / oi.MODELS[profile.model].wheelbase
-
-
-def _baud(text: str | None, profile: RobotProfile) -> int | None:
-    model = oi.MODELS[profile.model]
-    if text is None:
-        return profile.baud if profile.baud is not None else model.baud
-    if text == "auto":
-        return None
-    if text == "default":
-        return model.baud
-    try:
-        rate = int(text)
-    except ValueError:
-        rate = 0
-    if rate not in oi.BAUD_CODES:
-        raise InputError(f"--baud must be auto, default or one of 19200, 57600, 115200, "
-                         f"got {text!r}")
-    return rate
-
-
-class _Stop(BaseException):
-    """SIGTERM, turned into an exception so that the motors stop on the way out.
-
-    A BaseException, so that no ``except Exception`` on the way (a serial read, the baud
-    probe) mistakes it for a link error.
-    """
-
-
-def _on_sigterm(signum: int, frame: FrameType | None) -> None:
-    raise _Stop()
-
-
-def _robot_failed(exc: SafetyAbort | LinkError) -> NoReturn:
-    """Say why the robot stopped and exit 4 (safety) or 5 (link)."""
-    if isinstance(exc, SafetyAbort):
-        err.print(f"aborted: {exc}")
-        raise typer.Exit(ExitCode.SAFETY_ABORT) from None
-    err.print(f"link error: {exc}")
-    raise typer.Exit(ExitCode.LINK_ERROR) from None
 
 
 def _dry_run(turns: list[float], rate: float, speed: int) -> None:
@@ -171,6 +126,8 @@ def execute(
                          "cell and point. Exit 3 if it does not, 6 at an impossible drive.")
     ] = False,
     lookahead: LookaheadOpt = "reach",
+    spin_prior: SpinPriorOpt = None,
+    speed_prior: SpeedPriorOpt = None,
     speed_sigma: SpeedSigmaOpt = None,
     latency: LatencyOpt = None,
     latency_sigma: LatencySigmaOpt = None,
@@ -223,7 +180,7 @@ def execute(
         return
     if port is None:
         raise InputError("--port is needed to move a robot (or use --dry-run)")
-    rate_baud = _baud(baud, profile)
+    rate_baud = baud_of(baud, profile)
     x, y = doc["result"]["point"]
     err.print(f"plan: {len(turns)} stages for map {doc['map']['name']!r}; the robot should end "
               f"within {doc['model']['epsilon']:g} m of ({x:.3f}, {y:.3f}) with probability "
@@ -245,7 +202,7 @@ def execute(
         except OSError as exc:
             raise InputError(f"--log {log}: cannot write: {exc.strerror or exc}") from None
     roomba: Roomba | None = None
-    previous = signal.signal(signal.SIGTERM, _on_sigterm)
+    previous = signal.signal(signal.SIGTERM, on_sigterm)
     try:
         roomba = Roomba(open_port(port, rate_baud or robot_model.baud), robot_model,
                         SystemClock())
@@ -259,7 +216,15 @@ def execute(
         else:
             roomba.safe()
         if online and run is not None:
-            run_online(roomba, run, clock, rate, v, limit, sink, score=score)
+            most = int(run.doc["planner"].get("max_steps", 40))
+            policy = Policy(delta=float(run.doc["planner"]["delta"]),
+                            max_stages=min(most, 200), score=score)
+            loc = Localizer(run.world.cells, run.world.profiles, profile.sigma, clock, policy,
+                            np.random.default_rng(1), start=run.start,
+                            initial_sigma=run.initial_sigma,
+                            initial_heading=float(run.doc.get("initial_heading", 0.0)),
+                            rates=rate_prior(profile, spin_prior, speed_prior))
+            run_online(roomba, run.world, loc, rate, v, limit, sink)
             return
         with Progress(TextColumn("{task.description}"), BarColumn(), TimeElapsedColumn(),
                       console=err, transient=True, disable=not err.is_terminal) as bar:
@@ -277,9 +242,9 @@ def execute(
                 bar.advance(task)
         err.print(f"done: {len(turns)} stages")
     except (SafetyAbort, LinkError) as exc:
-        _robot_failed(exc)
-    except (_Stop, KeyboardInterrupt) as exc:
-        what = "terminated" if isinstance(exc, _Stop) else "interrupted"
+        robot_failed(exc)
+    except (Stop, KeyboardInterrupt) as exc:
+        what = "terminated" if isinstance(exc, Stop) else "interrupted"
         err.print(f"{what}: motors stopped, robot in Passive mode")
         raise typer.Exit(ExitCode.INTERRUPTED) from None
     finally:

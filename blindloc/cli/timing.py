@@ -12,6 +12,7 @@ import typer
 from blindloc.belief.clock import DriveClock
 from blindloc.cli.app import parse_floats
 from blindloc.errors import InputError
+from blindloc.planning.rates import RatePrior
 from blindloc.robot.profile import RobotProfile
 
 LookaheadOpt = Annotated[str, typer.Option(
@@ -63,6 +64,8 @@ def read_durations(text: str) -> list[float]:
                 item = json.loads(line)
             except json.JSONDecodeError as exc:
                 raise InputError(f"<stdin>:{n}: not JSON: {exc.msg}") from None
+            if isinstance(item, dict) and "record" in item:
+                continue  # what a closed loop assumed, or its final belief: no drive
             value = item.get("drive_s") if isinstance(item, dict) else item
             if isinstance(value, bool) or not isinstance(value, (int, float)):
                 raise InputError(f"<stdin>:{n}: expected a number of seconds or an object "
@@ -113,3 +116,32 @@ def parse_range(text: str, name: str) -> tuple[float, float]:
     if not -0.5 <= lo <= hi <= 0.5:
         raise InputError(f"{name} must lie in -0.5..0.5, got {text!r}")
     return lo, hi
+
+
+SpinPriorOpt = Annotated[float | None, typer.Option(
+    "--spin-prior", metavar="F",
+    show_default="the profile's bias sigma when it measured the spin rate, else 0.1",
+    help="What the closed loop knows of the spin rate before it starts: the std. dev. of "
+         "its bias, a fraction (0.1: within +-20% of the profile's, or the nominal, rate); "
+         "it learns the rate as it localizes. 0: trust the profile's rate.")]
+SpeedPriorOpt = Annotated[float | None, typer.Option(
+    "--speed-prior", metavar="F",
+    show_default="0.02 when the profile measured the drive speed, else 0.1",
+    help="The same for the drive speed: the std. dev. of its bias, a fraction. 0: trust "
+         "the profile's speed.")]
+
+
+def rate_prior(profile: RobotProfile, spin: float | None, speed: float | None) -> RatePrior:
+    """Return the closed loop's prior on the spin-rate and speed biases.
+
+    From the options, else the profile: a rate it measured is known to its residual, one
+    it did not to +-20%.
+    """
+    if spin is None:
+        spin = max(profile.bias_sigma, 0.005) if profile.spin_rate is not None else 0.1
+    if speed is None:
+        speed = 0.02 if profile.speed_factor != 1.0 else 0.1
+    for name, value in (("--spin-prior", spin), ("--speed-prior", speed)):
+        if not (math.isfinite(value) and 0 <= value <= 0.3):
+            raise InputError(f"{name} must be a fraction in 0..0.3, got {value:g}")
+    return RatePrior(spin=spin, speed=speed)

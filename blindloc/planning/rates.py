@@ -232,6 +232,23 @@ class Rates:
                          else node.belief.marginal())
         return out
 
+    def heading_error(self, turned: float) -> tuple[float, float]:
+        """Return the mean and variance of the robot's heading error now, radians.
+
+        Over every node: its accumulated error plus its spin bias times ``turned``, the
+        commanded turns so far.
+        """
+        w = self.weights()
+        mean = second = 0.0
+        for wi, node in zip(w, self.nodes, strict=True):
+            if node.belief is None or wi == 0:
+                continue
+            per_bin = node.belief.mass.sum(axis=0)
+            e = node.belief.errors() + node.spin * turned
+            mean += wi * float(np.dot(per_bin, e))
+            second += wi * float(np.dot(per_bin, e * e))
+        return mean, max(second - mean * mean, 0.0)
+
     def spreads(self, sigma: float, floor: float) -> Mixture:
         """Every node's mass after the next heading error, for :meth:`Mixture.at`.
 

@@ -1,0 +1,85 @@
+"""The closed loop driving a robot, stage by stage: ``localize`` and ``execute --online``."""
+
+from __future__ import annotations
+
+import json
+from typing import IO, Any
+
+import typer
+
+from blindloc.cli.app import ExitCode
+from blindloc.cli.output import err
+from blindloc.planning import wrap
+from blindloc.planning.online import Localizer
+from blindloc.robot.driver import Roomba
+from blindloc.robot.profile import RobotProfile
+from blindloc.world import World
+
+
+def run_online(robot: Roomba, world: World, loc: Localizer, rate: float, speed_mm_s: int,
+               limit: float, sink: IO[str] | None,
+               assumed: dict[str, Any] | None = None) -> None:
+    """Localize the robot stage by stage from the durations it measures.
+
+    Each stage: the heading the belief calls for, a spin to it from the last, a drive to
+    the bump, the belief updated with the drive's duration. ``sink`` gets JSON lines: what
+    the loop assumed (``"record": "assumed"``), each stage (stage, heading, turn, seconds
+    spun and driven, bump bits, peak, its cell and point, the evidence, the spin-rate and
+    speed estimates), and the final belief (``"record": "final"``). Exits 3 when the
+    stages run out short of 1 - delta, 6 when the drives say it is lost; returns when
+    localized.
+    """
+    world.visibility()
+
+    def write(row: dict[str, Any]) -> None:
+        if sink is not None:
+            sink.write(json.dumps(row) + "\n")
+            sink.flush()
+
+    if assumed is not None:
+        write({"record": "assumed", **assumed})
+    drove_s = 0.0
+    while not loc.done:
+        u = loc.next_heading()
+        turn = wrap(u - loc.facing)
+        spun = robot.spin(turn, rate, speed_mm_s)
+        drove = robot.drive_until_bump(speed_mm_s, limit)
+        drove_s = drove.seconds
+        evidence = loc.update(u, drove.seconds)
+        cell, mass = loc.peak
+        x, y = (float(v) for v in world.cells.mid[cell])
+        (b, db), (s, ds) = loc.estimates()
+        write({"stage": loc.stage, "heading": u, "turn": turn, "spin_s": round(spun, 4),
+               "drive_s": round(drove.seconds, 4), "bumps": drove.bumps,
+               "peak": round(mass, 6), "cell": cell, "point": [round(x, 6), round(y, 6)],
+               "evidence": float(f"{evidence:.6g}"),
+               "spin_bias": [round(b, 6), round(db, 6)], "speed_bias": [round(s, 6),
+                                                                        round(ds, 6)],
+               "restarts": loc.restarts})
+        err.print(f"stage {loc.stage}: heading {u:.3f} rad, drove {drove.seconds:.2f} s; "
+                  f"peak {mass:.4f} at ({x:.3f}, {y:.3f}); spin rate x{1 + b:.4f} +- {db:.4f}, "
+                  f"speed x{1 + s:.3f} +- {ds:.3f}", highlight=False)
+    cell, mass = loc.peak
+    x, y = (float(v) for v in world.cells.mid[cell])
+    write({"record": "final", "stage": loc.stage, "localized": loc.localized,
+           "lost": not loc.consistent, "peak": round(mass, 6), "cell": cell,
+           "point": [round(x, 6), round(y, 6)]})
+    if not loc.consistent:
+        err.print(f"stage {loc.stage}: lost: no hypothesis explains a drive of {drove_s:g} s "
+                  "(the robot was moved, something on the map was, or the map or the "
+                  "robot's numbers are wrong); motors stopped", highlight=False)
+        raise typer.Exit(ExitCode.INCONSISTENT)
+    if not loc.localized:
+        err.print(f"not localized after {loc.stage} stages: peak {mass:.4f} at ({x:.3f}, "
+                  f"{y:.3f})", highlight=False)
+        raise typer.Exit(ExitCode.NOT_REACHED)
+    err.print(f"localized in {loc.stage} stages: within {world.epsilon:g} m of ({x:.3f}, "
+              f"{y:.3f}) with probability {mass:.4f}", highlight=False)
+
+
+def learnt(profile: RobotProfile, loc: Localizer, rate: float) -> RobotProfile:
+    """Return the profile with the spin rate and drive speed the loop estimated."""
+    (b, db), (s, ds) = loc.estimates()
+    return profile.override(spin_rate=round(rate * (1 + b), 6),
+                            spin_rate_sigma=round(rate * db, 6), bias_sigma=round(db, 6),
+                            speed_factor=round(profile.speed_factor * (1 + s), 6))
