@@ -112,6 +112,8 @@ def simulate_closed(source: str, map_file: str | None, robot: str | None,
               "open_loop_stages": open_stages, "localized": float(out.localized.mean()),
               "lost": float(out.lost.mean()), "restarts": int(out.restarts.sum()),
               "wrong": out.wrong, "right_where_believed": right,
+              "kidnapped": int(out.kidnapped.sum()),
+              "kidnap_noticed": None if e.kidnap is None else out.noticed,
               "spin_prior": prior.spin, "speed_prior": prior.speed,
               "spin_error": _error_summary(out.spin, out.localized),
               "speed_error": _error_summary(out.speed, out.localized),
@@ -131,6 +133,9 @@ def simulate_closed(source: str, map_file: str | None, robot: str | None,
         table.add_row("of those, where they believed (95%)",
                       f"{right[0]:.4f} .. {right[1]:.4f}; {out.wrong} wrong")
         table.add_row("said lost (stopped)", f"{out.lost.mean():.4f}")
+        if e.kidnap is not None:
+            table.add_row("kidnapped robots not fooled (said lost, or ended where believed)",
+                          f"{out.noticed:.4f} of {int(out.kidnapped.sum())}")
         if policy.on_lost == "restart":
             table.add_row("restarts", str(int(out.restarts.sum())))
         if prior.spin > 0:

@@ -21,7 +21,9 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from blindloc.belief.clock import DriveClock
+from blindloc.belief.cell import uniform_prior
+from blindloc.belief.clock import DriveClock, timed_step
+from blindloc.belief.joint import JointBelief, joint_prior
 from blindloc.belief.track import INCONSISTENT
 from blindloc.errors import InputError
 from blindloc.geometry.cells import Cells
@@ -49,6 +51,10 @@ STALL = 1e-3
 #: duration drawn uniformly over the clock's horizon, and lost when it is below a hundredth
 #: of it (a normal's 4.5 sigma tail for a 5 s drive), or unexplained twice running.
 UNEXPLAINED, LOST = 1.0, 1e-2
+
+#: The prior chance, per stage, that the robot was moved (or the map changed): the odds a
+#: belief put down afresh must reach to say so, and how many recent stages are watched.
+KIDNAP, WINDOW = 1e-2, 3
 
 
 class Localizer:
@@ -100,6 +106,8 @@ class Localizer:
         #: The stage at which its drives said it is lost (None: not lost).
         self.lost_at: int | None = None
         self.restarts = 0
+        #: Beliefs of the robot put down afresh at each of the last stages (see _moved).
+        self.alternatives: list[_Alternative] = []
 
     @property
     def consistent(self) -> bool:
@@ -108,8 +116,20 @@ class Localizer:
 
     @property
     def marginal(self) -> NDArray[np.float64]:
-        """P(cell); before the first drive from anywhere, along the walls uniformly."""
-        return self.rates.marginal()
+        """P(cell), the chance that the robot was moved since one of the last drives in it.
+
+        Each watched alternative (a robot put down afresh before one of the last drives)
+        weighs ``KIDNAP`` times its odds against the belief; before the first drive from
+        anywhere, along the walls uniformly.
+        """
+        p = self.rates.marginal()
+        total = 1.0
+        for alt in self.alternatives:
+            if alt.drives:
+                w = KIDNAP * math.exp(min(alt.odds, 50.0))
+                p = p + w * alt.belief.marginal()
+                total += w
+        return np.asarray(p / total, dtype=np.float64)
 
     @property
     def peak(self) -> tuple[int, float]:
@@ -158,6 +178,7 @@ class Localizer:
         self.stage += 1
         self.turned += wrap(heading - self.facing)
         self.facing = heading
+        fresh = self.rates.nodes[0].belief is not None
         evidence = self.rates.update(heading, self.turned, seconds)
         if math.isnan(evidence):
             self.explained.append(True)
@@ -165,7 +186,8 @@ class Localizer:
             return evidence
         odds = evidence * self.clock.horizon
         explained = odds >= UNEXPLAINED
-        lost = evidence < INCONSISTENT or odds < LOST or (
+        moved = self._moved(heading, seconds, evidence, fresh)
+        lost = evidence < INCONSISTENT or odds < LOST or moved or (
             not explained and bool(self.explained) and not self.explained[-1])
         self.explained.append(explained)
         if lost:
@@ -177,7 +199,39 @@ class Localizer:
         self.peaks.append(self.peak[1])
         return evidence
 
+    def _moved(self, heading: float, seconds: float, evidence: float, fresh: bool) -> bool:
+        """Whether a robot put down afresh before one of the last drives explains them better.
+
+        One alternative per recent stage: a belief along every wall, heading known as well as
+        the turns tell, stepped through the drives since; against the belief's own evidence
+        over the same drives. Odds of ``1 / KIDNAP`` for any of them: the robot was moved.
+        """
+        (b, _), (s, _) = self.rates.estimate()
+        clock = replace(self.clock, speed=self.clock.speed * (1 + s)) if s else self.clock
+        c = self.clock
+
+        def mix(f: float) -> float:
+            return math.log((1 - c.outlier) * f + c.outlier / c.horizon)
+
+        own = mix(evidence)
+        kept = []
+        for alt in self.alternatives:
+            moved_belief, f = timed_step(alt.belief, self.profiles, self.cells,
+                                         heading + b * self.turned, self.sigma, seconds, clock)
+            alt.belief = moved_belief if f > 0 else alt.belief
+            alt.odds += mix(f) - own
+            alt.drives += 1
+            kept.append(alt)
+        self.alternatives = kept[-(WINDOW - 1):] if WINDOW > 1 else []
+        if fresh:
+            initial = math.hypot(self.initial_sigma, self.sigma * math.sqrt(self.stage))
+            self.alternatives.append(_Alternative(joint_prior(
+                uniform_prior(self.cells), self.sigma, self.policy.max_stages,
+                initial=initial), 0.0, 0))
+        return any(a.odds > -math.log(KIDNAP) for a in kept)
+
     def _restart(self) -> None:
+        self.alternatives = []
         self.restarts += 1
         (m1, d1), (m2, d2) = self.rates.estimate()
         p = self.prior
@@ -189,6 +243,14 @@ class Localizer:
         self.rates = Rates(self.cells, self.profiles, self.sigma, self.clock,
                            self.policy.max_stages, rates, "boundary", initial)
         self.explained, self.peaks = [True], [self.peak[1]]
+
+
+@dataclass
+class _Alternative:
+    belief: JointBelief
+    #: log of its evidence over the drives since, less the belief's own.
+    odds: float
+    drives: int
 
 
 @dataclass(frozen=True)
@@ -255,6 +317,8 @@ class OnlineOutcome:
         How often it started again.
     spin, speed : ndarray of shape (trials, 3)
         Its spin-rate and speed biases: the truth, the final estimate and its std. dev.
+    kidnapped : ndarray of bool
+        Whether it was carried away (``RobotErrors.kidnap``).
     """
 
     stages: NDArray[np.int64]
@@ -268,6 +332,19 @@ class OnlineOutcome:
                                         default_factory=lambda: np.zeros(0, np.int64))
     spin: NDArray[np.float64] = field(repr=False, default_factory=lambda: np.zeros((0, 3)))
     speed: NDArray[np.float64] = field(repr=False, default_factory=lambda: np.zeros((0, 3)))
+    kidnapped: NDArray[np.bool_] = field(repr=False, default_factory=lambda: np.zeros(0, bool))
+
+    @property
+    def noticed(self) -> float:
+        """Return the share of the kidnapped robots that were not fooled (NaN: none was).
+
+        Not fooled: it said lost, or it ended where it believed (it relocalized, after a
+        restart or because its belief still held the place it was carried to).
+        """
+        k = self.kidnapped
+        if not k.any():
+            return math.nan
+        return float((self.lost[k] | self.success[k]).mean())
 
     @property
     def rate(self) -> float:
@@ -342,7 +419,8 @@ def simulate_online(physics: CSpace, cells: Cells, profiles: Profiles, sigma: fl
     out = {"stages": np.zeros(trials, np.int64), "localized": np.zeros(trials, bool),
            "success": np.zeros(trials, bool), "final": np.zeros((trials, 2)),
            "lost": np.zeros(trials, bool), "restarts": np.zeros(trials, np.int64),
-           "spin": np.zeros((trials, 3)), "speed": np.zeros((trials, 3))}
+           "spin": np.zeros((trials, 3)), "speed": np.zeros((trials, 3)),
+           "kidnapped": np.zeros(trials, bool)}
     for r in range(trials):
         # A stream of its own, so that drawing them leaves the robots' other draws as they
         # were without them.
@@ -363,8 +441,10 @@ def simulate_online(physics: CSpace, cells: Cells, profiles: Profiles, sigma: fl
             seconds = float(timer.sample(np.array([float(np.hypot(*(q - before)[0]))]),
                                          rng)[0])
             robot.update(u, seconds)
-            if e.kidnap is not None and robot.stage == e.kidnap:
+            # Carried away between two stages: one that has just ended its loop stays.
+            if e.kidnap is not None and robot.stage == e.kidnap and not robot.done:
                 q, edge = _carried(sim, q, e.kidnap_m, own)
+                out["kidnapped"][r] = True
             cell, mass = robot.peak
             if log is not None:
                 log(r, {"stage": robot.stage, "heading": u, "duration": seconds,
@@ -382,7 +462,7 @@ def simulate_online(physics: CSpace, cells: Cells, profiles: Profiles, sigma: fl
             progress(r + 1, trials)
     return OnlineOutcome(out["stages"], out["localized"], out["success"], trials, seed,
                          out["final"], out["lost"], out["restarts"], out["spin"],
-                         out["speed"])
+                         out["speed"], out["kidnapped"])
 
 
 def _carried(sim: Simulator, q: NDArray[np.float64], metres: float,
