@@ -53,8 +53,8 @@ STALL = 1e-3
 UNEXPLAINED, LOST = 1.0, 1e-2
 
 #: The prior chance, per stage, that the robot was moved (or the map changed): the odds a
-#: belief put down afresh must reach to say so, and how many recent stages are watched.
-KIDNAP, WINDOW = 1e-2, 3
+#: belief put down afresh must reach (1000) to say so, and how many recent stages are watched.
+KIDNAP, WINDOW = 1e-3, 3
 
 
 class Localizer:

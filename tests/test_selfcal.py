@@ -1,0 +1,205 @@
+"""The closed loop out of the box: it learns its spin rate and speed, and knows when it is lost."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+import blindloc as bl
+from blindloc.belief.cell import uniform_prior
+from blindloc.belief.clock import DriveClock, timed_step
+from blindloc.belief.joint import joint_prior
+from blindloc.cli import main
+from blindloc.planning import wrap
+from blindloc.planning.online import Policy, RatePrior, RobotErrors, simulate_online
+from blindloc.planning.pose import pose_message
+from blindloc.planning.rates import Rates
+from blindloc.robot import oi
+from blindloc.robot.emulator import Emulator, Pose, PtyServer
+from blindloc.sim.simulate import Simulator
+from tests.test_robot import FakeClock
+
+MAPS = Path(__file__).resolve().parent.parent / "maps"
+SIGMA = 0.01
+
+
+@pytest.fixture(scope="module")
+def lab() -> bl.World:
+    w = bl.load(MAPS / "lab.yaml", cache=False)
+    w.visibility()
+    return w
+
+
+def _drives(w: bl.World, spin: float, headings: list[float], seed: int
+            ) -> list[tuple[float, float, float]]:
+    """A robot of spin bias ``spin`` driven through ``headings``: (heading, turns, seconds)."""
+    rng = np.random.default_rng(seed)
+    sim, clock = Simulator(w.physics), DriveClock()
+    q, edge = sim.uniform_starts(1, rng)
+    facing = theta = turned = 0.0
+    out = []
+    for u in headings:
+        turn = wrap(u - facing)
+        turned += turn
+        theta += (1 + spin) * turn + SIGMA * float(rng.standard_normal())
+        facing = u
+        before = q.copy()
+        sim.drive(q, edge, np.array([theta]))
+        t = float(clock.sample(np.array([float(np.hypot(*(q - before)[0]))]), rng)[0])
+        out.append((u, turned, t))
+    return out
+
+
+def test_the_rates_mixture_agrees_with_a_dense_grid_of_spin_rates(lab: bl.World) -> None:
+    # The reference: 101 robots of spin biases 0.5% apart, each its own joint belief stepped
+    # through the same drives, weighted by prior times the likelihood of every duration.
+    # The quadrature's 5 nodes, placed anew as the posterior moves, must give its mean and
+    # spread, and the same belief over cells.
+    clock = DriveClock()
+    drives = _drives(lab, 0.07, [1.2, -2.0, 2.6, -0.4, 1.9], seed=3)
+    rates = Rates(lab.cells, lab.profiles, SIGMA, clock, 40, RatePrior(spin=0.1, speed=0.0))
+    for u, turned, t in drives:
+        rates.update(u, turned, t)
+    (mean, sd), (speed, speed_sd) = rates.estimate()
+    grid = np.linspace(-0.25, 0.25, 101)
+    log = np.zeros(len(grid))
+    cells = np.zeros((len(grid), len(lab.cells)))
+    for i, b in enumerate(grid):
+        belief = joint_prior(uniform_prior(lab.cells), SIGMA, 40)
+        for u, turned, t in drives:
+            moved, f = timed_step(belief, lab.profiles, lab.cells, u + b * turned, SIGMA, t,
+                                  clock)
+            log[i] += math.log((1 - clock.outlier) * f + clock.outlier / clock.horizon)
+            belief = moved if f > 0 else belief
+        log[i] += -0.5 * (b / 0.1) ** 2
+        cells[i] = belief.marginal()
+    w = np.exp(log - log.max())
+    w /= w.sum()
+    ref_mean = float(w @ grid)
+    ref_sd = math.sqrt(float(w @ (grid - ref_mean) ** 2))
+    assert ref_sd < 0.02 and abs(ref_mean - 0.07) < 3 * ref_sd + 0.005   # the data tell it
+    assert abs(mean - ref_mean) <= max(0.25 * ref_sd, 0.002)
+    assert 0.6 * ref_sd <= sd <= 1.6 * ref_sd
+    assert (speed, speed_sd) == (0.0, 0.0)
+    assert 0.5 * np.abs(rates.marginal() - w @ cells).sum() < 0.05
+
+
+def test_an_uncalibrated_robot_localizes_where_it_believes_and_learns_its_rates(
+        lab: bl.World) -> None:
+    # Spin rates off by up to 15% and speeds by up to 10%, nothing calibrated: the robots
+    # that say localized stand where they believe, and their rate estimates are honest
+    # (the truth within a few of their own std. devs.).
+    out = simulate_online(lab.physics, lab.cells, lab.profiles, SIGMA, DriveClock(),
+                          Policy(delta=0.01), trials=4, seed=4,
+                          errors=RobotErrors(bias=(-0.15, 0.15), speed_bias=(-0.1, 0.1)),
+                          rates=RatePrior(0.1, 0.1))
+    assert out.localized.sum() >= 3 and out.wrong == 0
+    spin = out.spin[out.localized]
+    assert np.all(np.abs(spin[:, 1] - spin[:, 0]) <= 4 * spin[:, 2] + 0.002)
+    assert np.median(np.abs(spin[:, 1] - spin[:, 0])) < 0.03
+    # Without self-calibration the same robots are lost or sure and wrong far more often.
+    blind = simulate_online(lab.physics, lab.cells, lab.profiles, SIGMA, DriveClock(),
+                            Policy(delta=0.01), trials=4, seed=4,
+                            errors=RobotErrors(bias=(-0.15, 0.15), speed_bias=(-0.1, 0.1)))
+    assert blind.success.sum() < out.success.sum()
+
+
+def test_a_kidnapped_robot_says_lost_and_is_never_sure_and_wrong(lab: bl.World) -> None:
+    policy = Policy(delta=0.01)
+    kid = simulate_online(lab.physics, lab.cells, lab.profiles, SIGMA, DriveClock(), policy,
+                          trials=12, seed=5, errors=RobotErrors(kidnap=2))
+    # Carried 2 m after its second drive: the robots still going then (most) say lost, or
+    # their belief still held where they were carried; none is sure and wrong.
+    assert kid.kidnapped.sum() >= 8 and kid.wrong == 0 and kid.noticed == 1.0
+    assert kid.lost.sum() >= 6
+    # Put down again where it stands, it localizes afresh.
+    again = simulate_online(lab.physics, lab.cells, lab.profiles, SIGMA, DriveClock(),
+                            Policy(delta=0.01, on_lost="restart"), trials=12, seed=5,
+                            errors=RobotErrors(kidnap=2))
+    assert again.restarts.sum() >= 6 and not again.lost.any()
+    assert again.success.mean() >= 0.75
+    # No kidnapping: never lost.
+    calm = simulate_online(lab.physics, lab.cells, lab.profiles, SIGMA, DriveClock(), policy,
+                           trials=12, seed=5)
+    assert not calm.lost.any() and calm.wrong <= 1
+
+
+def test_the_pose_message_is_a_ros_pose_with_its_covariance(lab: bl.World) -> None:
+    p = np.zeros(len(lab.cells))
+    p[10], p[11] = 0.9, 0.1
+    doc = yaml.safe_load(pose_message(p, lab.cells, 1.0, 0.02, 0.0004))
+    assert doc["header"]["frame_id"] == "map"
+    pos, q = doc["pose"]["pose"]["position"], doc["pose"]["pose"]["orientation"]
+    mean = 0.9 * lab.cells.mid[10] + 0.1 * lab.cells.mid[11]
+    assert (pos["x"], pos["y"]) == pytest.approx(tuple(mean), abs=1e-6)
+    assert math.hypot(q["z"], q["w"]) == pytest.approx(1.0)
+    assert 2 * math.atan2(q["z"], q["w"]) == pytest.approx(1.02)
+    c = np.array(doc["pose"]["covariance"]).reshape(6, 6)
+    assert np.allclose(c, c.T) and np.all(np.linalg.eigvalsh(c) >= -1e-12)
+    assert c[5, 5] == pytest.approx(0.0004)
+    # Along one cell alone: its length^2 / 12 in its direction, nothing across.
+    one = np.zeros(len(lab.cells))
+    one[10] = 1.0
+    c1 = np.array(yaml.safe_load(pose_message(one, lab.cells, 0.0, 0.0, 0.0))["pose"]
+                  ["covariance"]).reshape(6, 6)
+    assert np.trace(c1[:2, :2]) == pytest.approx(lab.cells.length[10] ** 2 / 12, rel=1e-4)
+
+
+def test_localize_on_the_emulator_with_a_9_percent_fast_spin_and_no_calibration(
+        capsys: pytest.CaptureFixture[str], tmp_path: Path, lab: bl.World,
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    # The robot out of the box: it spins 9% faster than nominal, its pace is off by 3%,
+    # it starts and stops as late as a Create 2 does (emulate --robot create2), and nobody
+    # calibrated it. blindloc localize needs only the map.
+    clock = FakeClock()
+    monkeypatch.setattr("blindloc.cli.closed.SystemClock", lambda: clock)
+    emu = Emulator(lab.physics, Pose(1.0, 0.17, 0.0), oi.MODELS["create2"], sigma=0.01,
+                   seed=6, rate_error=0.09, speed_sigma=0.03, latency=0.1,
+                   latency_sigma=0.02, snap=lab.snap)
+    server = PtyServer(emu, clock.now, 115200).start()
+    clock.settle = server.settle
+    log, pose, learnt = tmp_path / "run.jsonl", tmp_path / "pose.yaml", tmp_path / "robot.yaml"
+    try:
+        code = main(["localize", str(MAPS / "lab.yaml"), "--port", server.path, "--yes",
+                     "--log", str(log), "--pose-out", str(pose), "--update-profile",
+                     str(learnt)])
+        server.settle()
+    finally:
+        server.close()
+    err = capsys.readouterr()[1]
+    assert code == 0, err
+    rows = [json.loads(line) for line in log.read_text().splitlines()]
+    assert rows[0]["record"] == "assumed" and rows[-1]["record"] == "final"
+    x, y = rows[-1]["point"]
+    assert math.hypot(emu.pose.x - x, emu.pose.y - y) <= 2 * 0.05
+    stages = [r for r in rows if "stage" in r and "record" not in r]
+    b, db = stages[-1]["spin_bias"]
+    assert abs(b - 0.09) <= 4 * db + 0.002 and db < 0.05
+    at = yaml.safe_load(pose.read_text())["pose"]["pose"]["position"]
+    assert math.hypot(at["x"] - emu.pose.x, at["y"] - emu.pose.y) <= 2 * 0.05
+    profile = yaml.safe_load(learnt.read_text())
+    nominal = 2 * 0.2 / oi.MODELS["create2"].wheelbase
+    assert profile["spin_rate"] == pytest.approx(nominal * (1 + b), rel=1e-5)
+    # Its log feeds track --durations -: the records are skipped.
+    assert all("drive_s" in r for r in stages)
+
+
+def test_simulate_needs_no_plan_for_the_closed_loop(capsys: pytest.CaptureFixture[str],
+                                                    tmp_path: Path) -> None:
+    code = main(["simulate", str(MAPS / "lab.yaml"), "--online", "--trials", "4", "--json",
+                 "--spin-prior", "0", "--speed-prior", "0", "--start", "anywhere",
+                 "--initial-heading-sigma", "0.02", "--bias", "0.01", "--no-cache"])
+    report = json.loads(capsys.readouterr()[0])
+    assert report["open_loop_stages"] is None and report["start"] == "anywhere"
+    assert report["bias"] == [0.01, 0.01] and report["trials"] == 4
+    assert code == (0 if report["passed"] else 3) and report["wrong"] == 0
+    for args, message in ((["--bias", "-0.1,0.1"], "only with --online"),
+                          (["--online", "--bias", "0.7"], "--bias must lie in -0.5..0.5"),
+                          (["--online", "--on-lost", "panic"], "--on-lost must be stop")):
+        code = main(["simulate", str(MAPS / "lab.yaml"), *args, "--trials", "2"])
+        assert code == 1 and message in capsys.readouterr()[1]
