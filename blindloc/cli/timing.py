@@ -12,6 +12,7 @@ import typer
 from blindloc.belief.clock import DriveClock
 from blindloc.cli.app import parse_floats
 from blindloc.errors import InputError
+from blindloc.planning.rates import RatePrior
 from blindloc.robot.profile import RobotProfile
 
 LookaheadOpt = Annotated[str, typer.Option(
@@ -63,6 +64,8 @@ def read_durations(text: str) -> list[float]:
                 item = json.loads(line)
             except json.JSONDecodeError as exc:
                 raise InputError(f"<stdin>:{n}: not JSON: {exc.msg}") from None
+            if isinstance(item, dict) and "record" in item:
+                continue  # what a closed loop assumed, or its final belief: no drive
             value = item.get("drive_s") if isinstance(item, dict) else item
             if isinstance(value, bool) or not isinstance(value, (int, float)):
                 raise InputError(f"<stdin>:{n}: expected a number of seconds or an object "
@@ -73,3 +76,72 @@ def read_durations(text: str) -> list[float]:
             raise InputError(f"--durations: stage {k}'s duration must be >= 0 seconds, "
                              f"got {v:g}")
     return values
+
+
+OnLostOpt = Annotated[str, typer.Option(
+    "--on-lost", metavar="stop|restart",
+    help="With the closed loop, what a robot does when a drive's duration says it is lost "
+         "(no hypothesis explains it: the robot was moved, a chair was, the map or the "
+         "robot's numbers are wrong): stop (exit 6, saying at which stage and why), or "
+         "restart (drop the belief to one along every wall and localize again, at most "
+         "--restarts times).")]
+RestartsOpt = Annotated[int, typer.Option(
+    "--restarts", metavar="N", help="With --on-lost restart: the most restarts.")]
+MaxStagesOpt = Annotated[int, typer.Option(
+    "--max-stages", metavar="K", help="The closed loop stops after K stages, localized or "
+                                      "not.")]
+LoopDeltaOpt = Annotated[float | None, typer.Option(
+    "--delta", metavar="P", show_default="the plan's; 0.01 without a plan",
+    help="The closed loop stops once one cell holds at least 1 - P of the mass.")]
+StartHeadingOpt = Annotated[float | None, typer.Option(
+    "--initial-heading", metavar="RAD", show_default="the plan's; 0 without a plan",
+    help="The heading the robot faces at the start, radians.")]
+
+
+def on_lost_choice(text: str, restarts: int) -> Literal["stop", "restart"]:
+    """Check --on-lost and --restarts."""
+    if text not in ("stop", "restart"):
+        raise InputError(f"--on-lost must be stop or restart, got {text!r}")
+    if not 0 <= restarts <= 100:
+        raise InputError(f"--restarts must lie in 0..100, got {restarts}")
+    return text  # type: ignore[return-value]
+
+
+def parse_range(text: str, name: str) -> tuple[float, float]:
+    """Parse a fraction B, or a range LO,HI drawn from uniformly (``-0.1,0.1``)."""
+    values = parse_floats(text, name)
+    if len(values) not in (1, 2):
+        raise InputError(f"{name} takes a fraction B or a range LO,HI, got {text!r}")
+    lo, hi = min(values), max(values)
+    if not -0.5 <= lo <= hi <= 0.5:
+        raise InputError(f"{name} must lie in -0.5..0.5, got {text!r}")
+    return lo, hi
+
+
+SpinPriorOpt = Annotated[float | None, typer.Option(
+    "--spin-prior", metavar="F",
+    show_default="the profile's bias sigma when it measured the spin rate, else 0.1",
+    help="What the closed loop knows of the spin rate before it starts: the std. dev. of "
+         "its bias, a fraction (0.1: within +-20% of the profile's, or the nominal, rate); "
+         "it learns the rate as it localizes. 0: trust the profile's rate.")]
+SpeedPriorOpt = Annotated[float | None, typer.Option(
+    "--speed-prior", metavar="F",
+    show_default="0.02 when the profile measured the drive speed, else 0.1",
+    help="The same for the drive speed: the std. dev. of its bias, a fraction. 0: trust "
+         "the profile's speed.")]
+
+
+def rate_prior(profile: RobotProfile, spin: float | None, speed: float | None) -> RatePrior:
+    """Return the closed loop's prior on the spin-rate and speed biases.
+
+    From the options, else the profile: a rate it measured is known to its residual, one
+    it did not to +-20%.
+    """
+    if spin is None:
+        spin = max(profile.bias_sigma, 0.005) if profile.spin_rate is not None else 0.1
+    if speed is None:
+        speed = 0.02 if profile.speed_factor != 1.0 else 0.1
+    for name, value in (("--spin-prior", spin), ("--speed-prior", speed)):
+        if not (math.isfinite(value) and 0 <= value <= 0.3):
+            raise InputError(f"{name} must be a fraction in 0..0.3, got {value:g}")
+    return RatePrior(spin=spin, speed=speed)
