@@ -2,12 +2,12 @@
 
 For every shipped map: the default open-loop plan at delta 0.01 (``blindloc plan MAP --delta
 0.01``: its stages, and its success over 20,000 robots, seed 7) against ``blindloc simulate
-PLAN --map MAP --online --trials ROBOTS --seed 7 --speed-sigma S``: the closed loop on
-``ROBOTS`` simulated robots whose drives are timed by the drive-time model at speed errors S
-of 1%, 3% and 10% (a nominal robot's clock: latency 0.1 s +- 0.02 s, a 15 ms poll), with the
-plan's sigma and delta, as that command runs it. The many-robot rows of
-docs/results.md: ``--maps lab --robots 400 --seed 11 --speed-errors 0.03`` (and the office
-with 383), printed instead of written.
+PLAN --map MAP --online --trials ROBOTS --seed 7 --speed-sigma S --spin-prior 0
+--speed-prior 0``: the closed loop, its rates known, on ``ROBOTS`` simulated robots whose
+drives are timed by the drive-time model at speed errors S of 1%, 3% and 10% (a nominal
+robot's clock: latency 0.1 s +- 0.02 s, a 15 ms poll), with the plan's sigma and delta, as
+that command runs it. The many-robot rows of docs/results.md: ``--maps lab --robots 400
+--seed 11 --speed-errors 0.03`` (and the office with 383), printed instead of written.
 """
 
 from __future__ import annotations
@@ -58,7 +58,8 @@ def table(robots: int, maps: list[str] = MAPS, seed: int = SEED,
             print(lines[-1], flush=True)
     intro = (f"The default open-loop plan (`blindloc plan MAP --delta {DELTA}`, MAP as in the "
              "first column) against the closed loop (`blindloc simulate PLAN --map MAP "
-             f"--online --trials {robots} --seed {seed} --speed-sigma S`) on {robots} "
+             f"--online --trials {robots} --seed {seed} --speed-sigma S --spin-prior 0 "
+             f"--speed-prior 0`) on {robots} "
              f"simulated robots per speed error; *median*, *95th pct*: stages until the "
              "belief's peak reached 0.99; "
              "*success*: robots within epsilon of that peak cell (95% interval). The open "
