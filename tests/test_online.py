@@ -57,8 +57,10 @@ def lab_plan(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 def test_simulate_online_reports_stages_beside_the_plans(capsys: pytest.CaptureFixture[str],
                                                          lab_plan: Path) -> None:
+    # Robots that know their rates (the self-calibrating loop: tests/test_selfcal.py).
     code = main(["simulate", str(lab_plan), "--map", str(MAPS / "lab.yaml"), "--online",
-                 "--trials", str(LAB_ROBOTS), "--json"])
+                 "--trials", str(LAB_ROBOTS), "--json", "--spin-prior", "0",
+                 "--speed-prior", "0"])
     report = json.loads(capsys.readouterr()[0])
     assert code == 0 and report["passed"]
     assert report["trials"] == LAB_ROBOTS and report["open_loop_stages"] == 6
@@ -134,7 +136,8 @@ def test_the_lookahead_predicts_beliefs_and_the_drive_that_localizes() -> None:
 def test_simulate_online_takes_the_lookahead_score(capsys: pytest.CaptureFixture[str],
                                                    lab_plan: Path) -> None:
     code = main(["simulate", str(lab_plan), "--map", str(MAPS / "lab.yaml"), "--online",
-                 "--lookahead", "peak", "--trials", str(LAB_ROBOTS), "--json", "-q"])
+                 "--lookahead", "peak", "--trials", str(LAB_ROBOTS), "--json", "-q",
+                 "--spin-prior", "0", "--speed-prior", "0"])
     report = json.loads(capsys.readouterr()[0])
     assert code == 0 and report["lookahead"] == "peak" and report["passed"]
     assert report["trials"] == LAB_ROBOTS and report["success"] >= 0.95

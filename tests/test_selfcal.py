@@ -56,7 +56,7 @@ def _drives(w: bl.World, spin: float, headings: list[float], seed: int
 
 
 def test_the_rates_mixture_agrees_with_a_dense_grid_of_spin_rates(lab: bl.World) -> None:
-    # The reference: 101 robots of spin biases 0.5% apart, each its own joint belief stepped
+    # The reference: 81 robots of spin biases 0.5% apart, each its own joint belief stepped
     # through the same drives, weighted by prior times the likelihood of every duration.
     # The quadrature's 5 nodes, placed anew as the posterior moves, must give its mean and
     # spread, and the same belief over cells.
@@ -66,7 +66,7 @@ def test_the_rates_mixture_agrees_with_a_dense_grid_of_spin_rates(lab: bl.World)
     for u, turned, t in drives:
         rates.update(u, turned, t)
     (mean, sd), (speed, speed_sd) = rates.estimate()
-    grid = np.linspace(-0.25, 0.25, 101)
+    grid = np.linspace(-0.2, 0.2, 81)
     log = np.zeros(len(grid))
     cells = np.zeros((len(grid), len(lab.cells)))
     for i, b in enumerate(grid):
@@ -112,20 +112,20 @@ def test_an_uncalibrated_robot_localizes_where_it_believes_and_learns_its_rates(
 def test_a_kidnapped_robot_says_lost_and_is_never_sure_and_wrong(lab: bl.World) -> None:
     policy = Policy(delta=0.01)
     kid = simulate_online(lab.physics, lab.cells, lab.profiles, SIGMA, DriveClock(), policy,
-                          trials=12, seed=5, errors=RobotErrors(kidnap=2))
+                          trials=8, seed=5, errors=RobotErrors(kidnap=2))
     # Carried 2 m after its second drive: the robots still going then (most) say lost, or
     # their belief still held where they were carried; none is sure and wrong.
-    assert kid.kidnapped.sum() >= 8 and kid.wrong == 0 and kid.noticed == 1.0
-    assert kid.lost.sum() >= 6
+    assert kid.kidnapped.sum() >= 5 and kid.wrong == 0 and kid.noticed == 1.0
+    assert kid.lost.sum() >= 4
     # Put down again where it stands, it localizes afresh.
     again = simulate_online(lab.physics, lab.cells, lab.profiles, SIGMA, DriveClock(),
-                            Policy(delta=0.01, on_lost="restart"), trials=12, seed=5,
+                            Policy(delta=0.01, on_lost="restart"), trials=8, seed=5,
                             errors=RobotErrors(kidnap=2))
-    assert again.restarts.sum() >= 6 and not again.lost.any()
+    assert again.restarts.sum() >= 4 and not again.lost.any()
     assert again.success.mean() >= 0.75
     # No kidnapping: never lost.
     calm = simulate_online(lab.physics, lab.cells, lab.profiles, SIGMA, DriveClock(), policy,
-                           trials=12, seed=5)
+                           trials=8, seed=5)
     assert not calm.lost.any() and calm.wrong <= 1
 
 

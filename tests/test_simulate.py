@@ -413,8 +413,8 @@ def test_a_sweep_is_the_grid_of_single_simulations_and_the_plan_records_its_line
 
 
 @pytest.mark.parametrize(("args", "says"), [
-    (["--bias", "0.7"], "--bias must be a fraction in -0.5..0.5"),
-    (["--bias", "nan"], "--bias must be a fraction"),
+    (["--bias", "0.7"], "--bias must lie in -0.5..0.5"),
+    (["--bias", "nan"], "--bias: expected finite numbers"),
     (["--sweep", "--bias", "0.01"], "--sweep sets the noise scale and the bias itself"),
     (["--sweep", "--noise-scale", "2"], "--sweep sets the noise scale"),
 ])

@@ -1,0 +1,233 @@
+"""One robot's closed loop: its belief over cells and rates, its next heading, and when it is lost.
+
+:class:`Localizer` chooses each drive with :func:`~blindloc.planning.lookahead.choose_from`
+over the mixture of :mod:`~blindloc.planning.rates`, and watches a robot put down afresh
+before each of the last stages to tell a kidnapping from bad luck.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from blindloc.belief.cell import uniform_prior
+from blindloc.belief.clock import DriveClock, timed_step
+from blindloc.belief.joint import JointBelief, joint_prior
+from blindloc.belief.track import INCONSISTENT
+from blindloc.geometry.cells import Cells
+from blindloc.geometry.visibility import Profiles
+from blindloc.planning.adjust import wrap
+from blindloc.planning.lookahead import LOOKAHEAD_FLOOR, Policy, choose_from
+from blindloc.planning.rates import RatePrior, Rates
+
+#: A peak that grew by less than this in two stages has stalled.
+STALL = 1e-3
+
+#: A drive is unexplained when the model's density of its duration is below that of a
+#: duration drawn uniformly over the clock's horizon, and lost when it is below a hundredth
+#: of it (a normal's 4.5 sigma tail for a 5 s drive), or unexplained twice running.
+UNEXPLAINED, LOST = 1.0, 1e-2
+
+#: The prior chance, per stage, that the robot was moved (or the map changed): the odds a
+#: belief put down afresh must reach (1000) to say so, and how many recent stages are watched.
+KIDNAP, WINDOW = 1e-3, 3
+
+
+class Localizer:
+    """One robot's closed loop: its belief, the next heading, and whether it is lost.
+
+    Parameters
+    ----------
+    cells, profiles : Cells, Profiles
+        The map's cells and visibility profiles.
+    sigma : float
+        Per-stage heading error std. dev., radians.
+    clock : DriveClock
+        The drive-time model.
+    policy : Policy
+        The policy's settings.
+    rng : numpy.random.Generator
+        Draws the lookahead's sampled durations.
+    first : float, optional
+        The first heading, if already chosen (it depends only on the prior).
+    start : {"boundary", "anywhere"}
+        Where the robot was put down: against a wall, or anywhere in the free space (its
+        first drive is then straight ahead, at ``initial_heading``, to the nearest wall).
+    initial_sigma : float
+        Std. dev. of its initial heading error, radians.
+    initial_heading : float
+        The heading it faces at the start, radians.
+    rates : RatePrior, optional
+        What is known of its spin-rate and speed biases (default: both exactly 0); with a
+        spread, it estimates them as it goes (:mod:`~blindloc.planning.rates`).
+    """
+
+    def __init__(self, cells: Cells, profiles: Profiles, sigma: float, clock: DriveClock,
+                 policy: Policy, rng: np.random.Generator, first: float | None = None, *,
+                 start: Literal["boundary", "anywhere"] = "boundary",
+                 initial_sigma: float = 0.0, initial_heading: float = 0.0,
+                 rates: RatePrior | None = None) -> None:
+        self.cells, self.profiles, self.sigma = cells, profiles, sigma
+        self.clock, self.policy, self.rng = clock, policy, rng
+        self.initial_sigma = initial_sigma
+        self.first = initial_heading if start == "anywhere" else first
+        self.prior = rates or RatePrior(spin=0.0, speed=0.0)
+        self.rates = Rates(cells, profiles, sigma, clock, policy.max_stages, self.prior, start,
+                           initial_sigma)
+        self.stage = 0
+        self.facing, self.turned = initial_heading, 0.0
+        self.peaks: list[float] = []
+        #: Per stage since the last start: whether the model explained its duration.
+        self.explained: list[bool] = []
+        #: The stage at which its drives said it is lost (None: not lost).
+        self.lost_at: int | None = None
+        self.restarts = 0
+        #: Beliefs of the robot put down afresh at each of the last stages (see _moved).
+        self.alternatives: list[_Alternative] = []
+
+    @property
+    def consistent(self) -> bool:
+        """False once a drive said the robot is lost (and it has not started again)."""
+        return self.lost_at is None
+
+    @property
+    def marginal(self) -> NDArray[np.float64]:
+        """P(cell), the chance that the robot was moved since one of the last drives in it.
+
+        Each watched alternative (a robot put down afresh before one of the last drives)
+        weighs ``KIDNAP`` times its odds against the belief; before the first drive from
+        anywhere, along the walls uniformly.
+        """
+        p = self.rates.marginal()
+        total = 1.0
+        for alt in self.alternatives:
+            if alt.drives:
+                w = KIDNAP * math.exp(min(alt.odds, 50.0))
+                p = p + w * alt.belief.marginal()
+                total += w
+        return np.asarray(p / total, dtype=np.float64)
+
+    @property
+    def peak(self) -> tuple[int, float]:
+        """The most probable cell and its mass."""
+        p = self.marginal
+        cell = int(np.argmax(p))
+        return cell, float(p[cell])
+
+    @property
+    def localized(self) -> bool:
+        """Whether the peak reached ``1 - delta`` on a belief the last drive did not contradict."""
+        return (self.consistent and self.stage > 0 and bool(self.explained)
+                and self.explained[-1] and self.peak[1] >= 1 - self.policy.delta)
+
+    @property
+    def done(self) -> bool:
+        """Whether to stop: localized, out of stages, or lost (with no restart left)."""
+        return not self.consistent or self.stage >= self.policy.max_stages or self.localized
+
+    def estimates(self) -> tuple[tuple[float, float], tuple[float, float]]:
+        """Return the spin-rate and speed biases' posterior mean and std. dev., fractions."""
+        return self.rates.estimate()
+
+    def next_heading(self) -> float:
+        """Return the heading of the next drive."""
+        if self.rates.nodes[0].belief is None or (self.stage == 0 and self.first is not None):
+            return float(self.first if self.first is not None else self.facing)
+        # A peak that has stopped growing for two stages: the next drive should tell the
+        # remaining hypotheses apart instead (the myopic score hops in a corner).
+        p = self.peaks
+        stalled = len(p) >= 3 and p[-1] <= max(p[-3:-1]) + STALL
+        mix = self.rates.spreads(self.sigma, LOOKAHEAD_FLOOR)
+        return choose_from(lambda u: mix.at(self.turned + wrap(u - self.facing)), mix.width,
+                           self.profiles, self.cells, mix.clock, self.policy, self.rng,
+                           identify=stalled)
+
+    def update(self, heading: float, seconds: float) -> float:
+        """Take the drive at ``heading`` that lasted ``seconds``; return its evidence.
+
+        The evidence is the duration's density under the belief, per second (NaN for the
+        first drive from anywhere, whose length from an unknown point says little). A drive
+        the model explains far worse than a random duration makes the robot lost; with
+        ``on_lost="restart"`` it starts again from a belief along every wall, where the
+        drive has just left it, keeping what it has learnt of its rates.
+        """
+        self.stage += 1
+        self.turned += wrap(heading - self.facing)
+        self.facing = heading
+        fresh = self.rates.nodes[0].belief is not None
+        evidence = self.rates.update(heading, self.turned, seconds)
+        if math.isnan(evidence):
+            self.explained.append(True)
+            self.peaks.append(self.peak[1])
+            return evidence
+        odds = evidence * self.clock.horizon
+        explained = odds >= UNEXPLAINED
+        moved = self._moved(heading, seconds, evidence, fresh)
+        lost = evidence < INCONSISTENT or odds < LOST or moved or (
+            not explained and bool(self.explained) and not self.explained[-1])
+        self.explained.append(explained)
+        if lost:
+            if self.policy.on_lost == "restart" and self.restarts < self.policy.restarts:
+                self._restart()
+            else:
+                self.lost_at = self.stage
+            return evidence
+        self.peaks.append(self.peak[1])
+        return evidence
+
+    def _moved(self, heading: float, seconds: float, evidence: float, fresh: bool) -> bool:
+        """Whether a robot put down afresh before one of the last drives explains them better.
+
+        One alternative per recent stage: a belief along every wall, heading known as well as
+        the turns tell, stepped through the drives since; against the belief's own evidence
+        over the same drives. Odds of ``1 / KIDNAP`` for any of them: the robot was moved.
+        """
+        (b, _), (s, _) = self.rates.estimate()
+        clock = replace(self.clock, speed=self.clock.speed * (1 + s)) if s else self.clock
+        c = self.clock
+
+        def mix(f: float) -> float:
+            return math.log((1 - c.outlier) * f + c.outlier / c.horizon)
+
+        own = mix(evidence)
+        kept = []
+        for alt in self.alternatives:
+            moved_belief, f = timed_step(alt.belief, self.profiles, self.cells,
+                                         heading + b * self.turned, self.sigma, seconds, clock)
+            alt.belief = moved_belief if f > 0 else alt.belief
+            alt.odds += mix(f) - own
+            alt.drives += 1
+            kept.append(alt)
+        self.alternatives = kept[-(WINDOW - 1):] if WINDOW > 1 else []
+        if fresh:
+            initial = math.hypot(self.initial_sigma, self.sigma * math.sqrt(self.stage))
+            self.alternatives.append(_Alternative(joint_prior(
+                uniform_prior(self.cells), self.sigma, self.policy.max_stages,
+                initial=initial), 0.0, 0))
+        return any(a.odds > -math.log(KIDNAP) for a in kept)
+
+    def _restart(self) -> None:
+        self.alternatives = []
+        self.restarts += 1
+        (m1, d1), (m2, d2) = self.rates.estimate()
+        p = self.prior
+        rates = RatePrior(spin=min(2 * d1, p.spin), speed=min(2 * d2, p.speed),
+                          spin_mean=m1, speed_mean=m2, spin_nodes=p.spin_nodes,
+                          speed_nodes=p.speed_nodes)
+        # The heading is known again only as well as the turns since the start tell it.
+        initial = math.hypot(self.initial_sigma, self.sigma * math.sqrt(self.stage))
+        self.rates = Rates(self.cells, self.profiles, self.sigma, self.clock,
+                           self.policy.max_stages, rates, "boundary", initial)
+        self.explained, self.peaks = [True], [self.peak[1]]
+
+
+@dataclass
+class _Alternative:
+    belief: JointBelief
+    #: log of its evidence over the drives since, less the belief's own.
+    odds: float
+    drives: int
