@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import signal
 import sys
 from pathlib import Path
 from typing import Annotated
@@ -26,7 +25,7 @@ from blindloc.cli.app import (
     open_world,
     parse_start,
 )
-from blindloc.cli.link import Stop, baud_of, on_sigterm, robot_failed, wheel_speed
+from blindloc.cli.link import baud_of, connected, wheel_speed
 from blindloc.cli.loop import learnt, run_online
 from blindloc.cli.output import err
 from blindloc.cli.profile import (
@@ -60,7 +59,7 @@ from blindloc.errors import InputError
 from blindloc.planning.online import Localizer, Policy
 from blindloc.planning.pose import pose_message
 from blindloc.robot import oi
-from blindloc.robot.driver import LinkError, Roomba, SafetyAbort, SystemClock, open_port
+from blindloc.robot.driver import SystemClock
 from blindloc.robot.profile import dump_profile
 from blindloc.world.cache import atomic_write
 
@@ -182,30 +181,9 @@ def localize(
                "delta": policy.delta, "max_stages": max_stages, "start": start,
                "initial_heading": heading, "initial_heading_sigma": initial_sigma,
                "spin_prior": prior.spin, "speed_prior": prior.speed, "on_lost": on_lost}
-    roomba: Roomba | None = None
-    previous = signal.signal(signal.SIGTERM, on_sigterm)
-    try:
-        rate_baud = baud_of(baud, profile)
-        roomba = Roomba(open_port(port, rate_baud or oi.MODELS[profile.model].baud),
-                        oi.MODELS[profile.model], SystemClock())
-        if rate_baud is None:
-            err.print(f"the robot answers at {roomba.probe()} baud")
-        else:
-            roomba.connect()
-        roomba.safe()
+    with connected(port, baud_of(baud, profile), oi.MODELS[profile.model], SystemClock(),
+                   sink=sink) as roomba:
         run_online(roomba, w, loc, rate, v, limit, sink, assumed)
-    except (SafetyAbort, LinkError) as exc:
-        robot_failed(exc)
-    except (Stop, KeyboardInterrupt) as exc:
-        what = "terminated" if isinstance(exc, Stop) else "interrupted"
-        err.print(f"{what}: motors stopped, robot in Passive mode")
-        raise typer.Exit(ExitCode.INTERRUPTED) from None
-    finally:
-        if roomba is not None:
-            roomba.close()
-        signal.signal(signal.SIGTERM, previous)
-        if sink is not None:
-            sink.close()
     mean, var = loc.rates.heading_error(loc.turned)
     if pose_out is not None:
         text = pose_message(loc.marginal, w.cells, loc.facing, mean, var)

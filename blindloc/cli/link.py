@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import math
+import signal
+from collections.abc import Iterator
+from contextlib import contextmanager
 from types import FrameType
-from typing import NoReturn
+from typing import IO, NoReturn
 
 import typer
 
@@ -12,7 +15,7 @@ from blindloc.cli.app import ExitCode
 from blindloc.cli.output import err
 from blindloc.errors import InputError
 from blindloc.robot import oi
-from blindloc.robot.driver import LinkError, SafetyAbort
+from blindloc.robot.driver import Clock, LinkError, Roomba, SafetyAbort, open_port
 from blindloc.robot.profile import RobotProfile
 
 
@@ -69,3 +72,39 @@ def robot_failed(exc: SafetyAbort | LinkError) -> NoReturn:
         raise typer.Exit(ExitCode.SAFETY_ABORT) from None
     err.print(f"link error: {exc}")
     raise typer.Exit(ExitCode.LINK_ERROR) from None
+
+
+@contextmanager
+def connected(port: str, baud: int | None, model: oi.Model, clock: Clock,
+              full: bool = False, sink: IO[str] | None = None) -> Iterator[Roomba]:
+    """Open the robot, in Safe (or Full) mode, for the block; every way out stops it.
+
+    ``baud`` None probes for it. A safety abort or a link error exits 4 or 5, SIGTERM and
+    Ctrl-C exit 130; the port is closed, SIGTERM's handler restored and ``sink`` (a run's
+    log) closed on the way out.
+    """
+    roomba: Roomba | None = None
+    previous = signal.signal(signal.SIGTERM, on_sigterm)
+    try:
+        roomba = Roomba(open_port(port, baud or model.baud), model, clock)
+        if baud is None:
+            err.print(f"the robot answers at {roomba.probe()} baud")
+        else:
+            roomba.connect()
+        if full:
+            roomba.full()
+        else:
+            roomba.safe()
+        yield roomba
+    except (SafetyAbort, LinkError) as exc:
+        robot_failed(exc)
+    except (Stop, KeyboardInterrupt) as exc:
+        what = "terminated" if isinstance(exc, Stop) else "interrupted"
+        err.print(f"{what}: motors stopped, robot in Passive mode")
+        raise typer.Exit(ExitCode.INTERRUPTED) from None
+    finally:
+        if roomba is not None:
+            roomba.close()
+        signal.signal(signal.SIGTERM, previous)
+        if sink is not None:
+            sink.close()

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import math
-import signal
 import sys
 from pathlib import Path
 from typing import Annotated
@@ -23,7 +22,7 @@ from blindloc.cli.app import (
     map_options,
     open_plan,
 )
-from blindloc.cli.link import Stop, baud_of, on_sigterm, robot_failed, spin_rate, wheel_speed
+from blindloc.cli.link import baud_of, connected, spin_rate, wheel_speed
 from blindloc.cli.loop import run_online
 from blindloc.cli.output import emit, err
 from blindloc.cli.profile import (
@@ -51,7 +50,7 @@ from blindloc.errors import InputError
 from blindloc.planning.online import Localizer, Policy
 from blindloc.planning.planio import parse_plan
 from blindloc.robot import oi
-from blindloc.robot.driver import LinkError, Roomba, SafetyAbort, SystemClock, open_port
+from blindloc.robot.driver import SystemClock
 from blindloc.robot.profile import profile_from_dict
 from blindloc.world import read_text
 
@@ -201,20 +200,7 @@ def execute(
             sink = log.open("w", encoding="utf-8")
         except OSError as exc:
             raise InputError(f"--log {log}: cannot write: {exc.strerror or exc}") from None
-    roomba: Roomba | None = None
-    previous = signal.signal(signal.SIGTERM, on_sigterm)
-    try:
-        roomba = Roomba(open_port(port, rate_baud or robot_model.baud), robot_model,
-                        SystemClock())
-        if rate_baud is None:
-            found = roomba.probe()
-            err.print(f"the robot answers at {found} baud")
-        else:
-            roomba.connect()
-        if full:
-            roomba.full()
-        else:
-            roomba.safe()
+    with connected(port, rate_baud, robot_model, SystemClock(), full, sink) as roomba:
         if online and run is not None:
             most = int(run.doc["planner"].get("max_steps", 40))
             policy = Policy(delta=float(run.doc["planner"]["delta"]),
@@ -241,15 +227,3 @@ def execute(
                     sink.flush()
                 bar.advance(task)
         err.print(f"done: {len(turns)} stages")
-    except (SafetyAbort, LinkError) as exc:
-        robot_failed(exc)
-    except (Stop, KeyboardInterrupt) as exc:
-        what = "terminated" if isinstance(exc, Stop) else "interrupted"
-        err.print(f"{what}: motors stopped, robot in Passive mode")
-        raise typer.Exit(ExitCode.INTERRUPTED) from None
-    finally:
-        if roomba is not None:
-            roomba.close()
-        signal.signal(signal.SIGTERM, previous)
-        if sink is not None:
-            sink.close()
