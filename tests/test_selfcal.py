@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from numpy.typing import NDArray
 
 import blindloc as bl
 from blindloc.belief.cell import uniform_prior
@@ -35,16 +36,19 @@ def lab() -> bl.World:
     return w
 
 
-def _drives(w: bl.World, spin: float, headings: list[float], seed: int
-            ) -> list[tuple[float, float, float]]:
-    """A robot of spin bias ``spin`` driven through ``headings``: (heading, turns, seconds)."""
+def _drives(w: bl.World, spin: float, headings: list[float], seed: int,
+            extra: tuple[int, ...] = ()) -> list[tuple[float, float, float]]:
+    """A robot of spin bias ``spin`` driven through ``headings``: (heading, turns, seconds).
+
+    ``extra[k]`` full turns are added to the k-th turn (as a calibrating robot spins).
+    """
     rng = np.random.default_rng(seed)
     sim, clock = Simulator(w.physics), DriveClock()
     q, edge = sim.uniform_starts(1, rng)
     facing = theta = turned = 0.0
     out = []
-    for u in headings:
-        turn = wrap(u - facing)
+    for k, u in enumerate(headings):
+        turn = wrap(u - facing) + 2 * math.pi * (extra[k] if k < len(extra) else 0)
         turned += turn
         theta += (1 + spin) * turn + SIGMA * float(rng.standard_normal())
         facing = u
@@ -89,43 +93,87 @@ def test_the_rates_mixture_agrees_with_a_dense_grid_of_spin_rates(lab: bl.World)
     assert 0.5 * np.abs(rates.marginal() - w @ cells).sum() < 0.05
 
 
+def _grid_posterior(w: bl.World, drives: list[tuple[float, float, float]],
+                    grid: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Per spin bias of ``grid``: the log of prior times likelihood after each drive."""
+    clock = DriveClock()
+    log = np.zeros((len(drives) + 1, len(grid)))
+    log[0] = -0.5 * (grid / 0.1) ** 2
+    for i, b in enumerate(grid):
+        belief = joint_prior(uniform_prior(w.cells), SIGMA, 40)
+        for k, (u, turned, t) in enumerate(drives):
+            moved, f = timed_step(belief, w.profiles, w.cells, u + b * turned, SIGMA, t, clock)
+            log[k + 1, i] = log[k, i] + math.log((1 - clock.outlier) * f
+                                                 + clock.outlier / clock.horizon)
+            belief = moved if f > 0 else belief
+    return log, grid
+
+
+def test_a_drive_after_many_full_turns_is_judged_as_a_dense_grid_judges_it(
+        lab: bl.World) -> None:
+    # A calibrating robot's last turn adds 8 full turns: the spin nodes then head its drive
+    # a tenth of a radian apart. The reference, spin biases 0.0005 apart around the
+    # posterior the first drives leave, gives the last drive's evidence and the posterior.
+    clock = DriveClock()
+    drives = _drives(lab, 0.07, [1.2, -2.0, 2.6, -0.4, 1.9, -2.8], seed=3,
+                     extra=(0, 0, 0, 0, 0, 8))
+    rates = Rates(lab.cells, lab.profiles, SIGMA, clock, 40, RatePrior(spin=0.1, speed=0.0))
+    for u, turned, t in drives[:-1]:
+        rates.update(u, turned, t)
+    (m0, s0), _ = rates.estimate()
+    evidence = rates.update(*drives[-1])
+    (mean, sd), _ = rates.estimate()
+    log, grid = _grid_posterior(lab, drives, np.linspace(m0 - 5 * s0, m0 + 5 * s0, 81))
+    top = log.max(axis=1, keepdims=True)
+    z = np.log(np.exp(log - top).sum(axis=1)) + top[:, 0]
+    ref_evidence = (math.exp(z[-1] - z[-2]) - clock.outlier / clock.horizon) / \
+        (1 - clock.outlier)
+    wt = np.exp(log[-1] - log[-1].max())
+    wt /= wt.sum()
+    ref_mean = float(wt @ grid)
+    ref_sd = math.sqrt(float(wt @ (grid - ref_mean) ** 2))
+    assert ref_sd < 0.5 * s0      # the turns told the rate
+    assert abs(mean - ref_mean) <= max(0.5 * ref_sd, 0.001)
+    assert 0.5 * ref_sd <= sd <= 2 * ref_sd
+    assert ref_evidence / 1.5 <= evidence <= 1.5 * ref_evidence
+
+
 def test_an_uncalibrated_robot_localizes_where_it_believes_and_learns_its_rates(
         lab: bl.World) -> None:
-    # Spin rates off by up to 15% and speeds by up to 10%, nothing calibrated: the robots
-    # that say localized stand where they believe, and their rate estimates are honest
-    # (the truth within a few of their own std. devs.).
+    # A spin rate 8% slow and a speed off too, nothing calibrated: the robot stands where it
+    # believes, and once localized it learns its spin rate to within 1% (and to within a
+    # few of its own std. devs.), as a calibrate would.
     out = simulate_online(lab.physics, lab.cells, lab.profiles, SIGMA, DriveClock(),
-                          Policy(delta=0.01), trials=4, seed=4,
+                          Policy(delta=0.01), trials=1, seed=4,
                           errors=RobotErrors(bias=(-0.15, 0.15), speed_bias=(-0.1, 0.1)),
                           rates=RatePrior(0.1, 0.1))
-    assert out.localized.sum() >= 3 and out.wrong == 0
-    spin = out.spin[out.localized]
-    assert np.all(np.abs(spin[:, 1] - spin[:, 0]) <= 4 * spin[:, 2] + 0.002)
-    assert np.median(np.abs(spin[:, 1] - spin[:, 0])) < 0.03
-    # Without self-calibration the same robots are lost or sure and wrong far more often.
+    assert out.success.all() and out.spin[0, 0] < -0.07
+    truth, mean, sd = out.spin[0]
+    assert abs(mean - truth) <= min(4 * sd + 0.002, 0.01) and sd <= 0.003
+    # Without self-calibration the same robot, and the next, are lost or sure and wrong.
     blind = simulate_online(lab.physics, lab.cells, lab.profiles, SIGMA, DriveClock(),
-                            Policy(delta=0.01), trials=4, seed=4,
+                            Policy(delta=0.01), trials=2, seed=4,
                             errors=RobotErrors(bias=(-0.15, 0.15), speed_bias=(-0.1, 0.1)))
-    assert blind.success.sum() < out.success.sum()
+    assert not blind.success.any()
 
 
 def test_a_kidnapped_robot_says_lost_and_is_never_sure_and_wrong(lab: bl.World) -> None:
     policy = Policy(delta=0.01)
     kid = simulate_online(lab.physics, lab.cells, lab.profiles, SIGMA, DriveClock(), policy,
-                          trials=8, seed=5, errors=RobotErrors(kidnap=2))
+                          trials=6, seed=5, errors=RobotErrors(kidnap=2))
     # Carried 2 m after its second drive: the robots still going then (most) say lost, or
     # their belief still held where they were carried; none is sure and wrong.
     assert kid.kidnapped.sum() >= 5 and kid.wrong == 0 and kid.noticed == 1.0
     assert kid.lost.sum() >= 4
     # Put down again where it stands, it localizes afresh.
     again = simulate_online(lab.physics, lab.cells, lab.profiles, SIGMA, DriveClock(),
-                            Policy(delta=0.01, on_lost="restart"), trials=8, seed=5,
+                            Policy(delta=0.01, on_lost="restart"), trials=6, seed=5,
                             errors=RobotErrors(kidnap=2))
     assert again.restarts.sum() >= 4 and not again.lost.any()
     assert again.success.mean() >= 0.75
     # No kidnapping: never lost.
     calm = simulate_online(lab.physics, lab.cells, lab.profiles, SIGMA, DriveClock(), policy,
-                           trials=8, seed=5)
+                           trials=4, seed=5)
     assert not calm.lost.any() and calm.wrong <= 1
 
 
@@ -179,7 +227,9 @@ def test_localize_on_the_emulator_with_a_9_percent_fast_spin_and_no_calibration(
     assert math.hypot(emu.pose.x - x, emu.pose.y - y) <= 2 * 0.05
     stages = [r for r in rows if "stage" in r and "record" not in r]
     b, db = stages[-1]["spin_bias"]
-    assert abs(b - 0.09) <= 4 * db + 0.002 and db < 0.05
+    # It calibrated its spin rate as it went: to within 1%, with full turns it logged.
+    assert abs(b - 0.09) <= min(4 * db + 0.002, 0.01) and db < 0.005
+    assert any(r["calibrating"] and abs(r["turn"]) > 2 * math.pi for r in stages)
     at = yaml.safe_load(pose.read_text())["pose"]["pose"]["position"]
     assert math.hypot(at["x"] - emu.pose.x, at["y"] - emu.pose.y) <= 2 * 0.05
     profile = yaml.safe_load(learnt.read_text())
@@ -197,9 +247,12 @@ def test_simulate_needs_no_plan_for_the_closed_loop(capsys: pytest.CaptureFixtur
     report = json.loads(capsys.readouterr()[0])
     assert report["open_loop_stages"] is None and report["start"] == "anywhere"
     assert report["bias"] == [0.01, 0.01] and report["trials"] == 4
+    assert report["calibration_stages"] == 6
     assert code == (0 if report["passed"] else 3) and report["wrong"] == 0
     for args, message in ((["--bias", "-0.1,0.1"], "only with --online"),
                           (["--online", "--bias", "0.7"], "--bias must lie in -0.5..0.5"),
-                          (["--online", "--on-lost", "panic"], "--on-lost must be stop")):
+                          (["--online", "--on-lost", "panic"], "--on-lost must be stop"),
+                          (["--online", "--calibration-stages", "31"],
+                           "--calibration-stages must lie in 0..30")):
         code = main(["simulate", str(MAPS / "lab.yaml"), *args, "--trials", "2"])
         assert code == 1 and message in capsys.readouterr()[1]

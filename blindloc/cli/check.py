@@ -42,6 +42,7 @@ from blindloc.cli.profile import (
     robot_profile,
 )
 from blindloc.cli.timing import (
+    CalibrationOpt,
     LookaheadOpt,
     LoopDeltaOpt,
     MaxStagesOpt,
@@ -139,6 +140,7 @@ def simulate(
     max_stages: MaxStagesOpt = 40,
     on_lost: OnLostOpt = "stop",
     restarts: RestartsOpt = 3,
+    calibration_stages: CalibrationOpt = 6,
     spin_prior: SpinPriorOpt = None,
     speed_prior: SpeedPriorOpt = None,
     kidnap: Annotated[int | None, typer.Option(
@@ -187,7 +189,8 @@ def simulate(
                         initial_heading, bias_range, parse_range(speed_bias_text,
                                                                  "--speed-bias"),
                         kidnap, delta, max_stages, score, on_lost_choice(on_lost, restarts),
-                        restarts, spin_prior, speed_prior, epsilon, as_json, quiet)
+                        restarts, spin_prior, speed_prior, epsilon, as_json, quiet,
+                        calibration_stages)
         simulate_closed(plan_file, map_file, robot, {
             "sigma": sigma, "bias_sigma": bias_sigma, "drive_speed": drive_speed,
             "speed_sigma": speed_sigma, "latency": latency, "latency_sigma": latency_sigma,

@@ -42,6 +42,7 @@ from blindloc.cli.profile import (
     robot_profile,
 )
 from blindloc.cli.timing import (
+    CalibrationOpt,
     LookaheadOpt,
     LoopDeltaOpt,
     MaxStagesOpt,
@@ -97,6 +98,7 @@ def localize(
     lookahead: LookaheadOpt = "reach",
     on_lost: OnLostOpt = "stop",
     restarts: RestartsOpt = 3,
+    calibration_stages: CalibrationOpt = 6,
     spin_prior: SpinPriorOpt = None,
     speed_prior: SpeedPriorOpt = None,
     log: Annotated[Path | None, typer.Option(
@@ -139,7 +141,8 @@ def localize(
     clock = make_clock(profile)
     policy = Policy(delta=0.01 if delta is None else delta, max_stages=max_stages,
                     score=lookahead_score(lookahead, True),
-                    on_lost=on_lost_choice(on_lost, restarts), restarts=restarts)
+                    on_lost=on_lost_choice(on_lost, restarts), restarts=restarts,
+                    calibration=calibration_stages)
     prior = rate_prior(profile, spin_prior, speed_prior)
     v = wheel_speed(profile.drive_speed)
     nominal = 2 * profile.drive_speed / oi.MODELS[profile.model].wheelbase

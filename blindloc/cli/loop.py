@@ -9,7 +9,6 @@ import typer
 
 from blindloc.cli.app import ExitCode
 from blindloc.cli.output import err
-from blindloc.planning import wrap
 from blindloc.planning.online import Localizer
 from blindloc.robot.driver import Roomba
 from blindloc.robot.profile import RobotProfile
@@ -25,8 +24,9 @@ def run_online(robot: Roomba, world: World, loc: Localizer, rate: float, speed_m
     the bump, the belief updated with the drive's duration. ``sink`` gets JSON lines: what
     the loop assumed (``"record": "assumed"``), each stage (stage, heading, turn, seconds
     spun and driven, bump bits, peak, its cell and point, the evidence, the spin-rate and
-    speed estimates), and the final belief (``"record": "final"``). Exits 3 when the
-    stages run out short of 1 - delta, 6 when the drives say it is lost; returns when
+    speed estimates, whether it spun extra turns to learn the rate), and the final belief
+    (``"record": "final"``). Exits 3 when the stages run out short of 1 - delta, 6 when
+    the drives say it is lost; returns when
     localized.
     """
     world.visibility()
@@ -41,7 +41,7 @@ def run_online(robot: Roomba, world: World, loc: Localizer, rate: float, speed_m
     drove_s = 0.0
     while not loc.done:
         u = loc.next_heading()
-        turn = wrap(u - loc.facing)
+        turn, calibrating = loc.turn(u), loc.calibrating
         spun = robot.spin(turn, rate, speed_mm_s)
         drove = robot.drive_until_bump(speed_mm_s, limit)
         drove_s = drove.seconds
@@ -55,7 +55,7 @@ def run_online(robot: Roomba, world: World, loc: Localizer, rate: float, speed_m
                "evidence": float(f"{evidence:.6g}"),
                "spin_bias": [round(b, 6), round(db, 6)], "speed_bias": [round(s, 6),
                                                                         round(ds, 6)],
-               "restarts": loc.restarts})
+               "restarts": loc.restarts, "calibrating": calibrating})
         err.print(f"stage {loc.stage}: heading {u:.3f} rad, drove {drove.seconds:.2f} s; "
                   f"peak {mass:.4f} at ({x:.3f}, {y:.3f}); spin rate x{1 + b:.4f} +- {db:.4f}, "
                   f"speed x{1 + s:.3f} +- {ds:.3f}", highlight=False)

@@ -47,6 +47,7 @@ class Closed:
     epsilon: float | None
     as_json: bool
     quiet: bool
+    calibration: int = 6
 
 
 def simulate_closed(source: str, map_file: str | None, robot: str | None,
@@ -94,7 +95,7 @@ def simulate_closed(source: str, map_file: str | None, robot: str | None,
     clock = make_clock(profile)
     prior = rate_prior(profile, ask.spin_prior, ask.speed_prior)
     policy = Policy(delta=delta, max_stages=ask.max_stages, score=ask.score,
-                    on_lost=ask.on_lost, restarts=ask.restarts)
+                    on_lost=ask.on_lost, restarts=ask.restarts, calibration=ask.calibration)
     with progress_bar("visibility", ask.quiet) as update:
         w.visibility(progress=update)
     with progress_bar("closed loop", ask.quiet) as update:
@@ -108,7 +109,8 @@ def simulate_closed(source: str, map_file: str | None, robot: str | None,
               "start": list(e.start) if isinstance(e.start, tuple) else e.start,
               "initial_heading_sigma": e.initial_sigma, "bias": list(e.bias),
               "speed_bias": list(e.speed_bias), "kidnap": e.kidnap,
-              "on_lost": policy.on_lost, "stages_median": p50, "stages_p95": p95,
+              "on_lost": policy.on_lost, "calibration_stages": policy.calibration,
+              "stages_median": p50, "stages_p95": p95,
               "open_loop_stages": open_stages, "localized": float(out.localized.mean()),
               "lost": float(out.lost.mean()), "restarts": int(out.restarts.sum()),
               "wrong": out.wrong, "right_where_believed": right,

@@ -87,6 +87,12 @@ OnLostOpt = Annotated[str, typer.Option(
          "--restarts times).")]
 RestartsOpt = Annotated[int, typer.Option(
     "--restarts", metavar="N", help="With --on-lost restart: the most restarts.")]
+CalibrationOpt = Annotated[int, typer.Option(
+    "--calibration-stages", metavar="N",
+    help="With a spin rate not known (its prior wider than 0.3%): once localized, the "
+         "closed loop spends at most N more stages learning it, each turn adding full "
+         "turns, and localizes again; it then knows the rate to about 0.3% (std. dev.), as "
+         "a calibrate would. 0: localize only (the rate is then known to a few percent).")]
 MaxStagesOpt = Annotated[int, typer.Option(
     "--max-stages", metavar="K", help="The closed loop stops after K stages, localized or "
                                       "not.")]

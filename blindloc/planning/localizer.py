@@ -2,7 +2,11 @@
 
 :class:`Localizer` chooses each drive with :func:`~blindloc.planning.lookahead.choose_from`
 over the mixture of :mod:`~blindloc.planning.rates`, and watches a robot put down afresh
-before each of the last stages to tell a kidnapping from bad luck.
+before each of the last stages to tell a kidnapping from bad luck. Once sure where it is, a
+robot that knows its spin rate only roughly calibrates it: its next turns add full turns
+(the heading spread they leave grows with the rate's error) and drive where the duration
+tells the rates apart best (:func:`~blindloc.planning.lookahead.choose_telling`); then it
+localizes again. A calibrate's several timed full turns, done while localizing.
 """
 
 from __future__ import annotations
@@ -21,7 +25,7 @@ from blindloc.belief.track import INCONSISTENT
 from blindloc.geometry.cells import Cells
 from blindloc.geometry.visibility import Profiles
 from blindloc.planning.adjust import wrap
-from blindloc.planning.lookahead import LOOKAHEAD_FLOOR, Policy, choose_from
+from blindloc.planning.lookahead import LOOKAHEAD_FLOOR, Policy, choose_from, choose_telling
 from blindloc.planning.rates import RatePrior, Rates
 
 #: A peak that grew by less than this in two stages has stalled.
@@ -35,6 +39,12 @@ UNEXPLAINED, LOST = 1.0, 1e-2
 #: The prior chance, per stage, that the robot was moved (or the map changed): the odds a
 #: belief put down afresh must reach (1000) to say so, and how many recent stages are watched.
 KIDNAP, WINDOW = 1e-3, 3
+
+#: Once localized, a robot whose spin-rate estimate is wider than SPIN_GOAL (std. dev., a
+#: fraction) spends up to ``Policy.calibration`` more stages learning it: each turn adds full turns
+#: until the estimate's spread times the turns so far is SPREAD radians (the heading spread
+#: it then drives with), and it localizes again.
+SPIN_GOAL, SPREAD = 0.003, 0.06
 
 
 class Localizer:
@@ -88,6 +98,8 @@ class Localizer:
         self.restarts = 0
         #: Beliefs of the robot put down afresh at each of the last stages (see _moved).
         self.alternatives: list[_Alternative] = []
+        #: Stages spent learning the spin rate once localized, and whether the next is one.
+        self.calibrations, self._calibrating = 0, False
 
     @property
     def consistent(self) -> bool:
@@ -119,10 +131,31 @@ class Localizer:
         return cell, float(p[cell])
 
     @property
-    def localized(self) -> bool:
+    def sure(self) -> bool:
         """Whether the peak reached ``1 - delta`` on a belief the last drive did not contradict."""
         return (self.consistent and self.stage > 0 and bool(self.explained)
                 and self.explained[-1] and self.peak[1] >= 1 - self.policy.delta)
+
+    @property
+    def calibrating(self) -> bool:
+        """Whether the next drive spins extra full turns to learn the spin rate.
+
+        Once sure, while the spin rate's std. dev. is above SPIN_GOAL, for at most
+        ``policy.calibration`` stages and never the last: the robot is then localized again.
+        """
+        return self._calibrating
+
+    def _calibrate_next(self) -> bool:
+        if not self.sure or self.prior.spin == 0 or self.calibrations >= self.policy.calibration:
+            return False
+        if self.stage + 2 > self.policy.max_stages:
+            return False
+        return self.rates.estimate()[0][1] > SPIN_GOAL
+
+    @property
+    def localized(self) -> bool:
+        """Whether sure and done learning the spin rate (see :attr:`calibrating`)."""
+        return self.sure and not self.calibrating
 
     @property
     def done(self) -> bool:
@@ -142,9 +175,29 @@ class Localizer:
         p = self.peaks
         stalled = len(p) >= 3 and p[-1] <= max(p[-3:-1]) + STALL
         mix = self.rates.spreads(self.sigma, LOOKAHEAD_FLOOR)
-        return choose_from(lambda u: mix.at(self.turned + wrap(u - self.facing)), mix.width,
+        if self.calibrating:
+            return choose_telling(lambda u: mix.by_spin(self.turned + self.turn(u)),
+                                  mix.width, self.profiles, self.cells, mix.clock,
+                                  self.policy, self.rng)
+        return choose_from(lambda u: mix.at(self.turned + self.turn(u)), mix.width,
                            self.profiles, self.cells, mix.clock, self.policy, self.rng,
                            identify=stalled)
+
+    def turn(self, heading: float) -> float:
+        """Return the turn to ``heading`` from the last one, radians (counter-clockwise > 0).
+
+        The short way round; while :attr:`calibrating`, plus as many full turns either way
+        as bring the turns so far nearest SPREAD over the spin rate's std. dev.
+        """
+        base = wrap(heading - self.facing)
+        if not self.calibrating:
+            return base
+        # A heading spread that tells the spin rates apart yet that the quadrature's
+        # nodes still resolve (they lie about 1.4 std. devs. apart).
+        want = SPREAD / self.rates.estimate()[0][1]
+        t = self.turned + base
+        m = min(range(-8, 9), key=lambda m: (abs(abs(t + 2 * math.pi * m) - want), abs(m)))
+        return base + 2 * math.pi * m
 
     def update(self, heading: float, seconds: float) -> float:
         """Take the drive at ``heading`` that lasted ``seconds``; return its evidence.
@@ -155,14 +208,18 @@ class Localizer:
         ``on_lost="restart"`` it starts again from a belief along every wall, where the
         drive has just left it, keeping what it has learnt of its rates.
         """
+        turn = self.turn(heading)
+        self.calibrations += self.calibrating
+        self.turned += turn
         self.stage += 1
-        self.turned += wrap(heading - self.facing)
         self.facing = heading
+        self._calibrating = False
         fresh = self.rates.nodes[0].belief is not None
         evidence = self.rates.update(heading, self.turned, seconds)
         if math.isnan(evidence):
             self.explained.append(True)
             self.peaks.append(self.peak[1])
+            self._calibrating = self._calibrate_next()
             return evidence
         odds = evidence * self.clock.horizon
         explained = odds >= UNEXPLAINED
@@ -175,8 +232,10 @@ class Localizer:
                 self._restart()
             else:
                 self.lost_at = self.stage
+            self._calibrating = self._calibrate_next()
             return evidence
         self.peaks.append(self.peak[1])
+        self._calibrating = self._calibrate_next()
         return evidence
 
     def _moved(self, heading: float, seconds: float, evidence: float, fresh: bool) -> bool:

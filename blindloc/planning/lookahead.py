@@ -49,6 +49,9 @@ class Policy:
         belief spread over every wall (its drive has just ended at one).
     restarts : int
         The most times it starts again.
+    calibration : int
+        Once localized, the most stages it spends learning its spin rate (0: none;
+        :class:`~blindloc.planning.localizer.Localizer`).
     """
 
     delta: float = 0.01
@@ -58,12 +61,15 @@ class Policy:
     score: Literal["peak", "entropy", "reach"] = "reach"
     on_lost: Literal["stop", "restart"] = "stop"
     restarts: int = 3
+    calibration: int = 6
 
     def __post_init__(self) -> None:
         if not 0 < self.delta < 1:
             raise InputError(f"delta must lie in (0, 1), got {self.delta}")
         if self.max_stages < 1 or self.headings < 1 or self.samples < 1:
             raise InputError("max stages, headings and samples must each be >= 1")
+        if not 0 <= self.calibration <= 30:
+            raise InputError(f"--calibration-stages must lie in 0..30, got {self.calibration}")
         if self.on_lost not in ("stop", "restart") or self.restarts < 0:
             raise InputError(f"on lost must be stop or restart (at most restarts >= 0 "
                              f"times), got {self.on_lost!r} and {self.restarts}")
@@ -162,5 +168,51 @@ def choose_from(spread_of: Callable[[float], tuple[NDArray[np.float64], NDArray[
                 h = np.where(post > 0, post * np.log(post / cells.length[:, None]), 0.0)
             score = float(h.sum())
         if score > best_score + 1e-12:
+            best, best_score = u, score
+    return best
+
+
+def choose_telling(groups_of: Callable[[float], list[tuple[float, float, NDArray[np.float64],
+                                                           NDArray[np.float64]]]],
+                   width: float, profiles: Profiles, cells: Cells, clock: DriveClock,
+                   policy: Policy, rng: np.random.Generator) -> float:
+    """Return the heading whose duration says most about a quantity the hypotheses differ in.
+
+    ``groups_of(u)`` gives, per hypothesis (a spin rate, say), its weight, its value of
+    the quantity, its mass after the next heading error for a drive at ``u``, and its bins'
+    errors. The score is the quantity's expected posterior variance over ``policy.samples``
+    durations drawn from the drive's predictive law (each duration's likelihood under a
+    hypothesis: the normals of :meth:`DriveClock.rough` over its rays); the least wins.
+    """
+    best, best_score = 0.0, math.inf
+    for c in range(policy.headings):
+        u = 2 * math.pi * c / policy.headings - math.pi
+        rows = []
+        for weight, value, mass, errors in groups_of(u):
+            p = pieces(mass, np.asarray(u + errors, dtype=np.float64), width, profiles, cells)
+            total = float(p.weight.sum())
+            if total > 0:
+                mean, var = clock.rough(p.distance, p.within)
+                rows.append((weight, value, p.weight / total, mean, var))
+        if len(rows) < 2:
+            continue
+        w = np.array([r[0] for r in rows])
+        w = w / w.sum()
+        values = np.array([r[1] for r in rows])
+        group = rng.choice(len(rows), size=policy.samples, p=w)
+        drawn = np.empty(policy.samples)
+        for g, (_, _, share, mean, var) in enumerate(rows):
+            at = np.flatnonzero(group == g)
+            k = rng.choice(len(share), size=len(at), p=share)
+            drawn[at] = mean[k] + np.sqrt(var[k]) * rng.standard_normal(len(at))
+        like = np.empty((len(rows), policy.samples))
+        for g, (_, _, share, mean, var) in enumerate(rows):
+            z = (drawn[:, None] - mean[None, :]) ** 2 / var[None, :]
+            like[g] = (np.exp(-0.5 * z) / np.sqrt(var)[None, :]) @ share
+        post = w[:, None] * like
+        post /= np.maximum(post.sum(axis=0), 1e-300)
+        m = values @ post
+        score = float(((values[:, None] - m[None, :]) ** 2 * post).sum(axis=0).mean())
+        if score < best_score - 1e-15:
             best, best_score = u, score
     return best

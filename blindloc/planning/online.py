@@ -26,7 +26,6 @@ from blindloc.errors import InputError
 from blindloc.geometry.cells import Cells
 from blindloc.geometry.cspace import CSpace
 from blindloc.geometry.visibility import Profiles
-from blindloc.planning.adjust import wrap
 from blindloc.planning.localizer import Localizer
 from blindloc.planning.lookahead import (
     LOOKAHEAD_FLOOR,
@@ -222,7 +221,7 @@ def simulate_online(physics: CSpace, cells: Cells, profiles: Profiles, sigma: fl
                           if e.initial_sigma else 0.0)
         while not robot.done:
             u = robot.next_heading()
-            theta += (1 + b) * wrap(u - facing) + sigma * float(rng.standard_normal())
+            theta += (1 + b) * robot.turn(u) + sigma * float(rng.standard_normal())
             facing = u
             before = q.copy()
             sim.drive(q, edge, np.array([theta]))

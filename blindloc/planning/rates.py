@@ -10,6 +10,9 @@ likelihood of every duration so far; a node's weight is its Gauss-Hermite weight
 prior times likelihood over the normal it was placed on. When the posterior has moved away
 from the normal the nodes were placed on, they are placed anew and each new node's belief
 is replayed from the prior through every stage, so every weight is exact for its node.
+A drive's evidence is the ratio of the quadrature's evidence after it (on the nodes placed
+anew) to before; a drive no node explains is judged again on nodes ``DENSE`` times as
+dense, since after many turns the spin nodes' headings lie far apart.
 
 The lookahead sees every spin node: the candidate's spread is the nodes' spreads, each
 shifted by ``b_i`` times the candidate's turn, added; the speed's spread widens its clock.
@@ -34,6 +37,12 @@ from blindloc.geometry.visibility import Profiles
 
 #: Nodes whose weight falls below this are dropped until the nodes are placed anew.
 PRUNE = 1e-9
+
+#: The most placements per drive (each at most halves or doubles the nodes' spread).
+ZOOMS = 6
+
+#: How many times the spin nodes a drive no node explains is judged on.
+DENSE = 3
 
 
 @dataclass(frozen=True)
@@ -131,11 +140,15 @@ class Rates:
         return joint_prior(uniform_prior(self.cells), self.sigma, self.stages,
                            initial=self.initial_sigma)
 
-    def _place(self, m1: float, s1: float, m2: float, s2: float) -> None:
-        """Put the nodes on N(m1, s1^2) x N(m2, s2^2) and replay every stage for each."""
+    def _place(self, m1: float, s1: float, m2: float, s2: float, dense: int = 1) -> None:
+        """Put the nodes on N(m1, s1^2) x N(m2, s2^2) and replay every stage for each.
+
+        ``dense`` times the prior's spin nodes: where the spin rate's nodes lie too far
+        apart for a drive's duration to fall near any of them.
+        """
         self.placed = (m1, s1, m2, s2)
         self._rules = [_rule(n if s > 0 else 1) for n, s in
-                       ((self.prior.spin_nodes, s1), (self.prior.speed_nodes, s2))]
+                       ((self.prior.spin_nodes * dense, s1), (self.prior.speed_nodes, s2))]
         self.nodes = []
         for z1 in self._rules[0][0]:
             for z2 in self._rules[1][0]:
@@ -162,20 +175,32 @@ class Rates:
             node.belief = moved
         return f
 
-    def weights(self) -> NDArray[np.float64]:
-        """Each node's posterior weight (they sum to 1)."""
+    def _log_weights(self) -> NDArray[np.float64]:
+        """Each node's log of quadrature weight times prior over placement times likelihood.
+
+        Their sum (exponentiated) is the quadrature's estimate of the evidence of every
+        duration so far, so the ratio of two sums is the evidence of the drives between.
+        """
         m1, s1, m2, s2 = self.placed
         log = []
         n2 = len(self._rules[1][0])
         for i in range(len(self._rules[0][0])):
             for j in range(n2):
                 node = self.nodes[i * n2 + j]
-                # Gauss-Hermite weight over the placement normal, times prior / placement.
                 w = math.log(self._rules[0][1][i]) + math.log(self._rules[1][1][j])
                 w += _log_ratio(node.spin, self.prior.spin_mean, self.prior.spin, m1, s1)
                 w += _log_ratio(node.speed, self.prior.speed_mean, self.prior.speed, m2, s2)
                 log.append(w + node.loglik)
-        a = np.asarray(log)
+        return np.asarray(log, dtype=np.float64)
+
+    def _log_evidence(self) -> float:
+        a = self._log_weights()
+        top = float(a.max())
+        return top + math.log(float(np.exp(a - top).sum())) if np.isfinite(top) else -math.inf
+
+    def weights(self) -> NDArray[np.float64]:
+        """Each node's posterior weight (they sum to 1)."""
+        a = self._log_weights()
         a = np.exp(a - a.max()) if np.isfinite(a.max()) else np.ones_like(a)
         return np.asarray(a / a.sum(), dtype=np.float64)
 
@@ -184,34 +209,55 @@ class Rates:
 
         Returns the duration's density under the mixture, per second, outliers left out
         (NaN for the first drive from anywhere). The nodes are then placed anew where the
-        posterior has moved.
+        posterior has moved, and the density is the ratio of the evidence over the new
+        nodes to that over the old: a duration that only rates between the old nodes
+        explain is explained.
         """
         w_before = self.weights()
         for wi, node in zip(w_before, self.nodes, strict=True):
             # A node this far behind the best cannot come back: it is no longer driven.
             if wi < PRUNE:
                 node.loglik = -math.inf
+        before = self._log_evidence()
         st = _Stage(heading, turned, seconds)
         self.history.append(st)
         f = np.array([self._step(n, st) for n in self.nodes])
         if np.isnan(f).any():
             return math.nan
         evidence = float(np.dot(w_before, f))
-        self._replace()
+        c = self.clock
+        after = -math.inf
+        if evidence * c.horizon < 1 and self.placed[1] > 0:
+            # Unexplained at the nodes: perhaps between them. Denser spin nodes on the same
+            # normal before the evidence is judged.
+            m1, s1, m2, s2 = self.placed
+            self._place(m1, s1, m2, s2, dense=DENSE)
+            after = self._log_evidence()
+            # Back to the usual nodes, on the posterior the dense ones found.
+            (n1, d1), (n2, d2) = self.estimate()
+            self._place(n1, min(max(d1, s1 / DENSE, 1e-4), s1), n2,
+                        min(max(d2, s2 / 2, 1e-4), 2 * s2))
+        if self._replace():
+            after = max(after, self._log_evidence())
+        if after > -math.inf:
+            ratio = math.exp(min(after - before, 700.0))
+            evidence = max(evidence, (ratio - c.outlier / c.horizon) / (1 - c.outlier))
         return evidence
 
-    def _replace(self) -> None:
-        # A few zooms at most: each narrows or widens the nodes at most twofold, so that a
-        # posterior narrower than the nodes' spacing is closed in on, never jumped past.
-        for _ in range(3):
+    def _replace(self) -> bool:
+        """Place the nodes anew while the posterior has moved; return whether they moved."""
+        # Zooms: each narrows or widens the nodes at most twofold, so that a posterior
+        # narrower than the nodes' spacing is closed in on, never jumped past.
+        for zoom in range(ZOOMS):
             m1, s1, m2, s2 = self.placed
             (n1, d1), (n2, d2) = self.estimate()
             moved = any(s > 0 and (abs(m - mo) > 0.5 * s or not 0.5 * s < d < 2 * s)
                         for m, mo, s, d in ((n1, m1, s1, d1), (n2, m2, s2, d2)))
             if not moved:
-                return
+                return zoom > 0
             self._place(n1, min(max(d1, s1 / 2, 1e-4), 2 * s1), n2,
                         min(max(d2, s2 / 2, 1e-4), 2 * s2))
+        return True
 
     def estimate(self) -> tuple[tuple[float, float], tuple[float, float]]:
         """Return the posterior mean and std. dev. of the spin-rate and speed biases."""
@@ -309,6 +355,28 @@ class Mixture:
             mass[:, f - lo:f - lo + m.shape[1]] += m
         errors = (lo + np.arange(hi - lo) - self.centre) * self.width
         return mass, np.asarray(errors, dtype=np.float64)
+
+
+    def by_spin(self, turned: float) -> list[tuple[float, float, NDArray[np.float64],
+                                                   NDArray[np.float64]]]:
+        """Return each spin node's mass for a drive after ``turned`` turns, and its bins' errors.
+
+        A list of (weight, spin bias, mass, errors), the speed nodes of one spin node added.
+        """
+        groups: dict[float, list[tuple[float, NDArray[np.float64], int]]] = {}
+        for w, m, f, b in self.parts:
+            groups.setdefault(b, []).append((w, m, f))
+        out = []
+        for b, rows in groups.items():
+            shift = int(round(b * turned / self.width))
+            lo = min(f for _, _, f in rows)
+            hi = max(f + m.shape[1] for _, m, f in rows)
+            mass = np.zeros((self.cells, hi - lo))
+            for _, m, f in rows:
+                mass[:, f - lo:f - lo + m.shape[1]] += m
+            errors = (lo + shift + np.arange(hi - lo) - self.centre) * self.width
+            out.append((sum(w for w, _, _ in rows), b, mass, np.asarray(errors, dtype=np.float64)))
+        return out
 
 
 def _rule(n: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
