@@ -198,17 +198,19 @@ def test_the_pose_message_is_a_ros_pose_with_its_covariance(lab: bl.World) -> No
     assert np.trace(c1[:2, :2]) == pytest.approx(lab.cells.length[10] ** 2 / 12, rel=1e-4)
 
 
+@pytest.mark.parametrize("latency", [(0.1, 0.02), (0.0, 0.0)], ids=["create2", "instant"])
 def test_localize_on_the_emulator_with_a_9_percent_fast_spin_and_no_calibration(
         capsys: pytest.CaptureFixture[str], tmp_path: Path, lab: bl.World,
-        monkeypatch: pytest.MonkeyPatch) -> None:
+        monkeypatch: pytest.MonkeyPatch, latency: tuple[float, float]) -> None:
     # The robot out of the box: it spins 9% faster than nominal, its pace is off by 3%,
-    # it starts and stops as late as a Create 2 does (emulate --robot create2), and nobody
+    # it starts and stops as late as a Create 2 does (emulate --robot create2) or at once
+    # (emulate's default, which the loop's assumed 0.1 s latency must survive), and nobody
     # calibrated it. blindloc localize needs only the map.
     clock = FakeClock()
     monkeypatch.setattr("blindloc.cli.closed.SystemClock", lambda: clock)
     emu = Emulator(lab.physics, Pose(1.0, 0.17, 0.0), oi.MODELS["create2"], sigma=0.01,
-                   seed=6, rate_error=0.09, speed_sigma=0.03, latency=0.1,
-                   latency_sigma=0.02, snap=lab.snap)
+                   seed=6, rate_error=0.09, speed_sigma=0.03, latency=latency[0],
+                   latency_sigma=latency[1], snap=lab.snap)
     server = PtyServer(emu, clock.now, 115200).start()
     clock.settle = server.settle
     log, pose, learnt = tmp_path / "run.jsonl", tmp_path / "pose.yaml", tmp_path / "robot.yaml"
