@@ -100,6 +100,8 @@ class Localizer:
         self.alternatives: list[_Alternative] = []
         #: Stages spent learning the spin rate once localized, and whether the next is one.
         self.calibrations, self._calibrating = 0, False
+        #: The spin rate's std. dev. when :attr:`calibrating` was last decided.
+        self._spin_sd = math.inf
 
     @property
     def consistent(self) -> bool:
@@ -150,7 +152,8 @@ class Localizer:
             return False
         if self.stage + 2 > self.policy.max_stages:
             return False
-        return self.rates.estimate()[0][1] > SPIN_GOAL
+        self._spin_sd = self.rates.estimate()[0][1]
+        return self._spin_sd > SPIN_GOAL
 
     @property
     def localized(self) -> bool:
@@ -194,7 +197,7 @@ class Localizer:
             return base
         # A heading spread that tells the spin rates apart yet that the quadrature's
         # nodes still resolve (they lie about 1.4 std. devs. apart).
-        want = SPREAD / self.rates.estimate()[0][1]
+        want = SPREAD / self._spin_sd
         t = self.turned + base
         m = min(range(-8, 9), key=lambda m: (abs(abs(t + 2 * math.pi * m) - want), abs(m)))
         return base + 2 * math.pi * m

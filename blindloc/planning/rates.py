@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 from typing import Literal
 
 import numpy as np
@@ -347,15 +348,20 @@ class Mixture:
 
         Each node's mass is shifted by its spin bias times the turns (to the nearest bin).
         """
-        shifted = [(m, f + int(round(b * turned / self.width))) for _, m, f, b in self.parts]
-        lo = min(f for _, f in shifted)
-        hi = max(f + m.shape[1] for m, f in shifted)
-        mass = np.zeros((self.cells, hi - lo))
-        for m, f in shifted:
-            mass[:, f - lo:f - lo + m.shape[1]] += m
-        errors = (lo + np.arange(hi - lo) - self.centre) * self.width
+        mass, lo = _stack([(m, f + int(round(b * turned / self.width)))
+                           for _, m, f, b in self.parts], self.cells)
+        errors = (lo + np.arange(mass.shape[1]) - self.centre) * self.width
         return mass, np.asarray(errors, dtype=np.float64)
 
+    @cached_property
+    def _spins(self) -> list[tuple[float, float, NDArray[np.float64], int]]:
+        """Per spin node: its weight, its bias, its speed nodes' masses added, their first bin."""
+        groups: dict[float, list[tuple[float, NDArray[np.float64], int]]] = {}
+        for w, m, f, b in self.parts:
+            groups.setdefault(b, []).append((w, m, f))
+        return [(sum(w for w, _, _ in rows), b,
+                 *_stack([(m, f) for _, m, f in rows], self.cells))
+                for b, rows in groups.items()]
 
     def by_spin(self, turned: float) -> list[tuple[float, float, NDArray[np.float64],
                                                    NDArray[np.float64]]]:
@@ -363,20 +369,23 @@ class Mixture:
 
         A list of (weight, spin bias, mass, errors), the speed nodes of one spin node added.
         """
-        groups: dict[float, list[tuple[float, NDArray[np.float64], int]]] = {}
-        for w, m, f, b in self.parts:
-            groups.setdefault(b, []).append((w, m, f))
         out = []
-        for b, rows in groups.items():
+        for w, b, mass, lo in self._spins:
             shift = int(round(b * turned / self.width))
-            lo = min(f for _, _, f in rows)
-            hi = max(f + m.shape[1] for _, m, f in rows)
-            mass = np.zeros((self.cells, hi - lo))
-            for _, m, f in rows:
-                mass[:, f - lo:f - lo + m.shape[1]] += m
-            errors = (lo + shift + np.arange(hi - lo) - self.centre) * self.width
-            out.append((sum(w for w, _, _ in rows), b, mass, np.asarray(errors, dtype=np.float64)))
+            errors = (lo + shift + np.arange(mass.shape[1]) - self.centre) * self.width
+            out.append((w, b, mass, np.asarray(errors, dtype=np.float64)))
         return out
+
+
+def _stack(rows: list[tuple[NDArray[np.float64], int]], cells: int
+           ) -> tuple[NDArray[np.float64], int]:
+    """Add masses whose first heading bins are given; return the sum and its first bin."""
+    lo = min(f for _, f in rows)
+    hi = max(f + m.shape[1] for m, f in rows)
+    mass = np.zeros((cells, hi - lo))
+    for m, f in rows:
+        mass[:, f - lo:f - lo + m.shape[1]] += m
+    return mass, lo
 
 
 def _rule(n: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
