@@ -2,10 +2,11 @@
 
 For every shipped map: the default open-loop plan at delta 0.01 (``blindloc plan MAP --delta
 0.01``: its stages, and its success over 20,000 robots, seed 7) against ``blindloc simulate
-PLAN --map MAP --online --trials ROBOTS --seed 7 --speed-sigma S --spin-prior 0
---speed-prior 0``: the closed loop, its rates known, on ``ROBOTS`` simulated robots whose
-drives are timed by the drive-time model at speed errors S of 1%, 3% and 10% (a nominal
-robot's clock: latency 0.1 s +- 0.02 s, a 15 ms poll), with the plan's sigma and delta, as
+PLAN --map MAP --online --trials ROBOTS --seed 7 --speed-sigma S --latency-sigma 0.02
+--spin-prior 0 --speed-prior 0``: the closed loop, its rates known, on ``ROBOTS`` simulated
+robots whose drives are timed by the drive-time model at speed errors S of 1%, 3% and 10% (a
+known robot's clock, DriveClock's defaults: latency 0.1 s +- 0.02 s, a 15 ms poll; an
+uncalibrated profile says +- 0.05 s), with the plan's sigma and delta, as
 that command runs it. The many-robot rows of docs/results.md: ``--maps lab --robots 400
 --seed 11 --speed-errors 0.03`` (and the office with 383), printed instead of written.
 """
@@ -43,8 +44,8 @@ def table(robots: int, maps: list[str] = MAPS, seed: int = SEED,
         open_loop = w.simulate(plan, 20_000, SEED)
         for speed_sigma in speed_errors:
             t0 = time.perf_counter()
-            # As simulate --online runs it: the plan's sigma and delta, the nominal clock
-            # (DriveClock's defaults are the nominal profile's) at this speed error.
+            # As simulate --online runs it: the plan's sigma and delta, the clock of a robot
+            # whose latency is known (DriveClock's defaults) at this speed error.
             out = simulate_online(w.physics, w.cells, w.profiles, plan.settings.sigma,
                                   DriveClock(speed_sigma=speed_sigma),
                                   Policy(delta=plan.settings.delta), trials=robots, seed=seed)
@@ -58,8 +59,8 @@ def table(robots: int, maps: list[str] = MAPS, seed: int = SEED,
             print(lines[-1], flush=True)
     intro = (f"The default open-loop plan (`blindloc plan MAP --delta {DELTA}`, MAP as in the "
              "first column) against the closed loop (`blindloc simulate PLAN --map MAP "
-             f"--online --trials {robots} --seed {seed} --speed-sigma S --spin-prior 0 "
-             f"--speed-prior 0`) on {robots} "
+             f"--online --trials {robots} --seed {seed} --speed-sigma S --latency-sigma 0.02 "
+             f"--spin-prior 0 --speed-prior 0`) on {robots} "
              f"simulated robots per speed error; *median*, *95th pct*: stages until the "
              "belief's peak reached 0.99; "
              "*success*: robots within epsilon of that peak cell (95% interval). The open "

@@ -14,5 +14,5 @@ drive_speed: 0.2        # m/s, commanded
 speed_factor: 1.0       # measured / commanded drive speed
 speed_sigma: 0.03       # a drive's speed error, a fraction of its duration
 latency: 0.1            # s, start and stop
-latency_sigma: 0.02     # s
+latency_sigma: 0.05     # s: until calibrated, anywhere in about 0..0.2 s
 clock_resolution: 0.015 # s: the driver polls the bumper every 15 ms

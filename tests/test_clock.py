@@ -58,6 +58,16 @@ def test_the_duration_density_is_the_law_of_the_drive_time_model(speed_sigma: fl
     assert ks(samples, grid, cdf) < 1.95 / math.sqrt(n)
 
 
+def test_a_drive_into_the_wall_it_touches_lasts_its_latency_never_less_than_nothing() -> None:
+    # An uncalibrated robot's latency may be near 0: its jitter cannot make a duration < 0.
+    clock = DriveClock(latency=0.02, latency_sigma=0.05, resolution=0.0)
+    got = clock.sample(np.zeros(20_000), np.random.default_rng(3))
+    assert got.min() >= 0.0
+    # Left of 0 the normal's mass piles at 0; to its right, the law is untouched.
+    assert np.mean(got == 0.0) == pytest.approx(0.3446, abs=0.012)
+    assert np.median(got) == pytest.approx(0.02, abs=0.002)
+
+
 @settings(max_examples=10, deadline=None, derandomize=True)
 @given(world=worlds(max_cells=40), data=st.data())
 def test_ray_targets_are_brute_force_ray_casting(world, data):  # type: ignore[no-untyped-def]

@@ -45,7 +45,7 @@ def test_the_shipped_profiles_are_their_models_nominal_robot() -> None:
         assert p.model == name and p.baud == oi.MODELS[name].baud and p.radius == 0.17
         # The numbers every command assumed before profiles existed.
         assert (p.sigma, p.drive_speed, p.speed_sigma, p.latency, p.latency_sigma,
-                p.clock_resolution, p.bias_sigma) == (0.01, 0.2, 0.03, 0.1, 0.02, 0.015, 0.0)
+                p.clock_resolution, p.bias_sigma) == (0.01, 0.2, 0.03, 0.1, 0.05, 0.015, 0.0)
         again = parse_profile(yaml.safe_dump(p.to_dict()), "again.yaml")
         assert again == p
 

@@ -16,6 +16,7 @@ from blindloc.belief.cell import uniform_prior
 from blindloc.belief.clock import DriveClock, timed_step
 from blindloc.belief.joint import joint_prior
 from blindloc.cli import main
+from blindloc.errors import InputError
 from blindloc.planning import wrap
 from blindloc.planning.online import Policy, RatePrior, RobotErrors, simulate_online
 from blindloc.planning.pose import pose_message
@@ -157,6 +158,20 @@ def test_an_uncalibrated_robot_localizes_where_it_believes_and_learns_its_rates(
     assert not blind.success.any()
 
 
+def test_a_robot_with_no_latency_is_not_lost_under_the_uncalibrated_clock(lab: bl.World) -> None:
+    # A robot that starts and stops at once, timed by a model that expects 0.1 s: its drives
+    # into the wall it stands against last nothing. At the nominal profile's +- 0.05 s every
+    # robot localizes where it believes; at +- 0.02 s the same robots say lost.
+    errors = RobotErrors(latency=(0.0, 0.0))
+    runs = {ls: simulate_online(lab.physics, lab.cells, lab.profiles, SIGMA,
+                                DriveClock(latency_sigma=ls), Policy(delta=0.01), trials=10,
+                                seed=3, errors=errors) for ls in (0.02, 0.05)}
+    assert runs[0.05].success.all() and not runs[0.05].lost.any()
+    assert runs[0.02].lost.sum() >= 2
+    with pytest.raises(InputError, match="latency must be a range"):
+        RobotErrors(latency=(0.2, 0.1))
+
+
 def test_a_kidnapped_robot_says_lost_and_is_never_sure_and_wrong(lab: bl.World) -> None:
     policy = Policy(delta=0.01)
     kid = simulate_online(lab.physics, lab.cells, lab.profiles, SIGMA, DriveClock(), policy,
@@ -202,9 +217,9 @@ def test_localize_on_the_emulator_with_a_9_percent_fast_spin_and_no_calibration(
         capsys: pytest.CaptureFixture[str], tmp_path: Path, lab: bl.World,
         monkeypatch: pytest.MonkeyPatch) -> None:
     # The robot out of the box: it spins 9% faster than nominal, its pace is off by 3%,
-    # it starts and stops at once (emulate's default, which the loop's assumed 0.1 s
-    # latency of a Create 2 must survive; tests/test_profile.py runs execute --online on
-    # a robot 0.05 s late),
+    # it starts and stops at once (emulate's default, which the nominal profile's assumed
+    # 0.1 +- 0.05 s latency must survive: in a corner its drives last nothing;
+    # tests/test_profile.py runs execute --online on a robot 0.05 s late),
     # and nobody calibrated it. blindloc localize needs only the map.
     clock = FakeClock()
     monkeypatch.setattr("blindloc.cli.closed.SystemClock", lambda: clock)

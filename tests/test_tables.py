@@ -236,7 +236,8 @@ def test_the_clock_table_is_blindloc_simulate_online(cli: CLI) -> None:
     plan = ("square", "--delta", "0.01")
     doc, _ = cli.plan(*plan)
     online = cli.simulate(plan, "--online", "--trials", "20", "--seed", "7",
-                          "--speed-sigma", "0.03", "--spin-prior", "0", "--speed-prior", "0")
+                          "--speed-sigma", "0.03", "--latency-sigma", "0.02", "--spin-prior", "0",
+                          "--speed-prior", "0")
     lo, hi = online["ci95_interval"]
     assert got[1:3] == [str(len(doc["steps"])), p4(seed7(cli, plan)["success"])]
     assert got[4:8] == [f"{online['stages_median']:g}", f"{online['stages_p95']:.0f}",

@@ -140,7 +140,8 @@ class DriveClock:
         d = np.asarray(distance, dtype=np.float64)
         n = d.shape
         out = d / self.speed * (1 + self.speed_sigma * rng.standard_normal(n))
-        out += self.latency + self.latency_sigma * rng.standard_normal(n)
+        # A latency is never negative: a robot cannot stop before it started.
+        out += np.maximum(self.latency + self.latency_sigma * rng.standard_normal(n), 0.0)
         if self.resolution > 0:
             out += self.resolution * rng.random(n)
         return np.asarray(out)

@@ -56,7 +56,7 @@ LatencyOpt = Annotated[float | None, typer.Option(
     "--latency", metavar="S", show_default=f"{_FROM} 0.1",
     help="Mean start-and-stop latency of a drive, seconds.")]
 LatencySigmaOpt = Annotated[float | None, typer.Option(
-    "--latency-sigma", metavar="S", show_default=f"{_FROM} 0.02",
+    "--latency-sigma", metavar="S", show_default=f"{_FROM} 0.05",
     help="Std. dev. of that latency, seconds.")]
 ResolutionOpt = Annotated[float | None, typer.Option(
     "--clock-resolution", metavar="S", show_default=f"{_FROM} 0.015",

@@ -62,6 +62,9 @@ class RobotErrors:
         After this stage it is carried to a point on the walls at least ``kidnap_m`` away.
     kidnap_m : float
         How far, metres.
+    latency : (float, float) or None
+        Its true mean start-and-stop latency is drawn uniformly in this range, seconds
+        (None: the clock's); each drive's jitter stays the clock's.
     """
 
     start: Literal["boundary", "anywhere"] | tuple[float, float] = "boundary"
@@ -71,6 +74,7 @@ class RobotErrors:
     speed_bias: tuple[float, float] = (0.0, 0.0)
     kidnap: int | None = None
     kidnap_m: float = 2.0
+    latency: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
         for name in ("bias", "speed_bias"):
@@ -78,6 +82,11 @@ class RobotErrors:
             if not (math.isfinite(lo) and math.isfinite(hi) and -0.5 <= lo <= hi <= 0.5):
                 raise InputError(f"the {name.replace('_', ' ')} must be a range within "
                                  f"-0.5..0.5, got {lo:g}..{hi:g}")
+        if self.latency is not None:
+            lo, hi = self.latency
+            if not (math.isfinite(lo) and math.isfinite(hi) and 0 <= lo <= hi <= 10):
+                raise InputError(f"the latency must be a range within 0..10 s, got "
+                                 f"{lo:g}..{hi:g}")
 
 
 @dataclass(frozen=True)
@@ -214,6 +223,8 @@ def simulate_online(physics: CSpace, cells: Cells, profiles: Profiles, sigma: fl
         own = np.random.default_rng([seed, r, 1])
         b, s = (float(own.uniform(*rng_range)) for rng_range in (e.bias, e.speed_bias))
         timer = replace(clock, speed=clock.speed * (1 + s)) if s else clock
+        if e.latency is not None:
+            timer = replace(timer, latency=float(own.uniform(*e.latency)))
         q, edge = starts[r:r + 1].copy(), edges[r:r + 1].copy()
         robot = localizer(r, first)
         facing = e.initial_heading

@@ -79,7 +79,7 @@ class RobotProfile:
     speed_factor: float = 1.0
     speed_sigma: float = 0.03
     latency: float = 0.1
-    latency_sigma: float = 0.02
+    latency_sigma: float = 0.05
     clock_resolution: float = 0.015
     name: str = ""
 
