@@ -834,8 +834,10 @@ def test_plan_says_each_phase_once_in_a_log(capsys: pytest.CaptureFixture[str],
                                             tmp_path: Path) -> None:
     from blindloc.planning.planio import missing_fields
 
+    # two-holes goes through the office's phases (the rooms search over 4 rooms, then a
+    # corner, verification, robustness) in a fifth of its time.
     def phases() -> tuple[int, list[str]]:
-        code, out, err = run(capsys, "plan", MAPS / "office.yaml", "--cache-dir", tmp_path)
+        code, out, err = run(capsys, "plan", MAPS / "two-holes.yaml", "--cache-dir", tmp_path)
         doc = json.loads(out)
         # A conforming plan, as for every other shipped map.
         assert missing_fields(doc) == [] and doc["result"]["localized"] is True
@@ -846,12 +848,13 @@ def test_plan_says_each_phase_once_in_a_log(capsys: pytest.CaptureFixture[str],
     assert code == 0 and first[0] == "planning, rooms search: transitions at 64 headings"
     assert all(a != b for a, b in zip(first, first[1:], strict=False))
     assert not any("sweep" in p for p in first)
-    assert "planning, rooms search: into one of 3 rooms (beam width 10)" in first
+    assert "planning, rooms search: into one of 4 rooms (beam width 10)" in first
+    assert any(p.startswith("planning, verifying a plan of ") for p in first)
     # The second plan reads the rooms search's transitions, rooms and stages from the cache.
     code, again = phases()
     assert code == 0 and not any("transitions" in p or "expected stages" in p for p in again)
-    # Quiet means silent, from an empty cache too: two-holes goes through the same phases
-    # (the rooms search, verification, robustness) in a tenth of the office's time.
+    assert len(again) < len(first)
+    # Quiet means silent, from an empty cache too.
     code, _, err = run(capsys, "plan", MAPS / "two-holes.yaml", "--cache-dir", tmp_path / "q",
                        "-q")
     assert code == 0 and err == ""
