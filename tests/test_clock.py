@@ -17,8 +17,9 @@ from scipy.interpolate import RegularGridInterpolator
 
 import blindloc as bl
 from blindloc.belief.cell import uniform_prior
-from blindloc.belief.clock import SUBHEADINGS, WEIGHTS, DriveClock, _length, ray_targets, timed_step
+from blindloc.belief.clock import DriveClock, timed_step
 from blindloc.belief.joint import joint_prior, joint_step
+from blindloc.belief.rays import SUBHEADINGS, WEIGHTS, _length, ray_targets
 from blindloc.belief.track import INCONSISTENT, track, track_timed
 from blindloc.cli import main
 from blindloc.errors import InputError

@@ -13,8 +13,9 @@ from hypothesis import strategies as st
 
 import blindloc as bl
 from blindloc._kernels import timed_beliefs
-from blindloc.belief.clock import DriveClock, _ring_neighbours, ray_targets
+from blindloc.belief.clock import DriveClock
 from blindloc.belief.joint import joint_prior
+from blindloc.belief.rays import _ring_neighbours, ray_targets
 from blindloc.cli import main
 from blindloc.errors import InputError
 from blindloc.planning.online import Policy, choose, lookahead, outcomes, simulate_online

@@ -13,7 +13,7 @@ from numpy.typing import NDArray
 
 import blindloc as bl
 from blindloc.belief.cell import uniform_prior
-from blindloc.belief.clock import DriveClock, timed_step
+from blindloc.belief.clock import DriveClock, timed_step, timed_steps
 from blindloc.belief.joint import joint_prior
 from blindloc.cli import main
 from blindloc.errors import InputError
@@ -92,6 +92,28 @@ def test_the_rates_mixture_agrees_with_a_dense_grid_of_spin_rates(lab: bl.World)
     assert 0.6 * ref_sd <= sd <= 1.6 * ref_sd
     assert (speed, speed_sd) == (0.0, 0.0)
     assert 0.5 * np.abs(rates.marginal() - w @ cells).sum() < 0.05
+
+
+@pytest.mark.parametrize("spill", [True, False])
+def test_speed_nodes_stepped_together_are_each_stepped_alone(lab: bl.World, spill: bool) -> None:
+    # The reference: timed_step per belief. Three robots of one spin rate and three speeds,
+    # driven apart first so that their masses (and heading bins) differ, then stepped at
+    # once through drives long, short and into their own wall.
+    drives = _drives(lab, 0.03, [1.2, -2.0, 2.6, -0.4, 0.3], seed=8)
+    clocks = [DriveClock(speed=0.2 * (1 + s)) for s in (-0.08, 0.0, 0.06)]
+    alone = [joint_prior(uniform_prior(lab.cells), SIGMA, 40) for _ in clocks]
+    together = list(alone)
+    for u, turned, t in drives:
+        heading = u + 0.03 * turned
+        ref = [timed_step(b, lab.profiles, lab.cells, heading, SIGMA, t, c, spill)
+               for b, c in zip(alone, clocks, strict=True)]
+        got = timed_steps(together, lab.profiles, lab.cells, heading, SIGMA, t, clocks, spill)
+        for (rb, rf), (gb, gf) in zip(ref, got, strict=True):
+            assert gf == pytest.approx(rf, rel=1e-9, abs=1e-300)
+            assert (gb.first, gb.mass.shape) == (rb.first, rb.mass.shape)
+            assert np.allclose(gb.mass, rb.mass, rtol=1e-9, atol=1e-15)
+        alone, together = [b for b, _ in ref], [b for b, _ in got]
+    assert len({round(float(f), 6) for _, f in ref}) == 3   # the clocks told them apart
 
 
 def _grid_posterior(w: bl.World, drives: list[tuple[float, float, float]],

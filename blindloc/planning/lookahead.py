@@ -17,8 +17,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from blindloc._kernels import timed_beliefs
-from blindloc.belief.clock import DriveClock, diffuse, pieces
+from blindloc.belief.clock import DriveClock, diffuse
 from blindloc.belief.joint import JointBelief
+from blindloc.belief.rays import pieces
 from blindloc.errors import InputError
 from blindloc.geometry.cells import Cells
 from blindloc.geometry.visibility import Profiles

@@ -29,7 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from blindloc.belief.cell import uniform_prior
-from blindloc.belief.clock import DriveClock, diffuse, timed_step
+from blindloc.belief.clock import DriveClock, diffuse, timed_steps
 from blindloc.belief.interior import anywhere_belief
 from blindloc.belief.joint import JointBelief, joint_prior
 from blindloc.errors import InputError
@@ -150,30 +150,40 @@ class Rates:
         self.placed = (m1, s1, m2, s2)
         self._rules = [_rule(n if s > 0 else 1) for n, s in
                        ((self.prior.spin_nodes * dense, s1), (self.prior.speed_nodes, s2))]
-        self.nodes = []
-        for z1 in self._rules[0][0]:
-            for z2 in self._rules[1][0]:
-                node = _Node(m1 + math.sqrt(2) * s1 * z1, m2 + math.sqrt(2) * s2 * z2,
-                             self._start())
-                for st in self.history:
-                    self._step(node, st)
-                self.nodes.append(node)
+        self.nodes = [_Node(m1 + math.sqrt(2) * s1 * z1, m2 + math.sqrt(2) * s2 * z2,
+                            self._start())
+                      for z1 in self._rules[0][0] for z2 in self._rules[1][0]]
+        for st in self.history:
+            self._step(self.nodes, st)
 
-    def _step(self, node: _Node, st: _Stage) -> float:
-        """Drive one node's robot through a stage; return the duration's model density."""
-        if node.loglik == -math.inf:
-            return 0.0
-        if node.belief is None:
-            node.belief = anywhere_belief(self.cells, st.heading + node.spin * st.turned,
-                                          self.sigma, self.initial_sigma, self.stages)
-            return math.nan
-        moved, f = timed_step(node.belief, self.profiles, self.cells,
-                              st.heading + node.spin * st.turned, self.sigma, st.seconds,
-                              self._clock(node.speed))
+    def _step(self, nodes: list[_Node], st: _Stage) -> NDArray[np.float64]:
+        """Drive the nodes' robots through a stage; return each duration's model density.
+
+        The speed nodes of one spin rate head alike: they are stepped together
+        (:func:`~blindloc.belief.clock.timed_steps`), their drives traced once.
+        """
+        f = np.zeros(len(nodes))
+        groups: dict[float, list[int]] = {}
+        for k, node in enumerate(nodes):
+            if node.loglik == -math.inf:
+                continue
+            if node.belief is None:
+                node.belief = anywhere_belief(self.cells, st.heading + node.spin * st.turned,
+                                              self.sigma, self.initial_sigma, self.stages)
+                f[k] = math.nan
+            else:
+                groups.setdefault(node.spin, []).append(k)
         c = self.clock
-        node.loglik += math.log((1 - c.outlier) * f + c.outlier / c.horizon)
-        if f > 0:
-            node.belief = moved
+        for spin, ks in groups.items():
+            beliefs = [nodes[k].belief for k in ks]
+            stepped = timed_steps([b for b in beliefs if b is not None], self.profiles,
+                                  self.cells, st.heading + spin * st.turned, self.sigma,
+                                  st.seconds, [self._clock(nodes[k].speed) for k in ks])
+            for k, (moved, fk) in zip(ks, stepped, strict=True):
+                nodes[k].loglik += math.log((1 - c.outlier) * fk + c.outlier / c.horizon)
+                if fk > 0:
+                    nodes[k].belief = moved
+                f[k] = fk
         return f
 
     def _log_weights(self) -> NDArray[np.float64]:
@@ -222,7 +232,7 @@ class Rates:
         before = self._log_evidence()
         st = _Stage(heading, turned, seconds)
         self.history.append(st)
-        f = np.array([self._step(n, st) for n in self.nodes])
+        f = self._step(self.nodes, st)
         if np.isnan(f).any():
             return math.nan
         evidence = float(np.dot(w_before, f))

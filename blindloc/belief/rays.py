@@ -1,0 +1,219 @@
+"""Where a straight drive from a cell goes: the rays of a belief's (cell, heading bin) mass.
+
+A drive from a cell's midpoint at a heading ends on the cell its visibility interval names,
+after the ray's length to that cell's line (:func:`ray_targets`). A belief's mass in a
+heading bin is cut where the source's intervals start and end, each piece traced at three
+headings (:func:`pieces`); robots away from the source's midpoint land beside the ray's end
+and spill onto the neighbouring cells. The clock (:mod:`~blindloc.belief.clock`) weighs each
+ray by the density of a measured duration at its length.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from blindloc.geometry.cells import Cells
+from blindloc.geometry.visibility import Profiles
+
+#: Where in a piece of a heading bin a drive's length is traced (3-point Gauss-Legendre on
+#: [-1/2, 1/2]), and the weights.
+SUBHEADINGS = (-0.3872983346207417, 0.0, 0.3872983346207417)
+WEIGHTS = (5 / 18, 8 / 18, 5 / 18)
+
+
+def _keys(profiles: Profiles) -> NDArray[np.float64]:
+    """One sorted key per interval: its source, then its start's offset from the normal.
+
+    Each source's intervals lie within pi/2 of its normal, so the keys of two sources
+    never interleave. Kept on the profiles: every lookahead candidate searches them.
+    """
+    known = profiles.__dict__.get("_drive_keys")
+    if known is not None:
+        return known  # type: ignore[no-any-return]
+    owner = profiles.source
+    keys = np.asarray(owner * 8.0 + (profiles.lo - profiles.normal_angle[owner] + math.pi))
+    object.__setattr__(profiles, "_drive_keys", keys)
+    return keys
+
+
+def _length(cells: Cells, source: NDArray[np.int64], target: NDArray[np.int64],
+            heading: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Return the rays' lengths from the sources' midpoints to the targets' lines.
+
+    With them, how much each length changes (+-) as the start moves along its source cell.
+    """
+    m = cells.mid[source]
+    ray = np.column_stack([np.cos(heading), np.sin(heading)])
+    e = cells.end[target] - cells.start[target]
+    w = cells.start[target] - m
+    t = (cells.end[source] - cells.start[source]) / 2
+    den = ray[:, 0] * e[:, 1] - ray[:, 1] * e[:, 0]
+    num = w[:, 0] * e[:, 1] - w[:, 1] * e[:, 0]
+    slide = t[:, 0] * e[:, 1] - t[:, 1] * e[:, 0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ok = np.abs(den) > 1e-12
+        dist = np.where(ok, num / den, np.hypot(*w.T))
+        # The ray meets the target cell itself, so its length lies between the cell's
+        # nearest and farthest points (a ray nearly along the cell's line would otherwise
+        # meet the line far beyond its ends).
+        far = np.maximum(np.hypot(*w.T), np.hypot(*(w + e).T))
+        along = np.clip(-np.einsum("ij,ij->i", w, e) / np.maximum(np.einsum("ij,ij->i", e, e),
+                                                                     1e-300), 0, 1)
+        near = np.hypot(*(w + along[:, None] * e).T)
+        dist = np.clip(dist, near, far)
+        # Grazing a wall, the length varies by more than the cell's own length: capped.
+        spread = np.where(ok, np.minimum(np.abs(slide / den), 20 * np.hypot(*t.T)), 0.0)
+    return np.asarray(np.maximum(dist, 0.0)), np.asarray(spread)
+
+
+def ray_targets(profiles: Profiles, cells: Cells, source: NDArray[np.int64],
+                heading: NDArray[np.float64]) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+    """Where a drive from each source cell's midpoint at each heading stops, and how far.
+
+    Returns
+    -------
+    target : ndarray of int
+        The cell reached; -1 where the heading points into the source's own wall (or
+        through no interval: the robot stays).
+    distance : ndarray of float
+        The ray's length to the target cell's line, metres; 0 where the robot stays.
+    """
+    src = np.asarray(source, dtype=np.int64)
+    u = np.asarray(heading, dtype=np.float64)
+    phi = profiles.normal_angle[src]
+    rel = np.remainder(u - phi + math.pi, 2 * math.pi)
+    idx = np.searchsorted(_keys(profiles), src * 8.0 + rel, side="right") - 1
+    ok = (idx >= profiles.offsets[src]) & (idx < profiles.offsets[src + 1])
+    idx = np.where(ok, idx, 0)
+    inside = ok & (rel + phi - math.pi < profiles.hi[idx])
+    target = np.where(inside, profiles.target[idx], -1).astype(np.int64)
+    d = np.zeros(len(src))
+    if inside.any():
+        d[inside] = _length(cells, src[inside], target[inside], u[inside])[0]
+    return target, d
+
+
+@dataclass(frozen=True)
+class Pieces:
+    """Where the mass of a belief's (cell, heading bin) drives go, one row per traced ray.
+
+    Attributes
+    ----------
+    source, target, column : ndarray of int
+        The cell a ray starts on, the cell it reaches (the source itself: it stays), and
+        the heading bin it belongs to.
+    weight : ndarray of float
+        The mass the ray carries.
+    distance, within : ndarray of float
+        The ray's length from the source's midpoint, and how much it changes (+-) as the
+        start moves along the source cell, metres (both 0 for a robot that stays).
+    """
+
+    source: NDArray[np.int64]
+    target: NDArray[np.int64]
+    column: NDArray[np.int64]
+    weight: NDArray[np.float64]
+    distance: NDArray[np.float64]
+    within: NDArray[np.float64]
+
+
+def _ring_neighbours(cells: Cells) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """Return the cell before and after each cell along its ring (kept on the cells)."""
+    known = cells.__dict__.get("_ring_neighbours")
+    if known is not None:
+        return known  # type: ignore[no-any-return]
+    idx = np.arange(len(cells))
+    first = np.r_[0, np.flatnonzero(np.diff(cells.ring)) + 1]
+    last = np.r_[first[1:] - 1, len(cells) - 1]
+    ring_of = np.cumsum(np.r_[0, np.diff(cells.ring) != 0])
+    prev = np.where(idx == first[ring_of], last[ring_of], idx - 1)
+    nxt = np.where(idx == last[ring_of], first[ring_of], idx + 1)
+    found = (prev.astype(np.int64), nxt.astype(np.int64))
+    # Every lookahead candidate traces its drives with them: computed once per map.
+    object.__setattr__(cells, "_ring_neighbours", found)
+    return found
+
+
+def _landing_spill(cells: Cells, source: NDArray[np.int64], target: NDArray[np.int64],
+                   heading: NDArray[np.float64], distance: NDArray[np.float64]
+                   ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Return the share of each ray's robots that land past the target cell's ends.
+
+    A robot anywhere along its source cell lands along the target's line within a range
+    about the midpoint's ray; the parts of that (uniform) range beyond the target cell's
+    ends go to the cells before and after it along the ring.
+    """
+    d = np.column_stack([np.cos(heading), np.sin(heading)])
+    e = cells.end[target] - cells.start[target]
+    hit = cells.mid[source] + distance[:, None] * d
+    tau = np.clip(np.einsum("ij,ij->i", hit - cells.start[target], e)
+                  / np.maximum(np.einsum("ij,ij->i", e, e), 1e-300), 0.0, 1.0)
+    t = (cells.end[source] - cells.start[source]) / 2
+    num = np.abs(t[:, 0] * d[:, 1] - t[:, 1] * d[:, 0])
+    den = np.abs(e[:, 0] * d[:, 1] - e[:, 1] * d[:, 0])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        half = np.where(den > 1e-12, np.minimum(num / den, 1.0), 1.0)
+    half = np.where(num > 0, half, 0.0)
+    safe = np.maximum(2 * half, 1e-300)
+    before = np.where(half > 0, np.maximum(half - tau, 0.0) / safe, 0.0)
+    after = np.where(half > 0, np.maximum(tau + half - 1.0, 0.0) / safe, 0.0)
+    return before, after
+
+
+def pieces(mass: NDArray[np.float64], offsets: NDArray[np.float64], width: float,
+           profiles: Profiles, cells: Cells, spill: bool = True) -> Pieces:
+    """Trace the drives of mass[i, b] at headings uniform over bin b.
+
+    Bin b spans ``offsets[b] +- width / 2``. Each bin is cut where the source's profile
+    intervals start and end, as the joint model cuts it; each piece goes to its interval's
+    target with its share of the bin, traced at three headings of the piece (the ray's
+    length varies along it). The rest of the bin (headings into the source's own wall)
+    stays. With ``spill`` the robots that start away from the source's midpoint and so
+    land past the target cell's ends go to the cells beside it (:func:`_landing_spill`):
+    once the clock pins a drive's length to millimetres, which cell it ends on is decided
+    there, not at the midpoint.
+    """
+    rows, cols = np.nonzero(mass)
+    w = mass[rows, cols]
+    phi = profiles.normal_angle[rows]
+    # The bin in the source's frame: headings relative to its normal, plus pi.
+    centre = np.remainder(offsets[cols] - phi + math.pi, 2 * math.pi)
+    left, right = centre - width / 2, centre + width / 2
+    keys = _keys(profiles)
+    start = profiles.offsets[rows]
+    stop = profiles.offsets[rows + 1]
+    first = np.maximum(np.searchsorted(keys, rows * 8.0 + left, side="right") - 1, start)
+    last = np.minimum(np.searchsorted(keys, rows * 8.0 + right, side="right") - 1, stop - 1)
+    count = np.maximum(last - first + 1, 0)
+    pair = np.repeat(np.arange(len(rows)), count)
+    k = first[pair] + np.arange(len(pair)) - np.repeat(np.cumsum(count) - count, count)
+    base = (phi - math.pi)[pair]
+    lo = np.maximum(profiles.lo[k], base + left[pair])
+    hi = np.minimum(profiles.hi[k], base + right[pair])
+    share = np.maximum(hi - lo, 0.0) / width
+    src, tgt = rows[pair], profiles.target[k].astype(np.int64)
+    parts = []
+    prev, nxt = _ring_neighbours(cells)
+    for x, q in zip(SUBHEADINGS, WEIGHTS, strict=True):
+        u = (lo + hi) / 2 + x * (hi - lo)
+        dist, within = _length(cells, src, tgt, u)
+        carried = w[pair] * share * q
+        if spill:
+            before, after = _landing_spill(cells, src, tgt, u, dist)
+            for share_out, dest in ((before, prev[tgt]), (after, nxt[tgt])):
+                k = np.flatnonzero(share_out > 0)
+                parts.append((src[k], dest[k], cols[pair][k], carried[k] * share_out[k],
+                              dist[k], within[k]))
+            carried = carried * (1 - before - after)
+        parts.append((src, tgt, cols[pair], carried, dist, within))
+    stays = np.maximum(1.0 - np.bincount(pair, weights=share, minlength=len(rows)), 0.0)
+    zero = np.zeros(len(rows))
+    parts.append((rows, rows, cols, w * stays, zero, zero))
+    joined = [np.concatenate([p[f] for p in parts]) for f in range(6)]
+    ints = [j.astype(np.int64, copy=False) for j in joined[:3]]
+    reals = [j.astype(np.float64, copy=False) for j in joined[3:]]
+    return Pieces(ints[0], ints[1], ints[2], reals[0], reals[1], reals[2])
