@@ -13,12 +13,14 @@ JOBS   ?= auto
 
 # A new lock (or pyproject.toml) means a new venv: nothing left over from an older install.
 # The lock is installed hash-checked and without resolving anything (--no-deps), then
-# blindloc itself, editable, by the locked hatchling with no index at all.
+# blindloc itself, editable, by the locked hatchling with no index at all. --no-compile:
+# byte-compiling every module of every package up front took 13 of the install's 33 s
+# here; Python compiles the few that are imported when they are.
 $(STAMP): $(LOCK) pyproject.toml
 	@rm -rf $(VENV)
 	$(PYTHON) -m venv $(VENV)
 	@echo "installing the locked versions into $(VENV) (log: $(VENV)/install.log)"
-	@{ $(BIN)/python -m pip install --require-hashes --no-deps -r $(LOCK) && \
+	@{ $(BIN)/python -m pip install --no-compile --require-hashes --no-deps -r $(LOCK) && \
 	   $(BIN)/python -m pip install --no-deps --no-build-isolation --no-index -e . && \
 	   $(BIN)/python -m pip check; } > $(VENV)/install.log 2>&1 || \
 	  { cat $(VENV)/install.log; exit 1; }

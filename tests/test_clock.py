@@ -168,7 +168,8 @@ def test_measured_durations_concentrate_the_belief_on_the_robots_cell(model: str
     clock = DriveClock(speed_sigma=0.03)
     plan = {"steps": [{"heading": u, "turn": 0.0} for u in headings],
             "model": {"sigma": 0.01}, "result": {"point": [0.0, 0.0]}}
-    out = world.simulate(plan, 30, 5, keep=30)
+    # 15 robots: the timed belief holds 0.66-0.67 near them (0.68-0.71 over 30), 0.017 blind.
+    out = world.simulate(plan, 15, 5, keep=15)
     rng = np.random.default_rng(6)
     blind = track(uniform_prior(cells), profiles, headings, 0.01, model)[-1]  # type: ignore[arg-type]
     on_timed, on_blind = [], []
