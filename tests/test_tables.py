@@ -243,3 +243,20 @@ def test_the_clock_table_is_blindloc_simulate_online(cli: CLI) -> None:
     assert got[4:8] == [f"{online['stages_median']:g}", f"{online['stages_p95']:.0f}",
                         f"{online['localized']:.3f}",
                         f"{online['success']:.3f} ({lo:.3f} .. {hi:.3f})"]
+
+
+def test_the_out_of_the_box_table_runs_what_its_command_runs(tmp_path: Path) -> None:
+    # One robot (its table runs blocks of them): the command its intro gives, as the CLI
+    # runs it, ends as the table's block does.
+    from benchmarks.outofbox_table import BLOCK, block
+
+    got = block("lab", 1, 7, None, cache=False)
+    text = io.StringIO()
+    with redirect_stdout(text):
+        code = main(["simulate", "lab", "--online", "--trials", "1", "--seed", "7", "--bias",
+                     "-0.15,0.15", "--speed-bias", "-0.1,0.1", "--delta", "0.01",
+                     "--max-stages", "30", "--json", "-q", "--cache-dir", str(tmp_path)])
+    out = json.loads(text.getvalue())
+    assert code == 0 and out["calibration_stages"] == 6 and BLOCK >= 1
+    assert (out["stages_median"], out["localized"]) == (got.stages[0], float(got.localized[0]))
+    assert out["spin_error"]["p50"] == pytest.approx(got.spin_error[0], rel=1e-9)

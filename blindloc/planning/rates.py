@@ -12,7 +12,8 @@ from the normal the nodes were placed on, they are placed anew and each new node
 is replayed from the prior through every stage, so every weight is exact for its node.
 A drive's evidence is the ratio of the quadrature's evidence after it (on the nodes placed
 anew) to before; a drive no node explains is judged again on nodes ``DENSE`` times as
-dense, since after many turns the spin nodes' headings lie far apart.
+dense, since after many turns the spin nodes' headings lie far apart. The speed nodes of one
+spin rate head alike, so each stage traces their drives once for all of them.
 
 The lookahead sees every spin node: the candidate's spread is the nodes' spreads, each
 shifted by ``b_i`` times the candidate's turn, added; the speed's spread widens its clock.

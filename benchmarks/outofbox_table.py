@@ -1,0 +1,133 @@
+"""The robot out of the box: ``make results`` (docs/results.md, ``outofbox`` markers).
+
+Per map, ``blindloc simulate MAP --online`` with no plan and nothing calibrated: each robot's
+spin rate is off by a bias drawn in +-15% (``--bias -0.15,0.15``), its speed by one drawn in
++-10% (``--speed-bias -0.1,0.1``) on top of the 3% speed error, and the loop starts from the
+nominal profile's priors (``--spin-prior 0.1 --speed-prior 0.1``), delta 0.01, at most 30
+stages, ``--calibration-stages 6``. The robots run in blocks of ``BLOCK`` (block k on seed
+``seed + k``) spread over the cores, so a table is the same whatever the cores. The last row
+draws each robot's true latency in 0 .. 0.2 s, which the loop assumes to be 0.1 +- 0.05 s.
+
+Issue 27 asks for 200 robots per map; at 10-50 s of lookahead per robot, that is an hour or
+more per map here: ``--robots`` and ``--maps`` make a smaller table, printed with ``--print``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from benchmarks.markers import fill
+from benchmarks.shipped import label, world
+from blindloc.planning.online import Policy, RobotErrors, simulate_online
+from blindloc.robot.profile import nominal
+from blindloc.sim.simulate import wilson
+
+ROOT = Path(__file__).resolve().parent.parent
+MAPS = ["lab", "office", "turtlebot3-world"]
+ROBOTS, SEED, BLOCK = 200, 7, 10
+#: Where the robots' true latency is drawn, seconds, on the map of the last row.
+LATENCY, LATENCY_MAP = (0.0, 0.2), "lab"
+
+
+@dataclass(frozen=True)
+class Block:
+    """Robots of one seed: their outcome per robot, and the seconds they took."""
+
+    localized: list[bool]
+    success: list[bool]
+    lost: list[bool]
+    stages: list[int]
+    spin_error: list[float]
+    seconds: float
+
+
+def block(name: str, robots: int, seed: int, latency: tuple[float, float] | None,
+          cache: bool = True) -> Block:
+    """Simulate ``robots`` out-of-the-box robots on a shipped map with one seed."""
+    from blindloc.cli.timing import make_clock, rate_prior
+
+    w = world(name, cache=cache)
+    w.visibility()
+    profile = nominal()
+    t0 = time.perf_counter()
+    out = simulate_online(w.physics, w.cells, w.profiles, profile.sigma, make_clock(profile),
+                          Policy(delta=0.01, max_stages=30), robots, seed,
+                          errors=RobotErrors(bias=(-0.15, 0.15), speed_bias=(-0.1, 0.1),
+                                             latency=latency),
+                          rates=rate_prior(profile, None, None))
+    return Block([bool(v) for v in out.localized], [bool(v) for v in out.success],
+                 [bool(v) for v in out.lost], [int(v) for v in out.stages],
+                 [abs(float(m - b)) for b, m, _ in out.spin], time.perf_counter() - t0)
+
+
+def row(name: str, robots: int, seed: int, jobs: int,
+        latency: tuple[float, float] | None = None) -> str:
+    """One table row: ``robots`` robots in blocks of BLOCK, over ``jobs`` processes."""
+    sizes = [min(BLOCK, robots - k) for k in range(0, robots, BLOCK)]
+    with ProcessPoolExecutor(max_workers=jobs) as pool:
+        done = list(pool.map(block, [name] * len(sizes), sizes,
+                             [seed + k for k in range(len(sizes))], [latency] * len(sizes)))
+    loc = np.concatenate([b.localized for b in done])
+    ok = np.concatenate([b.success for b in done])
+    lost = np.concatenate([b.lost for b in done])
+    stages = np.concatenate([b.stages for b in done])
+    err = np.concatenate([b.spin_error for b in done])[loc]
+    n, k = len(loc), int(loc.sum())
+    right = int((ok & loc).sum())
+    lo, hi = wilson(right, k) if k else (0.0, 1.0)
+    p50, p95 = np.percentile(stages, [50, 95])
+    within = f"{np.mean(err <= 0.01):.2f} (median error {np.median(err):.4f})" if k else "-"
+    seeds = f"seed {seed}" if len(sizes) == 1 else f"seeds {seed} .. {seed + len(sizes) - 1}"
+    what = label(name) if latency is None else \
+        f"{label(name)}, latency drawn in {latency[0]:g} .. {latency[1]:g} s"
+    seconds = sum(b.seconds for b in done) / n
+    return (f"| {what} | {n} ({seeds}) | {k / n:.3f} | {right} of {k} ({lo:.3f} .. "
+            f"{hi:.3f}) | {lost.mean():.3f} | {k - right} | {p50:g} / {p95:.0f} | {within} "
+            f"| {seconds:.0f} |")
+
+
+def table(robots: int, maps: list[str], seed: int, jobs: int) -> str:
+    lines = ["| map | robots | localized | of those, where they believed (95%) | lost "
+             "| sure and wrong | stages: median / p95 | spin-rate estimate within 1% "
+             "| s / robot |", "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for name in maps:
+        lines.append(row(name, robots, seed, jobs))
+        print(lines[-1], flush=True)
+    if LATENCY_MAP in maps:
+        lines.append(row(LATENCY_MAP, robots, seed, jobs, LATENCY))
+        print(lines[-1], flush=True)
+    intro = (f"`blindloc simulate MAP --online --trials {BLOCK} --seed S --bias -0.15,0.15 "
+             "--speed-bias -0.1,0.1 --delta 0.01 --max-stages 30` per block of robots, seeds "
+             f"S from {seed} (`python -m benchmarks.outofbox_table --robots {robots}`): "
+             "nothing calibrated, up to 6 calibration stages; the last row draws each robot's "
+             f"true latency in {LATENCY[0]:g} .. {LATENCY[1]:g} s (the loop assumes 0.1 +- "
+             "0.05 s). *lost*: the share that said lost; *sure and wrong*: said localized, "
+             "not within epsilon of the peak cell; the spin-rate estimate over the localized "
+             "robots. Seconds: lookahead per robot, one core each.")
+    return intro + "\n\n" + "\n".join(lines) + "\n"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--robots", type=int, default=ROBOTS)
+    parser.add_argument("--maps", default=",".join(MAPS), help="comma-separated map names")
+    parser.add_argument("--seed", type=int, default=SEED)
+    parser.add_argument("--jobs", type=int, default=2, help="processes (default 2: the cores)")
+    parser.add_argument("--print", action="store_true", dest="show",
+                        help="print the table instead of writing docs/results.md")
+    args = parser.parse_args()
+    text = table(args.robots, args.maps.split(","), args.seed, args.jobs)
+    if args.show:
+        print(text)
+    else:
+        fill(ROOT / "docs" / "results.md", "outofbox", text)
+
+
+if __name__ == "__main__":
+    main()
