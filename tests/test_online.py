@@ -174,3 +174,33 @@ def test_the_compiled_outcome_beliefs_are_the_dense_formula(groups: int, samples
     got = timed_beliefs(target, weight, mean, var, seconds, outlier, clock.horizon, cells,
                         40.0 if outlier > 0 else math.inf)
     np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.parametrize("at", [(2.62, 0.17), (0.17, 3.38)])
+def test_a_calibrating_drive_leaves_the_wall_it_stands_on(at: tuple[float, float],
+                                                          monkeypatch: pytest.MonkeyPatch) -> None:
+    # A robot sure of its cell on a wall, its heading spread 0.03 rad, three spin rates 0.06
+    # rad of heading apart: the most telling drive grazes its own wall, half of it ending
+    # at once, half running along: whether it leaves at all is what the cells model worst.
+    from blindloc.planning import lookahead as la
+
+    world = bl.load(MAPS / "lab.yaml", cache=False)
+    cells, profiles = world.cells, world.profiles
+    k = int(np.argmin(np.hypot(*(cells.mid - np.array(at)).T)))
+    bins = np.arange(-40, 41) * 0.005
+    spread = np.exp(-0.5 * (bins / 0.03) ** 2)
+    mass = np.zeros((len(cells), len(bins)))
+    mass[k] = spread / spread.sum()
+
+    def groups(u: float) -> list[tuple[float, float, np.ndarray, np.ndarray]]:
+        return [(1 / 3, b, mass, bins + 20 * b) for b in (-0.003, 0.0, 0.003)]
+
+    def short_share() -> float:
+        u = la.choose_telling(groups, 0.005, profiles, cells, DriveClock(), Policy(),
+                              np.random.default_rng(1))
+        d = ray_targets(profiles, cells, np.full(len(bins), k), u + bins)[1]
+        return float(mass[k][d < la.SHORT].sum())
+
+    assert short_share() <= la.SHORT_SHARE
+    monkeypatch.setattr(la, "SHORT_SHARE", 1.0)
+    assert short_share() > 0.3

@@ -27,6 +27,11 @@ from blindloc.geometry.visibility import Profiles
 #: Masses below this share of the largest are left out of the lookahead (not the belief).
 LOOKAHEAD_FLOOR = 1e-6
 
+#: A drive that tells rates apart should not end at once for more than SHORT_SHARE of the
+#: mass (shorter than SHORT metres): along or into the robot's own wall or corner, whether it
+#: leaves at all is decided by how the disk meets the wall, which the cells model worst.
+SHORT, SHORT_SHARE = 0.1, 0.1
+
 
 @dataclass(frozen=True)
 class Policy:
@@ -183,21 +188,26 @@ def choose_telling(groups_of: Callable[[float], list[tuple[float, float, NDArray
     the quantity, its mass after the next heading error for a drive at ``u``, and its bins'
     errors. The score is the quantity's expected posterior variance over ``policy.samples``
     durations drawn from the drive's predictive law (each duration's likelihood under a
-    hypothesis: the normals of :meth:`DriveClock.rough` over its rays); the least wins.
+    hypothesis: the normals of :meth:`DriveClock.rough` over its rays); the least wins,
+    among the drives that leave the wall at once for at most SHORT_SHARE of the mass if any
+    do.
     """
-    best, best_score = 0.0, math.inf
+    # (score, heading) of the best drive that mostly leaves the wall, and of any drive.
+    leaving, anything = (math.inf, 0.0), (math.inf, 0.0)
     for c in range(policy.headings):
         u = 2 * math.pi * c / policy.headings - math.pi
-        rows = []
+        rows, short = [], 0.0
         for weight, value, mass, errors in groups_of(u):
             p = pieces(mass, np.asarray(u + errors, dtype=np.float64), width, profiles, cells)
             total = float(p.weight.sum())
             if total > 0:
                 mean, var = clock.rough(p.distance, p.within)
                 rows.append((weight, value, p.weight / total, mean, var))
+                short += weight * float(p.weight[p.distance < SHORT].sum()) / total
         if len(rows) < 2:
             continue
         w = np.array([r[0] for r in rows])
+        short /= float(w.sum())
         w = w / w.sum()
         values = np.array([r[1] for r in rows])
         group = rng.choice(len(rows), size=policy.samples, p=w)
@@ -214,6 +224,8 @@ def choose_telling(groups_of: Callable[[float], list[tuple[float, float, NDArray
         post /= np.maximum(post.sum(axis=0), 1e-300)
         m = values @ post
         score = float(((values[:, None] - m[None, :]) ** 2 * post).sum(axis=0).mean())
-        if score < best_score - 1e-15:
-            best, best_score = u, score
-    return best
+        if score < anything[0] - 1e-15:
+            anything = (score, u)
+        if short <= SHORT_SHARE and score < leaving[0] - 1e-15:
+            leaving = (score, u)
+    return leaving[1] if leaving[0] < math.inf else anything[1]
