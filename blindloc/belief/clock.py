@@ -199,6 +199,17 @@ def diffuse(belief: JointBelief, sigma: float) -> tuple[NDArray[np.float64], int
     return spread, first
 
 
+def _stepped(belief: JointBelief, mass: NDArray[np.float64], first: int) -> JointBelief:
+    """Return the belief after a drive: its grid, the new mass from bin ``first``, not exact."""
+    return JointBelief(mass=mass, width=belief.width, centre=belief.centre,
+                       circular=belief.circular, first=first, bins=belief.bins)
+
+
+def _check(measured: float) -> None:
+    if not (math.isfinite(measured) and measured >= 0):
+        raise InputError(f"a drive's duration must be a number of seconds >= 0, got {measured}")
+
+
 def timed_step(belief: JointBelief, profiles: Profiles, cells: Cells, heading: float,
                sigma: float, measured: float, clock: DriveClock, spill: bool = True
                ) -> tuple[JointBelief, float]:
@@ -209,16 +220,14 @@ def timed_step(belief: JointBelief, profiles: Profiles, cells: Cells, heading: f
     length. Returns the normalized belief and the evidence (the duration's density under
     the belief, per second); with zero evidence the belief is returned undriven.
     """
-    if not (math.isfinite(measured) and measured >= 0):
-        raise InputError(f"a drive's duration must be a number of seconds >= 0, got {measured}")
+    _check(measured)
     spread, first = diffuse(belief, sigma)
     errors = (first + np.arange(spread.shape[1]) - belief.centre) * belief.width
     moved, evidence = _drive_timed(spread, np.asarray(heading + errors, dtype=np.float64),
                                    belief.width, profiles, cells, measured, clock, spill)
     if not evidence > 0:
         return belief, 0.0
-    return JointBelief(mass=moved, width=belief.width, centre=belief.centre,
-                       circular=belief.circular, first=first, bins=belief.bins), evidence
+    return _stepped(belief, moved, first), evidence
 
 
 def timed_steps(beliefs: list[JointBelief], profiles: Profiles, cells: Cells, heading: float,
@@ -239,8 +248,7 @@ def timed_steps(beliefs: list[JointBelief], profiles: Profiles, cells: Cells, he
                                                          ref.bins) for b in beliefs):
         return [timed_step(b, profiles, cells, heading, sigma, measured, c, spill)
                 for b, c in zip(beliefs, clocks, strict=True)]
-    if not (math.isfinite(measured) and measured >= 0):
-        raise InputError(f"a drive's duration must be a number of seconds >= 0, got {measured}")
+    _check(measured)
     spreads = [diffuse(b, sigma) for b in beliefs]
     lo = min(first for _, first in spreads)
     hi = max(first + m.shape[1] for m, first in spreads)
@@ -266,9 +274,7 @@ def timed_steps(beliefs: list[JointBelief], profiles: Profiles, cells: Cells, he
         np.add.at(moved, (p.target[k], col[k]),
                   weight * ((1 - clock.outlier) * f + clock.outlier / clock.horizon))
         moved /= moved.sum()
-        out.append((JointBelief(mass=moved, width=belief.width, centre=belief.centre,
-                                circular=belief.circular, first=first, bins=belief.bins),
-                    evidence))
+        out.append((_stepped(belief, moved, first), evidence))
     return out
 
 
@@ -281,8 +287,7 @@ def timed_paper_step(p: NDArray[np.float64], profiles: Profiles, cells: Cells, h
     quarter of its std. dev. wide over ``WINDOW`` std. devs. each side. Returns the
     normalized belief and the evidence; with zero evidence, ``p`` unchanged.
     """
-    if not (math.isfinite(measured) and measured >= 0):
-        raise InputError(f"a drive's duration must be a number of seconds >= 0, got {measured}")
+    _check(measured)
     s = math.sqrt(stage * sigma**2 + initial**2)
     width = s / 4
     half = int(math.ceil(WINDOW * 4))

@@ -176,10 +176,10 @@ class Rates:
                 groups.setdefault(node.spin, []).append(k)
         c = self.clock
         for spin, ks in groups.items():
-            beliefs = [nodes[k].belief for k in ks]
-            stepped = timed_steps([b for b in beliefs if b is not None], self.profiles,
-                                  self.cells, st.heading + spin * st.turned, self.sigma,
-                                  st.seconds, [self._clock(nodes[k].speed) for k in ks])
+            beliefs = [b for b in (nodes[k].belief for k in ks) if b is not None]
+            stepped = timed_steps(beliefs, self.profiles, self.cells,
+                                  st.heading + spin * st.turned, self.sigma, st.seconds,
+                                  [self._clock(nodes[k].speed) for k in ks])
             for k, (moved, fk) in zip(ks, stepped, strict=True):
                 nodes[k].loglik += math.log((1 - c.outlier) * fk + c.outlier / c.horizon)
                 if fk > 0:
