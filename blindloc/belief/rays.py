@@ -40,34 +40,96 @@ def _keys(profiles: Profiles) -> NDArray[np.float64]:
     return keys
 
 
+@dataclass(frozen=True)
+class _Pairs:
+    """Rays from source cells' midpoints to target cells' lines, less their headings.
+
+    What every heading of a (source, target) pair shares is gathered once: a bin's mass is
+    traced at three headings, so :func:`pieces` would otherwise gather it thrice.
+    """
+
+    mid: NDArray[np.float64]
+    start: NDArray[np.float64]
+    edge: NDArray[np.float64]
+    half: NDArray[np.float64]
+    num: NDArray[np.float64]
+    slide: NDArray[np.float64]
+    near: NDArray[np.float64]
+    far: NDArray[np.float64]
+    gap: NDArray[np.float64]
+    cap: NDArray[np.float64]
+    edge2: NDArray[np.float64]
+
+    @classmethod
+    def of(cls, cells: Cells, source: NDArray[np.int64], target: NDArray[np.int64]) -> _Pairs:
+        m = cells.mid[source]
+        st = cells.start[target]
+        e = cells.end[target] - st
+        w = st - m
+        t = (cells.end[source] - cells.start[source]) / 2
+        gap = np.hypot(*w.T)
+        edge2 = np.einsum("ij,ij->i", e, e)
+        # The ray meets the target cell itself, so its length lies between the cell's
+        # nearest and farthest points (a ray nearly along the cell's line would otherwise
+        # meet the line far beyond its ends).
+        along = np.clip(-np.einsum("ij,ij->i", w, e) / np.maximum(edge2, 1e-300), 0, 1)
+        return cls(mid=m, start=st, edge=e, half=t,
+                   num=w[:, 0] * e[:, 1] - w[:, 1] * e[:, 0],
+                   slide=t[:, 0] * e[:, 1] - t[:, 1] * e[:, 0],
+                   near=np.hypot(*(w + along[:, None] * e).T),
+                   far=np.maximum(gap, np.hypot(*(w + e).T)), gap=gap,
+                   cap=20 * np.hypot(*t.T), edge2=edge2)
+
+    def length(self, ray: NDArray[np.float64]
+               ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Return the rays' lengths along unit vectors ``ray`` (one row per pair).
+
+        With them, how much each length changes (+-) as the start moves along its source
+        cell, metres.
+        """
+        e = self.edge
+        den = ray[:, 0] * e[:, 1] - ray[:, 1] * e[:, 0]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ok = np.abs(den) > 1e-12
+            dist = np.clip(np.where(ok, self.num / den, self.gap), self.near, self.far)
+            # Grazing a wall, the length varies by more than the cell's own length: capped.
+            spread = np.where(ok, np.minimum(np.abs(self.slide / den), self.cap), 0.0)
+        return np.asarray(np.maximum(dist, 0.0)), np.asarray(spread)
+
+    def spill(self, ray: NDArray[np.float64], distance: NDArray[np.float64]
+              ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Return the share of each ray's robots that land past the target cell's ends.
+
+        A robot anywhere along its source cell lands along the target's line within a
+        range about the midpoint's ray; the parts of that (uniform) range beyond the target
+        cell's ends go to the cells before and after it along the ring.
+        """
+        d, e, t = ray, self.edge, self.half
+        hit = self.mid + distance[:, None] * d
+        tau = np.clip(np.einsum("ij,ij->i", hit - self.start, e) / np.maximum(self.edge2, 1e-300),
+                      0.0, 1.0)
+        num = np.abs(t[:, 0] * d[:, 1] - t[:, 1] * d[:, 0])
+        den = np.abs(e[:, 0] * d[:, 1] - e[:, 1] * d[:, 0])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            half = np.where(den > 1e-12, np.minimum(num / den, 1.0), 1.0)
+        half = np.where(num > 0, half, 0.0)
+        safe = np.maximum(2 * half, 1e-300)
+        before = np.where(half > 0, np.maximum(half - tau, 0.0) / safe, 0.0)
+        after = np.where(half > 0, np.maximum(tau + half - 1.0, 0.0) / safe, 0.0)
+        return before, after
+
+
+def _unit(heading: NDArray[np.float64]) -> NDArray[np.float64]:
+    return np.column_stack([np.cos(heading), np.sin(heading)])
+
+
 def _length(cells: Cells, source: NDArray[np.int64], target: NDArray[np.int64],
             heading: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Return the rays' lengths from the sources' midpoints to the targets' lines.
 
     With them, how much each length changes (+-) as the start moves along its source cell.
     """
-    m = cells.mid[source]
-    ray = np.column_stack([np.cos(heading), np.sin(heading)])
-    e = cells.end[target] - cells.start[target]
-    w = cells.start[target] - m
-    t = (cells.end[source] - cells.start[source]) / 2
-    den = ray[:, 0] * e[:, 1] - ray[:, 1] * e[:, 0]
-    num = w[:, 0] * e[:, 1] - w[:, 1] * e[:, 0]
-    slide = t[:, 0] * e[:, 1] - t[:, 1] * e[:, 0]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ok = np.abs(den) > 1e-12
-        dist = np.where(ok, num / den, np.hypot(*w.T))
-        # The ray meets the target cell itself, so its length lies between the cell's
-        # nearest and farthest points (a ray nearly along the cell's line would otherwise
-        # meet the line far beyond its ends).
-        far = np.maximum(np.hypot(*w.T), np.hypot(*(w + e).T))
-        along = np.clip(-np.einsum("ij,ij->i", w, e) / np.maximum(np.einsum("ij,ij->i", e, e),
-                                                                     1e-300), 0, 1)
-        near = np.hypot(*(w + along[:, None] * e).T)
-        dist = np.clip(dist, near, far)
-        # Grazing a wall, the length varies by more than the cell's own length: capped.
-        spread = np.where(ok, np.minimum(np.abs(slide / den), 20 * np.hypot(*t.T)), 0.0)
-    return np.asarray(np.maximum(dist, 0.0)), np.asarray(spread)
+    return _Pairs.of(cells, source, target).length(_unit(heading))
 
 
 def ray_targets(profiles: Profiles, cells: Cells, source: NDArray[np.int64],
@@ -138,32 +200,6 @@ def _ring_neighbours(cells: Cells) -> tuple[NDArray[np.int64], NDArray[np.int64]
     return found
 
 
-def _landing_spill(cells: Cells, source: NDArray[np.int64], target: NDArray[np.int64],
-                   heading: NDArray[np.float64], distance: NDArray[np.float64]
-                   ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Return the share of each ray's robots that land past the target cell's ends.
-
-    A robot anywhere along its source cell lands along the target's line within a range
-    about the midpoint's ray; the parts of that (uniform) range beyond the target cell's
-    ends go to the cells before and after it along the ring.
-    """
-    d = np.column_stack([np.cos(heading), np.sin(heading)])
-    e = cells.end[target] - cells.start[target]
-    hit = cells.mid[source] + distance[:, None] * d
-    tau = np.clip(np.einsum("ij,ij->i", hit - cells.start[target], e)
-                  / np.maximum(np.einsum("ij,ij->i", e, e), 1e-300), 0.0, 1.0)
-    t = (cells.end[source] - cells.start[source]) / 2
-    num = np.abs(t[:, 0] * d[:, 1] - t[:, 1] * d[:, 0])
-    den = np.abs(e[:, 0] * d[:, 1] - e[:, 1] * d[:, 0])
-    with np.errstate(divide="ignore", invalid="ignore"):
-        half = np.where(den > 1e-12, np.minimum(num / den, 1.0), 1.0)
-    half = np.where(num > 0, half, 0.0)
-    safe = np.maximum(2 * half, 1e-300)
-    before = np.where(half > 0, np.maximum(half - tau, 0.0) / safe, 0.0)
-    after = np.where(half > 0, np.maximum(tau + half - 1.0, 0.0) / safe, 0.0)
-    return before, after
-
-
 def pieces(mass: NDArray[np.float64], offsets: NDArray[np.float64], width: float,
            profiles: Profiles, cells: Cells, spill: bool = True) -> Pieces:
     """Trace the drives of mass[i, b] at headings uniform over bin b.
@@ -173,7 +209,7 @@ def pieces(mass: NDArray[np.float64], offsets: NDArray[np.float64], width: float
     target with its share of the bin, traced at three headings of the piece (the ray's
     length varies along it). The rest of the bin (headings into the source's own wall)
     stays. With ``spill`` the robots that start away from the source's midpoint and so
-    land past the target cell's ends go to the cells beside it (:func:`_landing_spill`):
+    land past the target cell's ends go to the cells beside it (:meth:`_Pairs.spill`):
     once the clock pins a drive's length to millimetres, which cell it ends on is decided
     there, not at the midpoint.
     """
@@ -198,12 +234,13 @@ def pieces(mass: NDArray[np.float64], offsets: NDArray[np.float64], width: float
     src, tgt = rows[pair], profiles.target[k].astype(np.int64)
     parts = []
     prev, nxt = _ring_neighbours(cells)
+    pairs = _Pairs.of(cells, src, tgt)
     for x, q in zip(SUBHEADINGS, WEIGHTS, strict=True):
-        u = (lo + hi) / 2 + x * (hi - lo)
-        dist, within = _length(cells, src, tgt, u)
+        ray = _unit((lo + hi) / 2 + x * (hi - lo))
+        dist, within = pairs.length(ray)
         carried = w[pair] * share * q
         if spill:
-            before, after = _landing_spill(cells, src, tgt, u, dist)
+            before, after = pairs.spill(ray, dist)
             for share_out, dest in ((before, prev[tgt]), (after, nxt[tgt])):
                 k = np.flatnonzero(share_out > 0)
                 parts.append((src[k], dest[k], cols[pair][k], carried[k] * share_out[k],
