@@ -7,6 +7,10 @@ nominal profile's priors (``--spin-prior 0.1 --speed-prior 0.1``), delta 0.01, a
 stages, ``--calibration-stages 6``. The robots run in blocks of ``BLOCK`` (block k on seed
 ``seed + k``) spread over the cores, so a table is the same whatever the cores. The last row
 draws each robot's true latency in 0 .. 0.2 s, which the loop assumes to be 0.1 +- 0.05 s.
+A second table carries office robots, their rates known, to a wall point at least 2 m away
+after their second drive (``--kidnap 2``) and counts those that noticed: said lost, or
+relocalized where they were carried. Every robot that did not say localized, or was wrong, is
+named on stderr (map, seed, robot) for a diagnosis.
 
 Issue 27 asks for 200 robots per map; at 10-50 s of lookahead per robot, that is an hour or
 more per map here: ``--robots`` and ``--maps`` make a smaller table, printed with ``--print``.
@@ -15,6 +19,7 @@ more per map here: ``--robots`` and ``--maps`` make a smaller table, printed wit
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
@@ -33,6 +38,8 @@ MAPS = ["lab", "office", "turtlebot3-world"]
 ROBOTS, SEED, BLOCK = 200, 7, 10
 #: Where the robots' true latency is drawn, seconds, on the map of the last row.
 LATENCY, LATENCY_MAP = (0.0, 0.2), "lab"
+#: The kidnapping: its map, and the stage after which the robots are carried away.
+KIDNAP_MAP, KIDNAP = "office", 2
 
 
 @dataclass(frozen=True)
@@ -45,11 +52,16 @@ class Block:
     stages: list[int]
     spin_error: list[float]
     seconds: float
+    kidnapped: list[bool]
 
 
 def block(name: str, robots: int, seed: int, latency: tuple[float, float] | None,
-          cache: bool = True) -> Block:
-    """Simulate ``robots`` out-of-the-box robots on a shipped map with one seed."""
+          cache: bool = True, kidnap: int | None = None) -> Block:
+    """Simulate ``robots`` out-of-the-box robots on a shipped map with one seed.
+
+    With ``kidnap`` they are instead robots whose rates are known, carried away after
+    that stage.
+    """
     from blindloc.cli.timing import make_clock, rate_prior
 
     w = world(name, cache=cache)
@@ -58,21 +70,42 @@ def block(name: str, robots: int, seed: int, latency: tuple[float, float] | None
     t0 = time.perf_counter()
     out = simulate_online(w.physics, w.cells, w.profiles, profile.sigma, make_clock(profile),
                           Policy(delta=0.01, max_stages=30), robots, seed,
-                          errors=RobotErrors(bias=(-0.15, 0.15), speed_bias=(-0.1, 0.1),
-                                             latency=latency),
-                          rates=rate_prior(profile, None, None))
+                          errors=RobotErrors(kidnap=kidnap) if kidnap is not None else
+                          RobotErrors(bias=(-0.15, 0.15), speed_bias=(-0.1, 0.1),
+                                      latency=latency),
+                          rates=rate_prior(profile, *((0.0, 0.0) if kidnap is not None
+                                                      else (None, None))))
     return Block([bool(v) for v in out.localized], [bool(v) for v in out.success],
                  [bool(v) for v in out.lost], [int(v) for v in out.stages],
-                 [abs(float(m - b)) for b, m, _ in out.spin], time.perf_counter() - t0)
+                 [abs(float(m - b)) for b, m, _ in out.spin], time.perf_counter() - t0,
+                 [bool(v) for v in out.kidnapped])
+
+
+def _blocks(name: str, robots: int, seed: int, jobs: int, latency: tuple[float, float] | None,
+            kidnap: int | None = None) -> list[Block]:
+    """``robots`` robots in blocks of BLOCK (block k on seed ``seed + k``), over ``jobs``."""
+    sizes = [min(BLOCK, robots - k) for k in range(0, robots, BLOCK)]
+    n = len(sizes)
+    with ProcessPoolExecutor(max_workers=jobs) as pool:
+        done = list(pool.map(block, [name] * n, sizes, [seed + k for k in range(n)],
+                             [latency] * n, [True] * n, [kidnap] * n))
+    for k, b in enumerate(done):
+        for i, (loc, ok, lost) in enumerate(zip(b.localized, b.success, b.lost, strict=True)):
+            what = ("sure and wrong" if not ok else "") if loc else \
+                ("lost" if lost else "out of stages")
+            if kidnap is not None:
+                what = "" if not b.kidnapped[i] or lost or ok else "fooled"
+            if what:
+                print(f"{name} seed {seed + k} robot {i}: {what} after {b.stages[i]} stages",
+                      file=sys.stderr, flush=True)
+    return done
 
 
 def row(name: str, robots: int, seed: int, jobs: int,
         latency: tuple[float, float] | None = None) -> str:
     """One table row: ``robots`` robots in blocks of BLOCK, over ``jobs`` processes."""
-    sizes = [min(BLOCK, robots - k) for k in range(0, robots, BLOCK)]
-    with ProcessPoolExecutor(max_workers=jobs) as pool:
-        done = list(pool.map(block, [name] * len(sizes), sizes,
-                             [seed + k for k in range(len(sizes))], [latency] * len(sizes)))
+    done = _blocks(name, robots, seed, jobs, latency)
+    blocks = len(done)
     loc = np.concatenate([b.localized for b in done])
     ok = np.concatenate([b.success for b in done])
     lost = np.concatenate([b.lost for b in done])
@@ -83,13 +116,34 @@ def row(name: str, robots: int, seed: int, jobs: int,
     lo, hi = wilson(right, k) if k else (0.0, 1.0)
     p50, p95 = np.percentile(stages, [50, 95])
     within = f"{np.mean(err <= 0.01):.2f} (median error {np.median(err):.4f})" if k else "-"
-    seeds = f"seed {seed}" if len(sizes) == 1 else f"seeds {seed} .. {seed + len(sizes) - 1}"
+    seeds = _seeds(seed, blocks)
     what = label(name) if latency is None else \
         f"{label(name)}, latency drawn in {latency[0]:g} .. {latency[1]:g} s"
     seconds = sum(b.seconds for b in done) / n
     return (f"| {what} | {n} ({seeds}) | {k / n:.3f} | {right} of {k} ({lo:.3f} .. "
             f"{hi:.3f}) | {lost.mean():.3f} | {k - right} | {p50:g} / {p95:.0f} | {within} "
             f"| {seconds:.0f} |")
+
+
+def _seeds(seed: int, blocks: int) -> str:
+    return f"seed {seed}" if blocks == 1 else f"seeds {seed} .. {seed + blocks - 1}"
+
+
+def kidnap_table(robots: int, seed: int, jobs: int) -> str:
+    """The kidnapping's table: how many of the robots carried away noticed."""
+    done = _blocks(KIDNAP_MAP, robots, seed, jobs, None, KIDNAP)
+    taken = np.concatenate([b.kidnapped for b in done])
+    lost = np.concatenate([b.lost for b in done])[taken]
+    ok = np.concatenate([b.success for b in done])[taken]
+    loc = np.concatenate([b.localized for b in done])[taken]
+    n, k = len(taken), int(taken.sum())
+    noticed = int((lost | ok).sum())
+    lo, hi = wilson(noticed, k) if k else (0.0, 1.0)
+    return ("| map | robots | carried away | noticed (95%) | said lost | relocalized where "
+            "carried | sure and wrong |\n|---|---:|---:|---:|---:|---:|---:|\n"
+            f"| {label(KIDNAP_MAP)} | {n} ({_seeds(seed, len(done))}) | {k} | {noticed} "
+            f"({lo:.3f} .. {hi:.3f}) | {int(lost.sum())} | {int((ok & ~lost).sum())} | "
+            f"{int((loc & ~ok).sum())} |\n")
 
 
 def table(robots: int, maps: list[str], seed: int, jobs: int) -> str:
@@ -119,10 +173,20 @@ def main() -> None:
     parser.add_argument("--maps", default=",".join(MAPS), help="comma-separated map names")
     parser.add_argument("--seed", type=int, default=SEED)
     parser.add_argument("--jobs", type=int, default=2, help="processes (default 2: the cores)")
+    parser.add_argument("--kidnap-robots", type=int, default=ROBOTS,
+                        help="robots of the kidnapping's table (0: no such table)")
     parser.add_argument("--print", action="store_true", dest="show",
                         help="print the table instead of writing docs/results.md")
     args = parser.parse_args()
-    text = table(args.robots, args.maps.split(","), args.seed, args.jobs)
+    text = table(args.robots, [m for m in args.maps.split(",") if m], args.seed, args.jobs)
+    if args.kidnap_robots > 0:
+        kid = kidnap_table(args.kidnap_robots, args.seed, args.jobs)
+        print(kid, flush=True)
+        text += (f"\nKidnapped (`blindloc simulate {KIDNAP_MAP} --online --kidnap {KIDNAP} "
+                 "--spin-prior 0 --speed-prior 0`, blocks as above): carried to a wall point at "
+                 f"least 2 m away after the second drive, rates known. *Noticed*: said lost, "
+                 "or ended where it believed (its belief followed it); *sure and wrong*: "
+                 "fooled.\n\n" + kid)
     if args.show:
         print(text)
     else:
