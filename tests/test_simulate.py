@@ -267,8 +267,14 @@ def test_a_sharp_spike_does_not_let_a_robot_through_its_wall() -> None:
     (("result", "probability"), "high", "result.probability"),
     (("result", "point"), [True, False], "result.point[0]"),
     (("model",), "paper", "model must be an object"),
-    (("steps",), 5, "steps must be a list of objects"),
-    (("steps",), [1, 2], "steps must be a list of objects"),
+    (("steps",), 5, "steps must be a list, got 5"),
+    (("steps",), [1, 2], "steps[0] must be an object, got 1"),
+    (("steps", 0, "turn"), [1], "steps[0].turn must be a finite number in [-6.28319, 6.28319]"),
+    (("steps", 1, "turn"), "x", "steps[1].turn must be a finite number"),
+    (("steps", 0, "heading"), 10**400, "steps[0].heading must be a finite number"),
+    (("planner", "max_steps"), "40", "planner.max_steps must be an integer"),
+    (("map", "options"), {"region": [10**400, 0]}, "map.options.region[0]"),
+    (("initial_heading",), {"a": 1}, "initial_heading must be a finite number"),
 ])
 def test_simulate_badly_typed_plan_fields_are_one_line(
         capsys: pytest.CaptureFixture[str], tmp_path: Path, lab_plan: Path,

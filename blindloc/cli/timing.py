@@ -64,12 +64,15 @@ def read_durations(text: str) -> list[float]:
                 item = json.loads(line)
             except json.JSONDecodeError as exc:
                 raise InputError(f"<stdin>:{n}: not JSON: {exc.msg}") from None
+            except RecursionError:
+                raise InputError(f"<stdin>:{n}: not a log line: nested too deeply") from None
             if isinstance(item, dict) and "record" in item:
                 continue  # what a closed loop assumed, or its final belief: no drive
             value = item.get("drive_s") if isinstance(item, dict) else item
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise InputError(f"<stdin>:{n}: expected a number of seconds or an object "
-                                 "with \"drive_s\"")
+            if isinstance(value, bool) or not isinstance(value, (int, float)) \
+                    or not 0 <= value <= 1e6:
+                raise InputError(f"<stdin>:{n}: expected a number of seconds in 0..1e6 or an "
+                                 "object with \"drive_s\" one")
             values.append(float(value))
     for k, v in enumerate(values, start=1):
         if not (math.isfinite(v) and v >= 0):

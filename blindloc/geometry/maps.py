@@ -120,6 +120,8 @@ def parse_map(
         problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
         raise MapError(source, f"not valid YAML/JSON: {problem}",
                        mark.line + 1 if mark else None) from None
+    except RecursionError:
+        raise MapError(source, "not a map blindloc reads: nested too deeply") from None
     if root is None:
         raise MapError(source, "empty file: expected a map with an 'outer' ring")
     if not isinstance(root, yaml.MappingNode):
@@ -170,10 +172,14 @@ def _number(node: yaml.Node, source: str, what: str) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise MapError(source, f"{what} must be a number, got {node.value!r}",  # type: ignore[attr-defined]
                        _line(node))
-    if not math.isfinite(value):
-        raise MapError(source, f"{what} must be finite, got {node.value!r}",  # type: ignore[attr-defined]
+    try:
+        x = float(value)
+    except OverflowError:
+        x = math.inf  # an integer too large for a float
+    if not math.isfinite(x):
+        raise MapError(source, f"{what} must be finite, got {node.value!r}"[:200],  # type: ignore[attr-defined]
                        _line(node))
-    return float(value)
+    return x
 
 
 def _string(node: yaml.Node, source: str, what: str) -> str:

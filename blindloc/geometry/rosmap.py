@@ -28,7 +28,9 @@ from scipy import ndimage
 from shapely import affinity
 from shapely.geometry import Polygon, box
 
-from blindloc.errors import MapError
+from blindloc.documents import HUGE
+from blindloc.documents import number as finite
+from blindloc.errors import InputError, MapError
 from blindloc.geometry.pieces import ABOUT_AS_LARGE, Piece, ambiguous
 
 FREE, OCCUPIED, UNKNOWN = 0, 1, 2
@@ -74,7 +76,7 @@ def is_ros_map(text: str) -> bool:
     """Whether a yaml file's text is a map_server map (``image`` and ``resolution``, no ring)."""
     try:
         doc = yaml.safe_load(text)
-    except yaml.YAMLError:
+    except (yaml.YAMLError, RecursionError):
         return False
     return isinstance(doc, dict) and "image" in doc and "resolution" in doc \
         and "outer" not in doc
@@ -86,6 +88,8 @@ def parse_meta(text: str, source: str) -> RosMeta:
         doc = yaml.safe_load(text)
     except yaml.YAMLError as exc:
         raise MapError(source, f"not valid YAML: {str(exc).splitlines()[0]}") from None
+    except RecursionError:
+        raise MapError(source, "not a ROS map yaml: nested too deeply") from None
     if not isinstance(doc, dict):
         raise MapError(source, "a ROS map yaml must be a mapping")
 
@@ -93,10 +97,11 @@ def parse_meta(text: str, source: str) -> RosMeta:
         value = doc.get(key, default)
         if value is None:
             raise MapError(source, f"missing '{key}'")
-        if isinstance(value, bool) or not isinstance(value, (int, float)) \
-                or not math.isfinite(value):
-            raise MapError(source, f"'{key}' must be a number, got {value!r}")
-        return float(value)
+        try:
+            return finite(value, f"'{key}'", source)
+        except InputError:
+            raise MapError(source, f"'{key}' must be a finite number, got {value!r}"[:200]
+                           ) from None
 
     image = doc.get("image")
     if not isinstance(image, str) or not image:
@@ -106,7 +111,7 @@ def parse_meta(text: str, source: str) -> RosMeta:
         raise MapError(source, f"'resolution' must be > 0 metres per pixel, got {resolution}")
     origin = doc.get("origin", [0.0, 0.0, 0.0])
     if not (isinstance(origin, list) and len(origin) == 3 and all(
-            isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+            isinstance(v, (int, float)) and not isinstance(v, bool) and abs(v) <= HUGE
             for v in origin)):
         raise MapError(source, f"'origin' must be [x, y, yaw], got {origin!r}")
     occ, free = number("occupied_thresh", 0.65), number("free_thresh", 0.196)

@@ -10,6 +10,7 @@ import math
 from typing import Any
 
 from blindloc.belief.interior import MAX_INITIAL_SIGMA
+from blindloc.documents import Field, check, load_json
 from blindloc.errors import InputError
 from blindloc.geometry.maps import Map
 from blindloc.planning import Plan
@@ -89,30 +90,61 @@ def missing_fields(doc: Any) -> list[str]:
             out += [f"{part}.{k}" for k in REQUIRED[part] if k not in doc[part]]
     if doc.get("format") != FORMAT:
         out.append("format (must be blindloc.plan/1)")
-    for i, st in enumerate(doc.get("steps") or []):
-        out += [f"steps[{i}].{k}" for k in REQUIRED["step"] if k not in st]
+    steps = doc.get("steps")
+    for i, st in enumerate(steps if isinstance(steps, list) else []):
+        if isinstance(st, dict):
+            out += [f"steps[{i}].{k}" for k in REQUIRED["step"] if k not in st]
     return out
 
 
-def _number(value: Any, where: str, source: str, lo: float = -math.inf, hi: float = math.inf,
-            open_lo: bool = False) -> float:
-    """Return the finite number at ``where`` in a plan, checked against its range."""
-    ok = isinstance(value, (int, float)) and not isinstance(value, bool)
-    x = math.nan
-    if ok:
-        try:
-            x = float(value)
-        except OverflowError:
-            ok = False
-    if not ok or not math.isfinite(x) or x < lo or x > hi or (open_lo and x == lo):
-        bounds = "" if (lo, hi) == (-math.inf, math.inf) else \
-            f" in {'(' if open_lo else '['}{lo:g}, {hi:g}]"
-        raise InputError(f"{source}: {where} must be a finite number{bounds}, got {value!r}")
-    return x
+#: Every field a command reads of a plan, checked when the plan is read (docs/plan-format.md).
+FIELDS = [
+    Field("format", "string"),
+    Field("map", "object"), Field("map.name", "string"), Field("map.sha256", "string"),
+    Field("map.options", "object", optional=True, nullable=True),
+    Field("map.options.region", "point", -1e7, 1e7, optional=True, nullable=True),
+    Field("map.options.unknown_free", "bool", optional=True),
+    Field("map.options.simplify", "number", 0, 1e3, optional=True, nullable=True),
+    Field("map.options.min_hole_area", "number", 0, 1e6, optional=True, nullable=True),
+    Field("model", "object"),
+    Field("model.epsilon", "number", 0, 1e3, open_lo=True),
+    Field("model.sigma", "number", 0, 10),
+    Field("model.robot_radius", "number", 0, 1e3),
+    Field("model.belief", "string", optional=True, choices=("joint", "paper")),
+    Field("model.bias_sigma", "number", 0, 1, optional=True),
+    Field("planner", "object"),
+    Field("planner.delta", "number", 0, 1, open_lo=True),
+    Field("planner.max_steps", "integer", 1, 100_000, optional=True),
+    Field("initial_heading", "number", -1e6, 1e6),
+    Field("initial_heading_sigma", "number", 0, MAX_INITIAL_SIGMA, optional=True),
+    Field("start", "string", optional=True, choices=("boundary", "anywhere")),
+    Field("steps", "list"), Field("steps[]", "object"),
+    Field("steps[].heading", "number", -1e6, 1e6),
+    # A turn is in (-pi, pi]; twice that still spins a robot a sane amount.
+    Field("steps[].turn", "number", -2 * math.pi, 2 * math.pi),
+    Field("steps[].entropy", "number"), Field("steps[].peak", "number", 0, 1),
+    Field("steps[].cell", "integer", 0, 10**9, optional=True),
+    Field("result", "object"),
+    Field("result.point", "point", -1e7, 1e7),
+    Field("result.segment", "list"), Field("result.segment[]", "point", -1e7, 1e7),
+    Field("result.probability", "number", 0, 1),
+    Field("result.entropy", "number"),
+    Field("result.localized", "bool"),
+    Field("result.cell", "integer", 0, 10**9, optional=True),
+    Field("result.stages", "integer", 0, 10**9, optional=True),
+    Field("result.goal", "point", -1e7, 1e7, optional=True),
+    Field("verified", "object", optional=True),
+    Field("verified.trials", "integer", 0, 10**12, optional=True),
+    Field("verified.success", "number", 0, 1, optional=True),
+    Field("robot", "object", optional=True, nullable=True),
+]
 
 
 def parse_plan(text: str, source: str) -> dict[str, Any]:
-    """Parse a plan file's text; a malformed or incomplete plan is one InputError line.
+    """Parse a plan file's text; a malformed plan is one InputError line.
+
+    Every field a command reads (:data:`FIELDS`) is checked here, once, for its type and
+    range; the message names the file and the field's path (``steps[3].turn``).
 
     Parameters
     ----------
@@ -124,45 +156,25 @@ def parse_plan(text: str, source: str) -> dict[str, Any]:
     Returns
     -------
     dict
-        The plan document: every required field present, of the right type and range.
+        The plan document: every field a command reads present, of the right type and range.
     """
-    try:
-        doc = json.loads(text)
-    except json.JSONDecodeError as e:
-        raise InputError(f"{source}:{e.lineno}:{e.colno}: not JSON: {e.msg}") from None
-    except RecursionError:
-        raise InputError(f"{source}: not a blindloc plan: nested too deeply") from None
+    doc = load_json(text, source)
     if not isinstance(doc, dict):
         raise InputError(f"{source}: not a blindloc plan: the top level is not an object")
-    for part in ("map", "model", "planner", "result"):
-        if part in doc and not isinstance(doc[part], dict):
-            raise InputError(f"{source}: {part} must be an object, got {doc[part]!r}")
-    if "steps" in doc and not (isinstance(doc["steps"], list)
-                               and all(isinstance(st, dict) for st in doc["steps"])):
-        raise InputError(f"{source}: steps must be a list of objects")
+    if doc.get("format") != FORMAT:
+        raise InputError(f"{source}: not a blindloc plan: format must be {FORMAT!r}, got "
+                         f"{doc.get('format')!r}"[:200])
+    check_plan(doc, source)
+    return dict(doc)
+
+
+def check_plan(doc: Any, source: str = "plan") -> None:
+    """Check a plan document (from a file or the API) as :func:`parse_plan` does.
+
+    The ``robot`` profile in it is checked where it is read (a robot profile's reader).
+    """
     missing = missing_fields(doc)
     if missing:
         raise InputError(f"{source}: not a blindloc plan; missing or wrong: "
                          + ", ".join(missing[:6]) + (" ..." if len(missing) > 6 else ""))
-    model, result = doc["model"], doc["result"]
-    _number(model["epsilon"], "model.epsilon", source, 0, 1e3, open_lo=True)
-    _number(model["sigma"], "model.sigma", source, 0, 10)
-    _number(model["robot_radius"], "model.robot_radius", source, 0, 1e3)
-    _number(doc["planner"]["delta"], "planner.delta", source, 0, 1, open_lo=True)
-    _number(result["probability"], "result.probability", source, 0, 1)
-    for i, st in enumerate(doc["steps"]):
-        _number(st["heading"], f"steps[{i}].heading", source, -1e6, 1e6)
-    if "initial_heading_sigma" in doc:
-        _number(doc["initial_heading_sigma"], "initial_heading_sigma", source, 0,
-                MAX_INITIAL_SIGMA)
-    if doc.get("start", "boundary") not in ("boundary", "anywhere"):
-        raise InputError(f"{source}: start must be \"boundary\" or \"anywhere\", "
-                         f"got {doc['start']!r}")
-    point = result["point"]
-    if not (isinstance(point, list) and len(point) == 2):
-        raise InputError(f"{source}: result.point must be [x, y] in metres, got {point!r}")
-    for i, v in enumerate(point):
-        _number(v, f"result.point[{i}]", source, -1e7, 1e7)
-    if not isinstance(doc["map"]["sha256"], str):
-        raise InputError(f"{source}: map.sha256 must be a string")
-    return dict(doc)
+    check(doc, FIELDS, source)

@@ -13,8 +13,8 @@ import math
 from typing import Any
 
 import numpy as np
-import yaml
 
+from blindloc.documents import load_yaml
 from blindloc.errors import InputError
 
 CALIBRATION = "blindloc.calibration/1"
@@ -71,10 +71,7 @@ def parse_calibration(text: str, source: str) -> dict[str, Any]:
     InputError
         Not YAML, not a blindloc calibration, or a rate or speed that is not a number > 0.
     """
-    try:
-        doc = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise InputError(f"{source}: not valid YAML: {exc}") from None
+    doc = load_yaml(text, source)
     if not isinstance(doc, dict) or doc.get("format") != CALIBRATION:
         raise InputError(f"{source}: not a blindloc calibration (format: {CALIBRATION})")
     for key in ("angular_rate", "speed"):

@@ -23,6 +23,7 @@ from typing import Any
 
 import yaml
 
+from blindloc.documents import Field, check, compose_yaml, load_yaml
 from blindloc.errors import InputError
 from blindloc.robot import oi
 
@@ -157,12 +158,7 @@ def parse_profile(text: str, source: str) -> RobotProfile:
         Not YAML, an unknown format or key, or a value of the wrong type or range, naming
         the file and line.
     """
-    try:
-        root = yaml.compose(text, Loader=yaml.SafeLoader)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f"{source}:{mark.line + 1}" if mark else source
-        raise InputError(f"{where}: not valid YAML: {getattr(exc, 'problem', exc)}") from None
+    root = compose_yaml(text, source)
     if not isinstance(root, yaml.MappingNode):
         raise InputError(f"{source}: not a robot profile (a mapping with format: {FORMAT})")
     lines: dict[str, int] = {}
@@ -173,17 +169,22 @@ def parse_profile(text: str, source: str) -> RobotProfile:
             raise InputError(f"{source}:{key.start_mark.line + 1}: duplicate key "
                              f"'{key.value}'")
         lines[key.value] = key.start_mark.line + 1
-    doc = yaml.safe_load(text)
+    doc = load_yaml(text, source)
     kind = doc.get("format")
     if kind == FORMAT:
         return _read(doc, lines, source)
     if kind in (SPIN_CALIBRATION, DRIVE_CALIBRATION):
         model = doc.get("model", "create2")
-        base = nominal(model if model in oi.MODELS else "create2")
+        base = nominal(model if _known(model) else "create2")
         return calibrated(base, _legacy(doc, lines, source))
     raise InputError(f"{source}:{lines.get('format', 1)}: not a robot profile (format: "
                      f"{FORMAT}, or a calibration file from blindloc calibrate), got "
                      f"format {kind!r}")
+
+
+def _known(model: Any) -> bool:
+    """Whether ``model`` names a robot generation (any value a file may hold)."""
+    return isinstance(model, str) and model in oi.MODELS
 
 
 def profile_from_dict(doc: dict[str, Any], source: str) -> RobotProfile:
@@ -204,7 +205,7 @@ def _read(doc: dict[str, Any], lines: dict[str, int], source: str) -> RobotProfi
                              f"{', '.join(sorted(known))})")
     values: dict[str, Any] = {}
     model = doc.get("model", "create2")
-    if model not in oi.MODELS:
+    if not _known(model):
         raise InputError(f"{where('model')} must be one of {', '.join(oi.MODELS)}, "
                          f"got {model!r}")
     values["model"] = model
@@ -213,7 +214,8 @@ def _read(doc: dict[str, Any], lines: dict[str, int], source: str) -> RobotProfi
         raise InputError(f"{where('name')} must be a string")
     values["name"] = name
     baud = doc.get("baud")
-    if baud is not None and (isinstance(baud, bool) or baud not in oi.BAUD_CODES):
+    if baud is not None and (not isinstance(baud, int) or isinstance(baud, bool)
+                             or baud not in oi.BAUD_CODES):
         raise InputError(f"{where('baud')} must be one of "
                          f"{', '.join(map(str, sorted(oi.BAUD_CODES)))}, got {baud!r}")
     values["baud"] = baud
@@ -222,25 +224,43 @@ def _read(doc: dict[str, Any], lines: dict[str, int], source: str) -> RobotProfi
             continue
         value = doc[key]
         if isinstance(value, bool) or not isinstance(value, (int, float)) \
-                or not (math.isfinite(value) and lo <= value <= hi):
+                or not lo <= value <= hi:
             raise InputError(f"{where(key)} must be a number in {lo:g}..{hi:g} ({unit}), "
-                             f"got {value!r}")
+                             f"got {value!r}"[:200])
         values[key] = float(value)
     return RobotProfile(**values)
 
 
+#: What :func:`calibrated` reads of a spin calibration and of a drive calibration.
+_SPIN_FIELDS = [Field("model", "string", optional=True, nullable=True),
+                Field("measured_deg", "list", optional=True, nullable=True),
+                Field("measured_deg[]", "number", -1e7, 1e7),
+                Field("seconds", "number", 0, 1e6, open_lo=True, optional=True),
+                Field("sigma", "number", 0, 10, optional=True)]
+_DRIVE_FIELDS = [Field("model", "string", optional=True, nullable=True)]
+
+
 def _legacy(doc: dict[str, Any], lines: dict[str, int], source: str) -> dict[str, Any]:
     """Check the numbers an old calibration file must hold (the rate, the speeds)."""
-    need = ("angular_rate", "speed") if doc["format"] == SPIN_CALIBRATION else \
-        ("drive_speed", "speed", "speed_sigma")
+    spin = doc["format"] == SPIN_CALIBRATION
+    need = ("angular_rate", "speed") if spin else ("drive_speed", "speed", "speed_sigma")
     for key in need:
         value = doc.get(key)
         if isinstance(value, bool) or not isinstance(value, (int, float)) \
-                or not (value >= 0 and math.isfinite(value)) \
-                or (value == 0 and key != "speed_sigma"):
+                or not (0 <= value <= _LEGACY_MOST[key]) or (value == 0 and key != "speed_sigma"):
             where = f"{source}:{lines[key]}" if key in lines else source
-            raise InputError(f"{where}: {key} must be a finite number > 0, got {value!r}")
+            raise InputError(f"{where}: {key} must be a finite number > 0, at most "
+                             f"{_LEGACY_MOST[key]:g}, got {value!r}"[:200])
+    check(doc, _SPIN_FIELDS if spin else _DRIVE_FIELDS, source)
+    if spin and len(doc.get("measured_deg") or []) > 1:
+        for key in ("seconds", "sigma"):
+            if doc.get(key) is None:
+                raise InputError(f"{source}: {key} is missing (it goes with measured_deg)")
     return doc
+
+
+#: The largest value of an old calibration's numbers: far beyond any Roomba's.
+_LEGACY_MOST = {"angular_rate": 100.0, "speed": 5.0, "drive_speed": 5.0, "speed_sigma": 0.5}
 
 
 def calibrated(profile: RobotProfile, doc: dict[str, Any]) -> RobotProfile:
@@ -275,7 +295,7 @@ def calibrated(profile: RobotProfile, doc: dict[str, Any]) -> RobotProfile:
             values["spin_rate"] = profile.spin_rate_at(speed)
         values["drive_speed"] = speed
     return replace(profile, model=doc.get("model", profile.model)
-                   if doc.get("model") in oi.MODELS else profile.model, **values)
+                   if _known(doc.get("model")) else profile.model, **values)
 
 
 def dump_profile(profile: RobotProfile, records: dict[str, Any] | None = None) -> str:
