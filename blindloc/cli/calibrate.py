@@ -14,7 +14,7 @@ from typing import Annotated, Any
 import typer
 import yaml
 
-from blindloc.cli.app import ExitCode, app, parse_floats
+from blindloc.cli.app import ExitCode, QuietOpt, app, parse_floats
 from blindloc.cli.link import robot_failed, wheel_speed
 from blindloc.cli.output import err, write_output
 from blindloc.cli.profile import (
@@ -63,7 +63,7 @@ def _write(output: Path, profile: RobotProfile, records: dict[str, Any], doc: di
 
 def _calibrate_drives(port: str | None, profile: RobotProfile, records: dict[str, Any],
                       distance: float, drives: int, durations: str | None, output: Path,
-                      yes: bool) -> None:
+                      yes: bool, quiet: bool) -> None:
     robot_model, speed = oi.MODELS[profile.model], profile.drive_speed
     baud = profile.baud or robot_model.baud
     if not 2 <= drives <= 50:
@@ -80,6 +80,9 @@ def _calibrate_drives(port: str | None, profile: RobotProfile, records: dict[str
         times = []
         try:
             roomba = Roomba(open_port(port, baud), robot_model, SystemClock())
+        except LinkError as exc:
+            robot_failed(exc)
+        try:
             roomba.connect()
             roomba.safe()
             for k in range(drives):
@@ -92,9 +95,10 @@ def _calibrate_drives(port: str | None, profile: RobotProfile, records: dict[str
             roomba.close()
     doc = drive_calibration(robot_model.name, speed, distance, times)
     updated = _write(output, profile, records, doc, "drives")
-    err.print(f"drives: {doc['drive_speed']:.4f} m/s at a commanded {speed:g} m/s (speed "
-              f"factor {updated.speed_factor:g}), speed error {doc['speed_sigma']:.4f}; "
-              f"wrote the robot profile {output}", highlight=False)
+    if not quiet:
+        err.print(f"drives: {doc['drive_speed']:.4f} m/s at a commanded {speed:g} m/s (speed "
+                  f"factor {updated.speed_factor:g}), speed error {doc['speed_sigma']:.4f}; "
+                  f"wrote the robot profile {output}", highlight=False)
 
 
 @app.command(epilog="Example: blindloc calibrate --port /dev/ttyUSB0 --turns 4 -o robot.yaml; "
@@ -128,6 +132,7 @@ def calibrate(
     durations: Annotated[str | None, typer.Option(
         metavar="T[,T...]", help="With --distance: the drives' durations, seconds, measured "
                                  "already (no robot needed).")] = None,
+    quiet: QuietOpt = False,
 ) -> None:
     """Measure the spin rate: spin N timed turns, then say how far the robot really turned.
 
@@ -140,7 +145,8 @@ def calibrate(
     baud = profile.baud or robot_model.baud
     v = wheel_speed(speed_ms)
     if distance is not None:
-        _calibrate_drives(port, profile, records, distance, drives, durations, output, yes)
+        _calibrate_drives(port, profile, records, distance, drives, durations, output, yes,
+                          quiet)
         return
     if not 1 <= turns <= 20:
         raise InputError(f"--turns must lie in 1..20, got {turns}")
@@ -177,6 +183,7 @@ def calibrate(
     doc = calibration(robot_model.name, speed_ms, nominal, turns, values)
     rate = float(doc["angular_rate"])
     updated = _write(output, profile, records, doc, "spin")
-    err.print(f"angular rate {rate:.4f} rad/s at {speed_ms:g} m/s ({rate / nominal:.3f} x "
-              f"nominal); sigma {updated.sigma:g} rad ({doc['sigma_source']}), bias sigma "
-              f"{updated.bias_sigma:g}; wrote the robot profile {output}", highlight=False)
+    if not quiet:
+        err.print(f"angular rate {rate:.4f} rad/s at {speed_ms:g} m/s ({rate / nominal:.3f} x "
+                  f"nominal); sigma {updated.sigma:g} rad ({doc['sigma_source']}), bias sigma "
+                  f"{updated.bias_sigma:g}; wrote the robot profile {output}", highlight=False)

@@ -15,6 +15,7 @@ from blindloc.cli.app import (
     ExitCode,
     InitialSigmaOpt,
     MinHoleOpt,
+    QuietOpt,
     RadiusOpt,
     RegionOpt,
     SimplifyOpt,
@@ -124,6 +125,7 @@ def localize(
     unknown_free: UnknownFreeOpt = False,
     simplify: SimplifyOpt = None,
     min_hole_area: MinHoleOpt = None,
+    quiet: QuietOpt = False,
 ) -> None:
     """Localize a robot from the map alone, learning its spin rate and speed as it goes.
 
@@ -148,7 +150,8 @@ def localize(
     nominal = 2 * profile.drive_speed / oi.MODELS[profile.model].wheelbase
     rate = profile.spin_rate_at(profile.drive_speed) or nominal
     w = open_world(map_file, epsilon, profile.radius,
-                   options=map_options(region, unknown_free, simplify, min_hole_area))
+                   options=map_options(region, unknown_free, simplify, min_hole_area),
+                   quiet=quiet)
     lo, hi = np.min(w.cspace.rings[0], axis=0), np.max(w.cspace.rings[0], axis=0)
     longest = float(np.hypot(*(hi - lo)))
     limit = max_drive_s if max_drive_s is not None else \
@@ -160,10 +163,12 @@ def localize(
                     np.random.default_rng(1), start="anywhere" if where == "anywhere"
                     else "boundary", initial_sigma=initial_sigma, initial_heading=heading,
                     rates=prior)
-    err.print(f"{w.map.name}: the closed loop until one cell holds {1 - policy.delta:g}, at "
-              f"most {max_stages} stages; speed {profile.drive_speed:g} m/s, spin rate "
-              f"{rate:.3f} rad/s +- {100 * prior.spin:g}%, drive speed +- "
-              f"{100 * prior.speed:g}%; drives abort after {limit:.0f} s.", highlight=False)
+    if not quiet:
+        err.print(f"{w.map.name}: the closed loop until one cell holds {1 - policy.delta:g}, at "
+                  f"most {max_stages} stages; speed {profile.drive_speed:g} m/s, spin rate "
+                  f"{rate:.3f} rad/s +- {100 * prior.spin:g}%, drive speed +- "
+                  f"{100 * prior.speed:g}%; drives abort after {limit:.0f} s.",
+                  highlight=False)
     if not yes:
         if not sys.stdin.isatty():
             raise InputError("refusing to move the robot without a confirmation: pass --yes")
@@ -186,14 +191,16 @@ def localize(
                "spin_prior": prior.spin, "speed_prior": prior.speed, "on_lost": on_lost}
     with connected(port, baud_of(baud, profile), oi.MODELS[profile.model], SystemClock(),
                    sink=sink) as roomba:
-        run_online(roomba, w, loc, rate, v, limit, sink, assumed)
+        run_online(roomba, w, loc, rate, v, limit, sink, assumed, quiet)
     mean, var = loc.rates.heading_error(loc.turned)
     if pose_out is not None:
         text = pose_message(loc.marginal, w.cells, loc.facing, mean, var)
         atomic_write(pose_out, text.encode())
-        err.print(f"wrote {pose_out}: ros2 topic pub --once /initialpose "
-                  f"geometry_msgs/msg/PoseWithCovarianceStamped \"$(cat {pose_out})\"",
-                  highlight=False)
+        if not quiet:
+            err.print(f"wrote {pose_out}: ros2 topic pub --once /initialpose "
+                      f"geometry_msgs/msg/PoseWithCovarianceStamped \"$(cat {pose_out})\"",
+                      highlight=False)
     if update_profile is not None:
         atomic_write(update_profile, dump_profile(learnt(profile, loc, rate)).encode())
-        err.print(f"wrote the robot profile {update_profile} with the rates it learnt")
+        if not quiet:
+            err.print(f"wrote the robot profile {update_profile} with the rates it learnt")

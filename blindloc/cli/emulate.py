@@ -14,6 +14,7 @@ import typer
 
 from blindloc.cli.app import (
     MinHoleOpt,
+    QuietOpt,
     RegionOpt,
     SimplifyOpt,
     UnknownFreeOpt,
@@ -77,6 +78,7 @@ def emulate(
     unknown_free: UnknownFreeOpt = False,
     simplify: SimplifyOpt = None,
     min_hole_area: MinHoleOpt = None,
+    quiet: QuietOpt = False,
 ) -> None:
     """Run a virtual Roomba on a pseudo-terminal; print the port path, serve until Ctrl-C."""
     from blindloc.robot.emulator import Emulator, Pose, PtyServer
@@ -104,7 +106,8 @@ def emulate(
     if poses is not None and not poses.resolve().parent.is_dir():
         raise InputError(f"--poses {poses}: no such directory")
     w = open_world(map_file, 0.05, profile.radius,
-                   options=map_options(region, unknown_free, simplify, min_hole_area))
+                   options=map_options(region, unknown_free, simplify, min_hole_area),
+                   quiet=quiet)
     if start is None:
         from blindloc.sim.simulate import Simulator
 
@@ -124,8 +127,9 @@ def emulate(
     server = PtyServer(emu, clock.now, baud).start()
     emit(server.path)
     sys.stdout.flush()
-    err.print(f"virtual {robot_model.name} on {server.path} at {baud} baud, "
-              f"centre ({emu.pose.x:.3f}, {emu.pose.y:.3f}); Ctrl-C to stop")
+    if not quiet:
+        err.print(f"virtual {robot_model.name} on {server.path} at {baud} baud, "
+                  f"centre ({emu.pose.x:.3f}, {emu.pose.y:.3f}); Ctrl-C to stop")
     written = 0
     previous = signal.signal(signal.SIGTERM, on_sigterm)
     began = clock.now()

@@ -23,6 +23,7 @@ from blindloc.world import bundled_maps, resolve_map
 def list_maps(
     as_json: Annotated[bool, typer.Option(
         "--json", help="One JSON object per map (JSON lines) instead of a table.")] = False,
+    quiet: QuietOpt = False,
 ) -> None:
     """List the example maps that ship with blindloc, with their sizes.
 
@@ -30,6 +31,7 @@ def list_maps(
     lab); a file of the same name in the current folder wins. Sizes are metres; a ROS map's
     is that of its whole grid. --json also gives each map's path.
     """
+    del quiet  # accepted like every command's; the list is data (stdout), no talk
     found = bundled_maps()
     if not found:
         raise InputError("this installation of blindloc has no example maps")

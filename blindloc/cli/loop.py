@@ -17,7 +17,7 @@ from blindloc.world import World
 
 def run_online(robot: Roomba, world: World, loc: Localizer, rate: float, speed_mm_s: int,
                limit: float, sink: IO[str] | None,
-               assumed: dict[str, Any] | None = None) -> None:
+               assumed: dict[str, Any] | None = None, quiet: bool = False) -> None:
     """Localize the robot stage by stage from the durations it measures.
 
     Each stage: the heading the belief calls for, a spin to it from the last, a drive to
@@ -26,7 +26,7 @@ def run_online(robot: Roomba, world: World, loc: Localizer, rate: float, speed_m
     spun and driven, bump bits, peak, its cell and point, the evidence, the spin-rate and
     speed estimates, whether it spun extra turns to learn the rate), and the final belief
     (``"record": "final"``). Exits 3 when the stages run out short of 1 - delta, 6 when
-    the drives say it is lost; returns when
+    the drives say it is lost (saying why on stderr, ``quiet`` or not); returns when
     localized.
     """
     world.visibility()
@@ -56,9 +56,10 @@ def run_online(robot: Roomba, world: World, loc: Localizer, rate: float, speed_m
                "spin_bias": [round(b, 6), round(db, 6)], "speed_bias": [round(s, 6),
                                                                         round(ds, 6)],
                "restarts": loc.restarts, "calibrating": calibrating})
-        err.print(f"stage {loc.stage}: heading {u:.3f} rad, drove {drove.seconds:.2f} s; "
-                  f"peak {mass:.4f} at ({x:.3f}, {y:.3f}); spin rate x{1 + b:.4f} +- {db:.4f}, "
-                  f"speed x{1 + s:.3f} +- {ds:.3f}", highlight=False)
+        if not quiet:
+            err.print(f"stage {loc.stage}: heading {u:.3f} rad, drove {drove.seconds:.2f} s; "
+                      f"peak {mass:.4f} at ({x:.3f}, {y:.3f}); spin rate x{1 + b:.4f} +- "
+                      f"{db:.4f}, speed x{1 + s:.3f} +- {ds:.3f}", highlight=False)
     cell, mass = loc.peak
     x, y = (float(v) for v in world.cells.mid[cell])
     write({"record": "final", "stage": loc.stage, "localized": loc.localized,
@@ -73,8 +74,9 @@ def run_online(robot: Roomba, world: World, loc: Localizer, rate: float, speed_m
         err.print(f"not localized after {loc.stage} stages: peak {mass:.4f} at ({x:.3f}, "
                   f"{y:.3f})", highlight=False)
         raise typer.Exit(ExitCode.NOT_REACHED)
-    err.print(f"localized in {loc.stage} stages: within {world.epsilon:g} m of ({x:.3f}, "
-              f"{y:.3f}) with probability {mass:.4f}", highlight=False)
+    if not quiet:
+        err.print(f"localized in {loc.stage} stages: within {world.epsilon:g} m of ({x:.3f}, "
+                  f"{y:.3f}) with probability {mass:.4f}", highlight=False)
 
 
 def learnt(profile: RobotProfile, loc: Localizer, rate: float) -> RobotProfile:

@@ -15,6 +15,7 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from blindloc.cli.app import (
     ExitCode,
     MinHoleOpt,
+    QuietOpt,
     RegionOpt,
     SimplifyOpt,
     UnknownFreeOpt,
@@ -135,6 +136,7 @@ def execute(
     unknown_free: UnknownFreeOpt = False,
     simplify: SimplifyOpt = None,
     min_hole_area: MinHoleOpt = None,
+    quiet: QuietOpt = False,
 ) -> None:
     """Replay a plan on a Roomba: per stage, spin by the turn, drive until the bump."""
     if robot is not None and calibration is not None:
@@ -146,7 +148,7 @@ def execute(
     run = None
     if map_file is not None:
         run = open_plan(plan_file, map_file, None, False,
-                        map_options(region, unknown_free, simplify, min_hole_area), quiet=False)
+                        map_options(region, unknown_free, simplify, min_hole_area), quiet=quiet)
         doc, turns = run.doc, [float(s["turn"]) for s in run.doc["steps"]]
         lo, hi = np.min(run.world.cspace.rings[0], axis=0), np.max(run.world.cspace.rings[0],
                                                                    axis=0)
@@ -181,10 +183,11 @@ def execute(
         raise InputError("--port is needed to move a robot (or use --dry-run)")
     rate_baud = baud_of(baud, profile)
     x, y = doc["result"]["point"]
-    err.print(f"plan: {len(turns)} stages for map {doc['map']['name']!r}; the robot should end "
-              f"within {doc['model']['epsilon']:g} m of ({x:.3f}, {y:.3f}) with probability "
-              f"{doc['result']['probability']:.3f}. Speed {speed_ms:g} m/s, spin rate "
-              f"{rate:.3f} rad/s, drives abort after {limit:.0f} s.")
+    if not quiet:
+        err.print(f"plan: {len(turns)} stages for map {doc['map']['name']!r}; the robot should end "
+                  f"within {doc['model']['epsilon']:g} m of ({x:.3f}, {y:.3f}) with "
+                  f"probability {doc['result']['probability']:.3f}. Speed {speed_ms:g} m/s, "
+                  f"spin rate {rate:.3f} rad/s, drives abort after {limit:.0f} s.")
     if not yes:
         if not sys.stdin.isatty():
             raise InputError("refusing to move the robot without a confirmation: pass --yes")
@@ -210,10 +213,10 @@ def execute(
                             initial_sigma=run.initial_sigma,
                             initial_heading=float(run.doc.get("initial_heading", 0.0)),
                             rates=rate_prior(profile, spin_prior, speed_prior))
-            run_online(roomba, run.world, loc, rate, v, limit, sink)
+            run_online(roomba, run.world, loc, rate, v, limit, sink, quiet=quiet)
             return
         with Progress(TextColumn("{task.description}"), BarColumn(), TimeElapsedColumn(),
-                      console=err, transient=True, disable=not err.is_terminal) as bar:
+                      console=err, transient=True, disable=quiet or not err.is_terminal) as bar:
             task = bar.add_task("stage 1", total=len(turns))
             for k, turn in enumerate(turns, start=1):
                 bar.update(task, description=f"stage {k}/{len(turns)}: spin")
@@ -226,4 +229,5 @@ def execute(
                                            "bumps": drove.bumps}) + "\n")
                     sink.flush()
                 bar.advance(task)
-        err.print(f"done: {len(turns)} stages")
+        if not quiet:
+            err.print(f"done: {len(turns)} stages")
