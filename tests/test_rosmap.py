@@ -133,7 +133,8 @@ def test_pixel_classes_follow_map_server(tmp_path: Path) -> None:
     ("image: room.pgm\nresolution: 0.05\nfree_thresh: 0.9\noccupied_thresh: 0.6\n", True,
      "thresholds must satisfy"),
     ("image: junk.pgm\nresolution: 0.05\n", True, "cannot read the image junk.pgm"),
-    ("image: room.pgm\nresolution: -1\n", True, "'resolution' must be > 0"),
+    ("image: room.pgm\nresolution: -1\n", True, "'resolution' must lie in 0.0001..100"),
+    ("image: room.pgm\nresolution: 1.0e-300\n", True, "'resolution' must lie in"),
     ("image: room.pgm\nresolution: 0.05\norigin: [0, 0]\n", True, "'origin' must be"),
 ])
 def test_malformed_ros_maps_are_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str],

@@ -28,7 +28,6 @@ from scipy import ndimage
 from shapely import affinity
 from shapely.geometry import Polygon, box
 
-from blindloc.documents import HUGE
 from blindloc.documents import number as finite
 from blindloc.errors import InputError, MapError
 from blindloc.geometry.pieces import ABOUT_AS_LARGE, Piece, ambiguous
@@ -39,6 +38,13 @@ FREE, OCCUPIED, UNKNOWN = 0, 1, 2
 MAX_PIXELS = 50_000_000
 MODES = ("trinary", "scale", "raw")
 
+
+#: Metres per pixel a map may have: a grid finer than 0.1 mm or coarser than 100 m is not a
+#: room's, and the tracing's precision (a thousandth of a pixel) must stay far above a
+#: float's at the map's coordinates.
+MIN_RESOLUTION, MAX_RESOLUTION = 1e-4, 100.0
+#: The farthest an origin may lie from 0, metres (and radians of yaw).
+MAX_ORIGIN = 1e6
 
 @dataclass(frozen=True)
 class RosMeta:
@@ -107,13 +113,15 @@ def parse_meta(text: str, source: str) -> RosMeta:
     if not isinstance(image, str) or not image:
         raise MapError(source, "missing 'image' (the occupancy image next to the yaml)")
     resolution = number("resolution")
-    if not resolution > 0:
-        raise MapError(source, f"'resolution' must be > 0 metres per pixel, got {resolution}")
+    if not MIN_RESOLUTION <= resolution <= MAX_RESOLUTION:
+        raise MapError(source, f"'resolution' must lie in {MIN_RESOLUTION:g}..{MAX_RESOLUTION:g} "
+                               f"metres per pixel, got {resolution}")
     origin = doc.get("origin", [0.0, 0.0, 0.0])
     if not (isinstance(origin, list) and len(origin) == 3 and all(
-            isinstance(v, (int, float)) and not isinstance(v, bool) and abs(v) <= HUGE
+            isinstance(v, (int, float)) and not isinstance(v, bool) and abs(v) <= MAX_ORIGIN
             for v in origin)):
-        raise MapError(source, f"'origin' must be [x, y, yaw], got {origin!r}")
+        raise MapError(source, f"'origin' must be [x, y, yaw], each within +-{MAX_ORIGIN:g}, "
+                               f"got {origin!r}"[:200])
     occ, free = number("occupied_thresh", 0.65), number("free_thresh", 0.196)
     if not 0 <= free < occ <= 1:
         raise MapError(source, f"thresholds must satisfy 0 <= free_thresh < occupied_thresh "

@@ -11,6 +11,8 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
+import shapely.errors
+
 from blindloc.errors import InputError, MapError
 from blindloc.geometry.maps import ROOMBA_RADIUS, Map, parse_map
 from blindloc.geometry.pieces import Piece
@@ -209,7 +211,12 @@ def read_ros_map(path: str, data: bytes, robot_radius: float | None,
     mask, dropped = free_region(grid, meta, path, o.region, o.unknown_free, radius)
     tolerance = meta.resolution if o.simplify is None else o.simplify
     speck = 4 * meta.resolution ** 2 if o.min_hole_area is None else o.min_hole_area
-    poly = polygonize(mask, meta, tolerance, speck)
+    try:
+        poly = polygonize(mask, meta, tolerance, speck)
+    except shapely.errors.GEOSException as exc:
+        # GEOS gives up on outlines it cannot node: say so on one line, with what to try.
+        raise MapError(path, f"cannot trace the free space of {meta.image} ({exc}); try "
+                             "other --simplify or --min-hole-area values") from None
     name = Path(path).parent.name if Path(path).stem == "map" else Path(path).stem
     text = map_text(poly, meta, name or "ros-map", radius)
     try:
