@@ -234,8 +234,9 @@ def _read(doc: dict[str, Any], lines: dict[str, int], source: str) -> RobotProfi
 #: What :func:`calibrated` reads of a spin calibration and of a drive calibration.
 _SPIN_FIELDS = [Field("model", "string", optional=True, nullable=True),
                 Field("measured_deg", "list", optional=True, nullable=True),
-                Field("measured_deg[]", "number", -1e7, 1e7),
-                Field("seconds", "number", 0, 1e6, open_lo=True, optional=True),
+                # calibrate writes 1..20 turns' worth of degrees and their seconds.
+                Field("measured_deg[]", "number", 0, 1e5),
+                Field("seconds", "number", 0.01, 1e6, optional=True),
                 Field("sigma", "number", 0, 10, optional=True)]
 _DRIVE_FIELDS = [Field("model", "string", optional=True, nullable=True)]
 
