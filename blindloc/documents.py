@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any, Literal
@@ -19,6 +20,12 @@ import yaml
 
 from blindloc.errors import InputError
 
+#: Brackets opened in a row beyond which a text is refused unparsed: PyYAML's scanner takes
+#: time quadratic in the depth of a flow collection (1.5 s at 2,000 deep), and no file of
+#: ours nests more than a few levels.
+MAX_DEPTH = 100
+_DEEP = re.compile(r"(?:[\[{]\s*){" + str(MAX_DEPTH) + "}")
+
 #: The largest magnitude a number with no range of its own may have: far beyond any metre,
 #: radian or second, and still a float after any arithmetic of ours.
 HUGE = 1e12
@@ -26,6 +33,11 @@ HUGE = 1e12
 
 def _no_constant(name: str) -> float:
     raise ValueError(f"{name} is not a JSON number")
+
+
+def too_deep(text: str) -> bool:
+    """Whether ``text`` opens more than :data:`MAX_DEPTH` brackets in a row."""
+    return _DEEP.search(text) is not None
 
 
 def load_json(text: str, source: str) -> Any:
@@ -54,6 +66,8 @@ def load_yaml(text: str, source: str) -> Any:
     InputError
         ``source:line: not valid YAML: ...``, on one line.
     """
+    if too_deep(text):
+        raise InputError(f"{source}: not YAML that blindloc reads: nested too deeply")
     try:
         return yaml.safe_load(text)
     except yaml.YAMLError as exc:
@@ -64,6 +78,8 @@ def load_yaml(text: str, source: str) -> Any:
 
 def compose_yaml(text: str, source: str) -> yaml.Node | None:
     """Compose YAML into its node tree (for line numbers), as :func:`load_yaml` refuses."""
+    if too_deep(text):
+        raise InputError(f"{source}: not YAML that blindloc reads: nested too deeply")
     try:
         return yaml.compose(text, Loader=yaml.SafeLoader)
     except yaml.YAMLError as exc:

@@ -19,6 +19,7 @@ import yaml
 from numpy.typing import NDArray
 from shapely.geometry import LinearRing, Polygon
 
+from blindloc.documents import too_deep
 from blindloc.errors import MapError
 
 FORMAT = "blindloc.map/1"
@@ -113,6 +114,8 @@ def parse_map(
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
         raise MapError(source, f"not UTF-8 text (byte {exc.start})") from None
+    if too_deep(text):
+        raise MapError(source, "not a map blindloc reads: nested too deeply")
     try:
         root = yaml.compose(text, Loader=yaml.SafeLoader)
     except yaml.YAMLError as exc:

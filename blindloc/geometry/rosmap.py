@@ -29,6 +29,7 @@ from shapely import affinity
 from shapely.geometry import Polygon, box
 
 from blindloc.documents import number as finite
+from blindloc.documents import too_deep
 from blindloc.errors import InputError, MapError
 from blindloc.geometry.pieces import ABOUT_AS_LARGE, Piece, ambiguous
 
@@ -80,6 +81,8 @@ class Underlay:
 
 def is_ros_map(text: str) -> bool:
     """Whether a yaml file's text is a map_server map (``image`` and ``resolution``, no ring)."""
+    if too_deep(text):
+        return False
     try:
         doc = yaml.safe_load(text)
     except (yaml.YAMLError, RecursionError):
@@ -90,6 +93,8 @@ def is_ros_map(text: str) -> bool:
 
 def parse_meta(text: str, source: str) -> RosMeta:
     """Read and check a map_server yaml; a bad field is one MapError line."""
+    if too_deep(text):
+        raise MapError(source, "not a ROS map yaml: nested too deeply")
     try:
         doc = yaml.safe_load(text)
     except yaml.YAMLError as exc:
