@@ -89,6 +89,7 @@ results: $(STAMP)
 	$(BIN)/python -m benchmarks.clock_table
 	$(BIN)/python -m benchmarks.clock_bound
 	$(BIN)/python -m benchmarks.outofbox_table
+	$(BIN)/python -m benchmarks.fuzz_inputs
 
 figures: $(STAMP)
 	$(BIN)/python -m benchmarks.sim_table --figures

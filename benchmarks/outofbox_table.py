@@ -146,14 +146,14 @@ def kidnap_table(robots: int, seed: int, jobs: int) -> str:
             f"{int((loc & ~ok).sum())} |\n")
 
 
-def table(robots: int, maps: list[str], seed: int, jobs: int) -> str:
+def table(robots: int, maps: list[str], seed: int, jobs: int, latency: bool = True) -> str:
     lines = ["| map | robots | localized | of those, where they believed (95%) | lost "
              "| sure and wrong | stages: median / p95 | spin-rate estimate within 1% "
              "| s / robot |", "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for name in maps:
         lines.append(row(name, robots, seed, jobs))
         print(lines[-1], flush=True)
-    if LATENCY_MAP in maps:
+    if latency and LATENCY_MAP in maps:
         lines.append(row(LATENCY_MAP, robots, seed, jobs, LATENCY))
         print(lines[-1], flush=True)
     intro = (f"`blindloc simulate MAP --online --trials {BLOCK} --seed S --bias -0.15,0.15 "
@@ -173,12 +173,15 @@ def main() -> None:
     parser.add_argument("--maps", default=",".join(MAPS), help="comma-separated map names")
     parser.add_argument("--seed", type=int, default=SEED)
     parser.add_argument("--jobs", type=int, default=2, help="processes (default 2: the cores)")
+    parser.add_argument("--no-latency-row", action="store_true",
+                        help="leave out the row of robots whose latency is drawn")
     parser.add_argument("--kidnap-robots", type=int, default=ROBOTS,
                         help="robots of the kidnapping's table (0: no such table)")
     parser.add_argument("--print", action="store_true", dest="show",
                         help="print the table instead of writing docs/results.md")
     args = parser.parse_args()
-    text = table(args.robots, [m for m in args.maps.split(",") if m], args.seed, args.jobs)
+    text = table(args.robots, [m for m in args.maps.split(",") if m], args.seed, args.jobs,
+                 not args.no_latency_row)
     if args.kidnap_robots > 0:
         kid = kidnap_table(args.kidnap_robots, args.seed, args.jobs)
         print(kid, flush=True)
