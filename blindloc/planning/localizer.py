@@ -134,9 +134,15 @@ class Localizer:
 
     @property
     def sure(self) -> bool:
-        """Whether the peak reached ``1 - delta`` on a belief the last drive did not contradict."""
+        """Whether the peak reached ``1 - delta`` on a belief the drives did not contradict.
+
+        Contradicted: the last drive unexplained, or a robot put down afresh before one of
+        the last drives explains them better than the belief does (odds above 1, far short
+        of the 1000 that say it was moved: the belief has just lost ground to "anywhere").
+        """
         return (self.consistent and self.stage > 0 and bool(self.explained)
-                and self.explained[-1] and self.peak[1] >= 1 - self.policy.delta)
+                and self.explained[-1] and self.peak[1] >= 1 - self.policy.delta
+                and not any(a.odds > 0 for a in self.alternatives if a.drives))
 
     @property
     def calibrating(self) -> bool:
