@@ -168,6 +168,20 @@ def parse_plan(text: str, source: str) -> dict[str, Any]:
     return dict(doc)
 
 
+#: What a simulation reads of a plan document (:func:`check_terms`).
+SIMULATED = ("model", "model.sigma", "model.bias_sigma", "initial_heading_sigma", "start",
+             "steps", "steps[]", "steps[].heading", "steps[].turn", "result", "result.point")
+
+
+def check_terms(doc: Any, source: str = "plan") -> None:
+    """Check the fields of a plan document that a simulation reads (:data:`SIMULATED`).
+
+    For a document the API is handed, perhaps built by hand with those alone; a plan file
+    is checked whole (:func:`check_plan`).
+    """
+    check(doc, [f for f in FIELDS if f.path in SIMULATED], source)
+
+
 def check_plan(doc: Any, source: str = "plan") -> None:
     """Check a plan document (from a file or the API) as :func:`parse_plan` does.
 

@@ -12,7 +12,7 @@ from typing import Any, Literal
 
 from blindloc.geometry.cspace import CSpace
 from blindloc.planning import Plan, Settings, Start, Verified
-from blindloc.planning.planio import check_plan
+from blindloc.planning.planio import check_terms
 from blindloc.sim.robustness import Robustness, tolerance
 from blindloc.sim.simulate import Outcome, simulate, turns
 
@@ -33,13 +33,14 @@ class PlanTerms:
 def plan_terms(plan: Plan | Mapping[str, Any]) -> PlanTerms:
     """Return a plan's headings, sigma, result point, start and initial heading error.
 
-    A plan document is checked as a plan file is (:func:`check_plan`): one InputError line.
+    A plan document's fields that a simulation reads are checked as a plan file's are
+    (:func:`~blindloc.planning.planio.check_terms`): one InputError line for a bad one.
     """
     if isinstance(plan, Plan):
         s = plan.settings
         return PlanTerms([st.heading for st in plan.steps], s.sigma, plan.point, s.start,
                          s.initial_sigma, [st.turn for st in plan.steps], s.bias_sigma)
-    check_plan(plan)
+    check_terms(plan)
     point = plan["result"]["point"]
     return PlanTerms([float(st["heading"]) for st in plan["steps"]],
                      float(plan["model"]["sigma"]), (float(point[0]), float(point[1])),
