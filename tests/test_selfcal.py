@@ -296,3 +296,19 @@ def test_simulate_needs_no_plan_for_the_closed_loop(capsys: pytest.CaptureFixtur
                            "--calibration-stages must lie in 0..30")):
         code = main(["simulate", str(MAPS / "lab.yaml"), *args, "--trials", "2"])
         assert code == 1 and message in capsys.readouterr()[1]
+
+
+def test_a_belief_is_not_sure_while_a_robot_put_down_afresh_explains_the_drives_better(
+        lab: bl.World, monkeypatch: pytest.MonkeyPatch) -> None:
+    from blindloc.planning.localizer import Localizer, _Alternative
+
+    loc = Localizer(lab.cells, lab.profiles, 0.01, DriveClock(), Policy(delta=0.01),
+                    np.random.default_rng(1))
+    monkeypatch.setattr(Localizer, "peak", property(lambda self: (0, 0.999)))
+    loc.stage, loc.explained = 3, [True, True, True]
+    fresh = joint_prior(uniform_prior(lab.cells), 0.01, 5)
+    # Behind, or not yet driven: sure. Ahead, even far short of the odds that say lost: not.
+    loc.alternatives = [_Alternative(fresh, -0.5, 2), _Alternative(fresh, 3.0, 0)]
+    assert loc.sure and loc.consistent
+    loc.alternatives.append(_Alternative(fresh, 0.7, 1))
+    assert not loc.sure and loc.consistent and not loc.localized
