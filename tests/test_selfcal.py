@@ -312,3 +312,56 @@ def test_a_belief_is_not_sure_while_a_robot_put_down_afresh_explains_the_drives_
     assert loc.sure and loc.consistent
     loc.alternatives.append(_Alternative(fresh, 0.7, 1))
     assert not loc.sure and loc.consistent and not loc.localized
+
+
+def test_rates_closed_in_on_the_wrong_mode_are_found_again_on_nodes_placed_anew(
+        lab: bl.World) -> None:
+    # Nodes that closed in on a spin bias of -0.15 (the robot's is 0.07) explain the drives
+    # far worse than the prior does. Placed anew on the prior they find the dense grid's
+    # posterior again, and the last drive's evidence the grid gives it.
+    drives = _drives(lab, 0.07, [1.2, -2.0, 2.6, -0.4, 1.9], seed=3)
+    rates = Rates(lab.cells, lab.profiles, SIGMA, DriveClock(), 40,
+                  RatePrior(spin=0.1, speed=0.0))
+    for u, turned, t in drives:
+        rates.update(u, turned, t)
+    rates._place(-0.15, 0.003, 0.0, 0.0)
+    assert abs(rates.estimate()[0][0] + 0.15) < 0.01
+    last = rates.reconsider()
+    grid = np.linspace(-0.3, 0.3, 241)
+    log, _ = _grid_posterior(lab, drives, grid)
+    top = log.max(axis=1, keepdims=True)
+    z = np.log(np.exp(log - top).sum(axis=1)) + top[:, 0]
+    wt = np.exp(log[-1] - top[-1])
+    wt /= wt.sum()
+    ref_mean = float(wt @ grid)
+    ref_sd = math.sqrt(float(wt @ (grid - ref_mean) ** 2))
+    (mean, sd), _ = rates.estimate()
+    assert abs(mean - ref_mean) <= max(0.25 * ref_sd, 0.002)
+    assert 0.6 * ref_sd <= sd <= 1.6 * ref_sd
+    assert last == pytest.approx(z[-1] - z[-2], abs=0.3)
+    with pytest.raises(InputError, match="nothing to reconsider"):
+        Rates(lab.cells, lab.profiles, SIGMA, DriveClock(), 40,
+              RatePrior(spin=0.0, speed=0.0)).reconsider()
+
+
+@pytest.mark.parametrize(("odds", "lost_at"), [
+    ([0.8, 0.9, 0.7, 0.9], None),     # unexplained four times running, yet hardly
+    ([0.3, 0.1, 0.2], 3),             # together a hundredth of random durations
+    ([5.0, 0.05, 0.3, 0.5], 4),
+    ([0.05, 100.0, 0.05], None),      # a drive the model explains well forgives
+    ([0.005], 1)])
+def test_a_run_of_drives_says_lost_when_their_odds_multiply_below_a_hundredth(
+        lab: bl.World, monkeypatch: pytest.MonkeyPatch, odds: list[float],
+        lost_at: int | None) -> None:
+    from blindloc.planning.localizer import Localizer
+
+    clock = DriveClock()
+    loc = Localizer(lab.cells, lab.profiles, SIGMA, clock, Policy(delta=0.01),
+                    np.random.default_rng(1))
+    given = iter(odds)
+    monkeypatch.setattr(loc.rates, "update", lambda u, t, s: next(given) / clock.horizon)
+    monkeypatch.setattr(Localizer, "_drive_alternatives", lambda self, u, s: [])
+    for _ in odds:
+        loc.update(0.0, 1.0)
+    assert loc.lost_at == lost_at
+    assert loc.explained[-1] == (odds[-1] >= 1)

@@ -21,7 +21,6 @@ from numpy.typing import NDArray
 from blindloc.belief.cell import uniform_prior
 from blindloc.belief.clock import DriveClock, timed_step
 from blindloc.belief.joint import JointBelief, joint_prior
-from blindloc.belief.track import INCONSISTENT
 from blindloc.geometry.cells import Cells
 from blindloc.geometry.visibility import Profiles
 from blindloc.planning.adjust import wrap
@@ -32,8 +31,9 @@ from blindloc.planning.rates import RatePrior, Rates
 STALL = 1e-3
 
 #: A drive is unexplained when the model's density of its duration is below that of a
-#: duration drawn uniformly over the clock's horizon, and lost when it is below a hundredth
-#: of it (a normal's 4.5 sigma tail for a 5 s drive), or unexplained twice running.
+#: duration drawn uniformly over the clock's horizon; a run of drives whose densities
+#: multiply to a hundredth of the random ones' is lost (one: a normal's 4.5 sigma tail for a
+#: 5 s drive).
 UNEXPLAINED, LOST = 1.0, 1e-2
 
 #: The prior chance, per stage, that the robot was moved (or the map changed): the odds a
@@ -91,12 +91,16 @@ class Localizer:
         self.stage = 0
         self.facing, self.turned = initial_heading, 0.0
         self.peaks: list[float] = []
-        #: Per stage since the last start: whether the model explained its duration.
+        #: Per stage since the last start: whether the model explained its duration, the
+        #: duration's odds against one drawn at random over the clock's horizon, and its log
+        #: evidence (outliers in) that the alternatives are judged against.
         self.explained: list[bool] = []
+        self.odds: list[float] = []
+        self.own: list[float] = []
         #: The stage at which its drives said it is lost (None: not lost).
         self.lost_at: int | None = None
         self.restarts = 0
-        #: Beliefs of the robot put down afresh at each of the last stages (see _moved).
+        #: Beliefs of the robot put down afresh before each of the last stages.
         self.alternatives: list[_Alternative] = []
         #: Stages spent learning the spin rate once localized, and whether the next is one.
         self.calibrations, self._calibrating = 0, False
@@ -212,10 +216,10 @@ class Localizer:
         """Take the drive at ``heading`` that lasted ``seconds``; return its evidence.
 
         The evidence is the duration's density under the belief, per second (NaN for the
-        first drive from anywhere, whose length from an unknown point says little). A drive
-        the model explains far worse than a random duration makes the robot lost; with
-        ``on_lost="restart"`` it starts again from a belief along every wall, where the
-        drive has just left it, keeping what it has learnt of its rates.
+        first drive from anywhere, whose length from an unknown point says little). Drives
+        the model explains far worse than random durations make the robot lost (see
+        :meth:`_lost`); with ``on_lost="restart"`` it starts again from a belief along every
+        wall, where the drive has just left it, keeping what it has learnt of its rates.
         """
         turn = self.turn(heading)
         self.calibrations += self.calibrating
@@ -225,58 +229,82 @@ class Localizer:
         self._calibrating = False
         fresh = self.rates.nodes[0].belief is not None
         evidence = self.rates.update(heading, self.turned, seconds)
-        if math.isnan(evidence):
-            self.explained.append(True)
-            self.peaks.append(self.peak[1])
-            self._calibrating = self._calibrate_next()
-            return evidence
-        odds = evidence * self.clock.horizon
-        explained = odds >= UNEXPLAINED
-        moved = self._moved(heading, seconds, evidence, fresh)
-        lost = evidence < INCONSISTENT or odds < LOST or moved or (
-            not explained and bool(self.explained) and not self.explained[-1])
-        self.explained.append(explained)
-        if lost:
-            if self.policy.on_lost == "restart" and self.restarts < self.policy.restarts:
-                self._restart()
-            else:
-                self.lost_at = self.stage
-            self._calibrating = self._calibrate_next()
-            return evidence
-        self.peaks.append(self.peak[1])
-        self._calibrating = self._calibrate_next()
-        return evidence
-
-    def _moved(self, heading: float, seconds: float, evidence: float, fresh: bool) -> bool:
-        """Whether a robot put down afresh before one of the last drives explains them better.
-
-        One alternative per recent stage: a belief along every wall, heading known as well as
-        the turns tell, stepped through the drives since; against the belief's own evidence
-        over the same drives. Odds of ``1 / KIDNAP`` for any of them: the robot was moved.
-        """
-        (b, _), (s, _) = self.rates.estimate()
-        clock = replace(self.clock, speed=self.clock.speed * (1 + s)) if s else self.clock
         c = self.clock
-
-        def mix(f: float) -> float:
-            return math.log((1 - c.outlier) * f + c.outlier / c.horizon)
-
-        own = mix(evidence)
-        kept = []
-        for alt in self.alternatives:
-            moved_belief, f = timed_step(alt.belief, self.profiles, self.cells,
-                                         heading + b * self.turned, self.sigma, seconds, clock)
-            alt.belief = moved_belief if f > 0 else alt.belief
-            alt.odds += mix(f) - own
-            alt.drives += 1
-            kept.append(alt)
-        self.alternatives = kept[-(WINDOW - 1):] if WINDOW > 1 else []
+        self.odds.append(evidence * c.horizon)
+        self.own.append(0.0 if math.isnan(evidence) else
+                        math.log((1 - c.outlier) * evidence + c.outlier / c.horizon))
+        watched = self._drive_alternatives(heading, seconds)
+        lost = self._lost(watched)
+        if lost and (self.prior.spin > 0 or self.prior.speed > 0):
+            # Perhaps the rates' nodes closed in on the wrong one of two modes: judge
+            # again on nodes placed anew, before saying so.
+            evidence = self._reconsider(watched)
+            lost = self._lost(watched)
+        self.explained.append(math.isnan(evidence) or self.odds[-1] >= UNEXPLAINED)
+        self.alternatives = watched[-(WINDOW - 1):] if WINDOW > 1 else []
         if fresh:
             initial = math.hypot(self.initial_sigma, self.sigma * math.sqrt(self.stage))
             self.alternatives.append(_Alternative(joint_prior(
                 uniform_prior(self.cells), self.sigma, self.policy.max_stages,
                 initial=initial), 0.0, 0))
-        return any(a.odds > -math.log(KIDNAP) for a in kept)
+        if lost:
+            if self.policy.on_lost == "restart" and self.restarts < self.policy.restarts:
+                self._restart()
+            else:
+                self.lost_at = self.stage
+        else:
+            self.peaks.append(self.peak[1])
+        self._calibrating = self._calibrate_next()
+        return evidence
+
+    def _lost(self, watched: list[_Alternative]) -> bool:
+        """Whether the drives since the start say the robot is lost.
+
+        Page's CUSUM of a duration drawn at random over the clock's horizon against the
+        model: the log odds that a run of drives gathers for "lost", forgiven by the drives
+        the model explains, reaching ``1 / LOST``. Or a robot put down afresh before one of
+        the last drives explaining them ``1 / KIDNAP`` times better than the belief does.
+        """
+        doubt = 0.0
+        for odds in self.odds:
+            if not math.isnan(odds):
+                doubt = max(0.0, doubt - math.log(max(odds, 1e-300)))
+        return doubt > -math.log(LOST) or any(self._ahead(a) > -math.log(KIDNAP)
+                                              for a in watched if a.drives)
+
+    def _ahead(self, alt: _Alternative) -> float:
+        """Set and return an alternative's odds: its log evidence less the belief's own."""
+        alt.odds = alt.loglik - math.fsum(self.own[len(self.own) - alt.drives:])
+        return alt.odds
+
+    def _reconsider(self, watched: list[_Alternative]) -> float:
+        """Judge the last drive again on rate nodes placed anew; return its evidence."""
+        c = self.clock
+        self.own[-1] = max(self.own[-1], self.rates.reconsider())
+        if not math.isnan(self.odds[-1]):
+            f = (math.exp(self.own[-1]) - c.outlier / c.horizon) / (1 - c.outlier)
+            self.odds[-1] = max(f, 0.0) * c.horizon
+        for alt in watched:
+            self._ahead(alt)
+        return self.odds[-1] / c.horizon
+
+    def _drive_alternatives(self, heading: float, seconds: float) -> list[_Alternative]:
+        """Step each robot put down afresh before one of the last drives through this one.
+
+        One alternative per recent stage: a belief along every wall, heading known as well as
+        the turns tell, stepped through the drives since, and its log evidence over them.
+        """
+        (b, _), (s, _) = self.rates.estimate()
+        clock = replace(self.clock, speed=self.clock.speed * (1 + s)) if s else self.clock
+        c = self.clock
+        for alt in self.alternatives:
+            moved_belief, f = timed_step(alt.belief, self.profiles, self.cells,
+                                         heading + b * self.turned, self.sigma, seconds, clock)
+            alt.belief = moved_belief if f > 0 else alt.belief
+            alt.loglik += math.log((1 - c.outlier) * f + c.outlier / c.horizon)
+            alt.drives += 1
+            self._ahead(alt)
+        return list(self.alternatives)
 
     def _restart(self) -> None:
         self.alternatives = []
@@ -291,6 +319,7 @@ class Localizer:
         self.rates = Rates(self.cells, self.profiles, self.sigma, self.clock,
                            self.policy.max_stages, rates, "boundary", initial)
         self.explained, self.peaks = [True], [self.peak[1]]
+        self.odds, self.own = [], []
 
 
 @dataclass
@@ -299,3 +328,5 @@ class _Alternative:
     #: log of its evidence over the drives since, less the belief's own.
     odds: float
     drives: int
+    #: log of its evidence over the drives since (outliers in).
+    loglik: float = 0.0

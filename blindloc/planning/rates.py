@@ -130,6 +130,8 @@ class Rates:
 
     def __post_init__(self) -> None:
         p = self.prior
+        #: The log evidence of the drives before the last, on the nodes it found.
+        self._before = 0.0
         self._place(p.spin_mean, p.spin, p.speed_mean, p.speed)
 
     def _clock(self, speed: float) -> DriveClock:
@@ -142,15 +144,17 @@ class Rates:
         return joint_prior(uniform_prior(self.cells), self.sigma, self.stages,
                            initial=self.initial_sigma)
 
-    def _place(self, m1: float, s1: float, m2: float, s2: float, dense: int = 1) -> None:
+    def _place(self, m1: float, s1: float, m2: float, s2: float, dense: int = 1,
+               speed_dense: int = 1) -> None:
         """Put the nodes on N(m1, s1^2) x N(m2, s2^2) and replay every stage for each.
 
-        ``dense`` times the prior's spin nodes: where the spin rate's nodes lie too far
-        apart for a drive's duration to fall near any of them.
+        ``dense`` (``speed_dense``) times the prior's spin (speed) nodes: where the nodes
+        lie too far apart for a drive's duration to fall near any of them.
         """
         self.placed = (m1, s1, m2, s2)
         self._rules = [_rule(n if s > 0 else 1) for n, s in
-                       ((self.prior.spin_nodes * dense, s1), (self.prior.speed_nodes, s2))]
+                       ((self.prior.spin_nodes * dense, s1),
+                        (self.prior.speed_nodes * speed_dense, s2))]
         self.nodes = [_Node(m1 + math.sqrt(2) * s1 * z1, m2 + math.sqrt(2) * s2 * z2,
                             self._start())
                       for z1 in self._rules[0][0] for z2 in self._rules[1][0]]
@@ -230,7 +234,7 @@ class Rates:
             # A node this far behind the best cannot come back: it is no longer driven.
             if wi < PRUNE:
                 node.loglik = -math.inf
-        before = self._log_evidence()
+        before = self._before = self._log_evidence()
         st = _Stage(heading, turned, seconds)
         self.history.append(st)
         f = self._step(self.nodes, st)
@@ -270,6 +274,32 @@ class Rates:
             self._place(n1, min(max(d1, s1 / 2, 1e-4), 2 * s1), n2,
                         min(max(d2, s2 / 2, 1e-4), 2 * s2))
         return True
+
+    def reconsider(self) -> float:
+        """Place the nodes on the prior again, ``DENSE`` times as dense, and close in anew.
+
+        A second opinion before a robot says lost: nodes that closed in on one mode of a
+        posterior of two (a position traded against a rate) have lost the other for good,
+        and the evidence they give is too low. Returns the last drive's log evidence,
+        outliers in: that of every drive over that of the drives before it, each on nodes
+        placed so, the latter at least as high as the nodes before the drive found.
+        """
+        if self.prior.spin == 0 and self.prior.speed == 0:
+            raise InputError("rates known exactly have nothing to reconsider")
+        last = self.history.pop()
+        before = max(self._settle(), self._before)
+        self.history.append(last)
+        return self._settle() - before
+
+    def _settle(self) -> float:
+        """Place the nodes on the prior, denser, close in on the posterior; its log evidence."""
+        p = self.prior
+        self._place(p.spin_mean, p.spin, p.speed_mean, p.speed, dense=DENSE, speed_dense=DENSE)
+        (n1, d1), (n2, d2) = self.estimate()
+        self._place(n1, min(max(d1, p.spin / DENSE, 1e-4), p.spin), n2,
+                    min(max(d2, p.speed / DENSE, 1e-4), p.speed))
+        self._replace()
+        return self._log_evidence()
 
     def estimate(self) -> tuple[tuple[float, float], tuple[float, float]]:
         """Return the posterior mean and std. dev. of the spin-rate and speed biases."""
