@@ -204,3 +204,40 @@ def test_a_calibrating_drive_leaves_the_wall_it_stands_on(at: tuple[float, float
     assert short_share() <= la.SHORT_SHARE
     monkeypatch.setattr(la, "SHORT_SHARE", 1.0)
     assert short_share() > 0.3
+
+
+@pytest.mark.parametrize("corner", [(0.17, 0.17), (0.17, 3.43), (3.93, 3.43), (2.27, 4.03),
+                                    (1.63, 0.17), (4.83, 2.43)])
+def test_a_calibrating_drive_leaves_a_corner_even_from_its_vertex(
+        corner: tuple[float, float], monkeypatch: pytest.MonkeyPatch) -> None:
+    # A robot pushed into a concave corner stands at its vertex, not at its cell's
+    # midpoint: a drive that leaves the corner from the midpoint but meets the other wall
+    # within 0.1 m of the vertex ends at once for the robot. The physics, driven from the
+    # vertex, judges the calibrating drive chosen for the corner's cell.
+    from blindloc.planning import lookahead as la
+    from blindloc.sim.simulate import Simulator
+
+    world = bl.load(MAPS / "lab.yaml", cache=False)
+    cells, profiles = world.cells, world.profiles
+    ends = np.concatenate([cells.start, cells.end])
+    j = int(np.argmin(np.hypot(*(ends - np.array(corner)).T)))
+    k, vertex = j % len(cells), ends[j]
+    assert np.hypot(*(vertex - np.array(corner))) < 0.01
+    bins = np.arange(-40, 41) * 0.005
+    spread = np.exp(-0.5 * (bins / 0.03) ** 2)
+    mass = np.zeros((len(cells), len(bins)))
+    mass[k] = spread / spread.sum()
+
+    def groups(u: float) -> list[tuple[float, float, np.ndarray, np.ndarray]]:
+        return [(1 / 3, b, mass, bins + 20 * b) for b in (-0.003, 0.0, 0.003)]
+
+    def short_share() -> float:
+        u = la.choose_telling(groups, 0.005, profiles, cells, DriveClock(), Policy(),
+                              np.random.default_rng(1))
+        sim = Simulator(world.physics)
+        q0, edge = sim.locate((float(vertex[0]), float(vertex[1])))
+        q = np.repeat(q0[None, :], len(bins), axis=0)
+        sim.drive(q, np.full(len(bins), edge), u + bins)
+        return float(spread[np.hypot(*(q - q0).T) < la.SHORT].sum() / spread.sum())
+
+    assert short_share() <= la.SHORT_SHARE

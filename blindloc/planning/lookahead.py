@@ -28,8 +28,9 @@ from blindloc.geometry.visibility import Profiles
 LOOKAHEAD_FLOOR = 1e-6
 
 #: A drive that tells rates apart should not end at once for more than SHORT_SHARE of the
-#: mass (shorter than SHORT metres): along or into the robot's own wall or corner, whether it
-#: leaves at all is decided by how the disk meets the wall, which the cells model worst.
+#: mass (shorter than SHORT metres from some point of its cell): along or into the robot's
+#: own wall or corner, whether it leaves at all is decided by how the disk meets the wall,
+#: which the cells model worst, and a robot pushed into a corner stands at its vertex.
 SHORT, SHORT_SHARE = 0.1, 0.1
 
 
@@ -203,7 +204,7 @@ def choose_telling(groups_of: Callable[[float], list[tuple[float, float, NDArray
             if total > 0:
                 mean, var = clock.rough(p.distance, p.within)
                 rows.append((weight, value, p.weight / total, mean, var))
-                short += weight * float(p.weight[p.distance < SHORT].sum()) / total
+                short += weight * float(p.weight[p.distance - p.within < SHORT].sum()) / total
         if len(rows) < 2:
             continue
         w = np.array([r[0] for r in rows])
