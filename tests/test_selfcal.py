@@ -327,7 +327,7 @@ def test_rates_closed_in_on_the_wrong_mode_are_found_again_on_nodes_placed_anew(
     rates._place(-0.15, 0.003, 0.0, 0.0)
     assert abs(rates.estimate()[0][0] + 0.15) < 0.01
     last = rates.reconsider()
-    grid = np.linspace(-0.3, 0.3, 241)
+    grid = np.linspace(-0.25, 0.25, 101)
     log, _ = _grid_posterior(lab, drives, grid)
     top = log.max(axis=1, keepdims=True)
     z = np.log(np.exp(log - top).sum(axis=1)) + top[:, 0]
