@@ -176,6 +176,25 @@ def test_the_compiled_outcome_beliefs_are_the_dense_formula(groups: int, samples
     np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-12)
 
 
+#: A robot's heading error bins (radians) and its spread, 0.03 rad, for the calibrating drives.
+BINS = np.arange(-40, 41) * 0.005
+SPREAD = np.exp(-0.5 * (BINS / 0.03) ** 2) / np.exp(-0.5 * (BINS / 0.03) ** 2).sum()
+
+
+def _telling(world: bl.World, k: int) -> float:
+    """The calibrating drive of a robot sure of cell ``k``, three spin rates 0.06 rad apart."""
+    from blindloc.planning import lookahead as la
+
+    mass = np.zeros((len(world.cells), len(BINS)))
+    mass[k] = SPREAD
+
+    def groups(u: float) -> list[tuple[float, float, np.ndarray, np.ndarray]]:
+        return [(1 / 3, b, mass, BINS + 20 * b) for b in (-0.003, 0.0, 0.003)]
+
+    return la.choose_telling(groups, 0.005, world.profiles, world.cells, DriveClock(),
+                             Policy(), np.random.default_rng(1))
+
+
 @pytest.mark.parametrize("at", [(2.62, 0.17), (0.17, 3.38)])
 def test_a_calibrating_drive_leaves_the_wall_it_stands_on(at: tuple[float, float],
                                                           monkeypatch: pytest.MonkeyPatch) -> None:
@@ -187,19 +206,11 @@ def test_a_calibrating_drive_leaves_the_wall_it_stands_on(at: tuple[float, float
     world = bl.load(MAPS / "lab.yaml", cache=False)
     cells, profiles = world.cells, world.profiles
     k = int(np.argmin(np.hypot(*(cells.mid - np.array(at)).T)))
-    bins = np.arange(-40, 41) * 0.005
-    spread = np.exp(-0.5 * (bins / 0.03) ** 2)
-    mass = np.zeros((len(cells), len(bins)))
-    mass[k] = spread / spread.sum()
-
-    def groups(u: float) -> list[tuple[float, float, np.ndarray, np.ndarray]]:
-        return [(1 / 3, b, mass, bins + 20 * b) for b in (-0.003, 0.0, 0.003)]
 
     def short_share() -> float:
-        u = la.choose_telling(groups, 0.005, profiles, cells, DriveClock(), Policy(),
-                              np.random.default_rng(1))
-        d = ray_targets(profiles, cells, np.full(len(bins), k), u + bins)[1]
-        return float(mass[k][d < la.SHORT].sum())
+        u = _telling(world, k)
+        d = ray_targets(profiles, cells, np.full(len(BINS), k), u + BINS)[1]
+        return float(SPREAD[d < la.SHORT].sum())
 
     assert short_share() <= la.SHORT_SHARE
     monkeypatch.setattr(la, "SHORT_SHARE", 1.0)
@@ -209,7 +220,7 @@ def test_a_calibrating_drive_leaves_the_wall_it_stands_on(at: tuple[float, float
 @pytest.mark.parametrize("corner", [(0.17, 0.17), (0.17, 3.43), (3.93, 3.43), (2.27, 4.03),
                                     (1.63, 0.17), (4.83, 2.43)])
 def test_a_calibrating_drive_leaves_a_corner_even_from_its_vertex(
-        corner: tuple[float, float], monkeypatch: pytest.MonkeyPatch) -> None:
+        corner: tuple[float, float]) -> None:
     # A robot pushed into a concave corner stands at its vertex, not at its cell's
     # midpoint: a drive that leaves the corner from the midpoint but meets the other wall
     # within 0.1 m of the vertex ends at once for the robot. The physics, driven from the
@@ -218,26 +229,13 @@ def test_a_calibrating_drive_leaves_a_corner_even_from_its_vertex(
     from blindloc.sim.simulate import Simulator
 
     world = bl.load(MAPS / "lab.yaml", cache=False)
-    cells, profiles = world.cells, world.profiles
-    ends = np.concatenate([cells.start, cells.end])
+    ends = np.concatenate([world.cells.start, world.cells.end])
     j = int(np.argmin(np.hypot(*(ends - np.array(corner)).T)))
-    k, vertex = j % len(cells), ends[j]
+    k, vertex = j % len(world.cells), ends[j]
     assert np.hypot(*(vertex - np.array(corner))) < 0.01
-    bins = np.arange(-40, 41) * 0.005
-    spread = np.exp(-0.5 * (bins / 0.03) ** 2)
-    mass = np.zeros((len(cells), len(bins)))
-    mass[k] = spread / spread.sum()
-
-    def groups(u: float) -> list[tuple[float, float, np.ndarray, np.ndarray]]:
-        return [(1 / 3, b, mass, bins + 20 * b) for b in (-0.003, 0.0, 0.003)]
-
-    def short_share() -> float:
-        u = la.choose_telling(groups, 0.005, profiles, cells, DriveClock(), Policy(),
-                              np.random.default_rng(1))
-        sim = Simulator(world.physics)
-        q0, edge = sim.locate((float(vertex[0]), float(vertex[1])))
-        q = np.repeat(q0[None, :], len(bins), axis=0)
-        sim.drive(q, np.full(len(bins), edge), u + bins)
-        return float(spread[np.hypot(*(q - q0).T) < la.SHORT].sum() / spread.sum())
-
-    assert short_share() <= la.SHORT_SHARE
+    u = _telling(world, k)
+    sim = Simulator(world.physics)
+    q0, edge = sim.locate((float(vertex[0]), float(vertex[1])))
+    q = np.repeat(q0[None, :], len(BINS), axis=0)
+    sim.drive(q, np.full(len(BINS), edge), u + BINS)
+    assert float(SPREAD[np.hypot(*(q - q0).T) < la.SHORT].sum()) <= la.SHORT_SHARE
