@@ -83,9 +83,9 @@ def read_durations(text: str) -> list[float]:
 
 OnLostOpt = Annotated[str, typer.Option(
     "--on-lost", metavar="stop|restart",
-    help="With the closed loop, what a robot does when a drive's duration says it is lost "
-         "(no hypothesis explains it: the robot was moved, a chair was, the map or the "
-         "robot's numbers are wrong): stop (exit 6, saying at which stage and why), or "
+    help="With the closed loop, what a robot does when its drives' durations say it is lost "
+         "(a run of them that no hypothesis explains: the robot was moved, a chair was, the "
+         "map or the robot's numbers are wrong): stop (exit 6, saying at which stage and why), or "
          "restart (drop the belief to one along every wall and localize again, at most "
          "--restarts times).")]
 RestartsOpt = Annotated[int, typer.Option(
