@@ -181,6 +181,11 @@ BINS = np.arange(-40, 41) * 0.005
 SPREAD = np.exp(-0.5 * (BINS / 0.03) ** 2) / np.exp(-0.5 * (BINS / 0.03) ** 2).sum()
 
 
+@pytest.fixture(scope="module")
+def lab() -> bl.World:
+    return bl.load(MAPS / "lab.yaml", cache=False)
+
+
 def _telling(world: bl.World, k: int) -> float:
     """The calibrating drive of a robot sure of cell ``k``, three spin rates 0.06 rad apart."""
     from blindloc.planning import lookahead as la
@@ -196,19 +201,18 @@ def _telling(world: bl.World, k: int) -> float:
 
 
 @pytest.mark.parametrize("at", [(2.62, 0.17), (0.17, 3.38)])
-def test_a_calibrating_drive_leaves_the_wall_it_stands_on(at: tuple[float, float],
+def test_a_calibrating_drive_leaves_the_wall_it_stands_on(at: tuple[float, float], lab: bl.World,
                                                           monkeypatch: pytest.MonkeyPatch) -> None:
     # A robot sure of its cell on a wall, its heading spread 0.03 rad, three spin rates 0.06
     # rad of heading apart: the most telling drive grazes its own wall, half of it ending
     # at once, half running along: whether it leaves at all is what the cells model worst.
     from blindloc.planning import lookahead as la
 
-    world = bl.load(MAPS / "lab.yaml", cache=False)
-    cells, profiles = world.cells, world.profiles
+    cells, profiles = lab.cells, lab.profiles
     k = int(np.argmin(np.hypot(*(cells.mid - np.array(at)).T)))
 
     def short_share() -> float:
-        u = _telling(world, k)
+        u = _telling(lab, k)
         d = ray_targets(profiles, cells, np.full(len(BINS), k), u + BINS)[1]
         return float(SPREAD[d < la.SHORT].sum())
 
@@ -220,7 +224,7 @@ def test_a_calibrating_drive_leaves_the_wall_it_stands_on(at: tuple[float, float
 @pytest.mark.parametrize("corner", [(0.17, 0.17), (0.17, 3.43), (3.93, 3.43), (2.27, 4.03),
                                     (1.63, 0.17), (4.83, 2.43)])
 def test_a_calibrating_drive_leaves_a_corner_even_from_its_vertex(
-        corner: tuple[float, float]) -> None:
+        corner: tuple[float, float], lab: bl.World) -> None:
     # A robot pushed into a concave corner stands at its vertex, not at its cell's
     # midpoint: a drive that leaves the corner from the midpoint but meets the other wall
     # within 0.1 m of the vertex ends at once for the robot. The physics, driven from the
@@ -228,7 +232,7 @@ def test_a_calibrating_drive_leaves_a_corner_even_from_its_vertex(
     from blindloc.planning import lookahead as la
     from blindloc.sim.simulate import Simulator
 
-    world = bl.load(MAPS / "lab.yaml", cache=False)
+    world = lab
     ends = np.concatenate([world.cells.start, world.cells.end])
     j = int(np.argmin(np.hypot(*(ends - np.array(corner)).T)))
     k, vertex = j % len(world.cells), ends[j]
