@@ -269,13 +269,12 @@ class Localizer:
         for odds in self.odds:
             if not math.isnan(odds):
                 doubt = max(0.0, doubt - math.log(max(odds, 1e-300)))
-        return doubt > -math.log(LOST) or any(self._ahead(a) > -math.log(KIDNAP)
+        return doubt > -math.log(LOST) or any(a.odds > -math.log(KIDNAP)
                                               for a in watched if a.drives)
 
-    def _ahead(self, alt: _Alternative) -> float:
-        """Set and return an alternative's odds: its log evidence less the belief's own."""
+    def _ahead(self, alt: _Alternative) -> None:
+        """Set an alternative's odds: its log evidence less the belief's own, same drives."""
         alt.odds = alt.loglik - math.fsum(self.own[len(self.own) - alt.drives:])
-        return alt.odds
 
     def _reconsider(self, watched: list[_Alternative]) -> float:
         """Judge the last drive again on rate nodes placed anew; return its evidence."""
