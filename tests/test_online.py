@@ -243,3 +243,49 @@ def test_a_calibrating_drive_leaves_a_corner_even_from_its_vertex(
     q = np.repeat(q0[None, :], len(BINS), axis=0)
     sim.drive(q, np.full(len(BINS), edge), u + BINS)
     assert float(SPREAD[np.hypot(*(q - q0).T) < la.SHORT].sum()) <= la.SHORT_SHARE
+
+
+def _concave_ends(world: bl.World) -> list[tuple[int, int, np.ndarray]]:
+    """Each cell at a concave corner of C, the cell beside it along its wall, and the vertex."""
+    cells = world.cells
+    prev, nxt = _ring_neighbours(cells)
+    out = []
+    for k in range(len(cells)):
+        j = int(nxt[k])
+        a, b = cells.end[k] - cells.start[k], cells.end[j] - cells.start[j]
+        # The free space lies left of the cells' direction: a left turn is concave.
+        if math.atan2(a[0] * b[1] - a[1] * b[0], float(a @ b)) > 0.2:
+            out += [(k, int(prev[k]), cells.end[k]), (j, int(nxt[j]), cells.end[k])]
+    return out
+
+
+def test_a_drive_that_tells_apart_leaves_a_corner_even_from_its_vertex(
+        lab: bl.World, monkeypatch: pytest.MonkeyPatch) -> None:
+    # A robot almost sure of a corner's cell, the rest on the cell beside it along the
+    # wall, its peak stalled: the drive that best tells the two apart, chosen from the
+    # cells' midpoints, may leave from there yet meet the other wall at once from the
+    # vertex, where robots pushed into the corner stand. The physics, driven from the
+    # vertex, judges it: no more than SHORT_SHARE of the robots stay where the model moves
+    # their mass away.
+    from blindloc.planning import lookahead as la
+    from blindloc.sim.simulate import Simulator
+
+    cells, profiles = lab.cells, lab.profiles
+    sim = Simulator(lab.physics)
+
+    def stranded(k: int, j: int, vertex: np.ndarray) -> float:
+        mass = np.zeros((len(cells), len(BINS)))
+        mass[k], mass[j] = 0.92 * SPREAD, 0.08 * SPREAD
+        u = la.choose_from(lambda u: (mass, BINS), 0.005, profiles, cells, DriveClock(),
+                           Policy(), np.random.default_rng(1), identify=True)
+        q0, edge = sim.locate((float(vertex[0]), float(vertex[1])))
+        q = np.repeat(q0[None, :], len(BINS), axis=0)
+        sim.drive(q, np.full(len(BINS), edge), u + BINS)
+        leaves = ray_targets(profiles, cells, np.full(len(BINS), k), u + BINS)[1] >= la.SHORT
+        return float(SPREAD[leaves & (np.hypot(*(q - q0).T) < la.SHORT)].sum())
+
+    ends = _concave_ends(lab)
+    assert len(ends) >= 12
+    assert max(stranded(*e) for e in ends) <= la.SHORT_SHARE
+    monkeypatch.setattr(la, "SHORT_SHARE", 1.0)
+    assert sum(stranded(*e) > 0.3 for e in ends) >= 3

@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 from blindloc._kernels import timed_beliefs
 from blindloc.belief.clock import DriveClock, diffuse
 from blindloc.belief.joint import JointBelief
-from blindloc.belief.rays import pieces
+from blindloc.belief.rays import Pieces, pieces
 from blindloc.errors import InputError
 from blindloc.geometry.cells import Cells
 from blindloc.geometry.visibility import Profiles
@@ -30,7 +30,10 @@ LOOKAHEAD_FLOOR = 1e-6
 #: A drive that tells rates apart should not end at once for more than SHORT_SHARE of the
 #: mass (shorter than SHORT metres from some point of its cell): along or into the robot's
 #: own wall or corner, whether it leaves at all is decided by how the disk meets the wall,
-#: which the cells model worst, and a robot pushed into a corner stands at its vertex.
+#: which the cells model worst, and a robot pushed into a corner stands at its vertex. Nor
+#: should a drive that localizes leave from the cell's midpoint yet end at once from one of
+#: its ends, for more than SHORT_SHARE of the mass: from a corner's vertex, where the
+#: robots stand, it does not leave, while the model moves their mass away.
 SHORT, SHORT_SHARE = 0.1, 0.1
 
 
@@ -97,6 +100,12 @@ def outcomes(spread: NDArray[np.float64], errors: NDArray[np.float64], width: fl
     where the drive started instead of where it ends. None: no mass moves.
     """
     p = pieces(spread, np.asarray(heading + errors, dtype=np.float64), width, profiles, cells)
+    return _outcomes(p, cells, clock, samples, rng, identify)
+
+
+def _outcomes(p: Pieces, cells: Cells, clock: DriveClock, samples: int,
+              rng: np.random.Generator, identify: bool) -> NDArray[np.float64] | None:
+    """:func:`outcomes` of the traced drives ``p``."""
     total = p.weight.sum()
     if not total > 0:
         return None
@@ -139,7 +148,10 @@ def choose(belief: JointBelief, profiles: Profiles, cells: Cells, sigma: float,
     (:func:`outcomes`): their mean peak, their mean entropy, or the share whose peak
     reaches ``1 - delta`` plus their mean peak. With ``identify`` the beliefs scored are
     over where the drive started: the drive that best tells the hypotheses apart,
-    wherever it ends. Ties go to the first candidate.
+    wherever it ends. Ties go to the first candidate. The best is taken among the drives
+    that leave from the midpoints of the cells yet end at once (within SHORT) from one of
+    their ends for at most SHORT_SHARE of the mass, if any: from a corner's vertex, where
+    robots pushed into the corner stand, such a drive does not leave.
     """
     spread, errors = lookahead(belief, sigma)
     return choose_from(lambda u: (spread, errors), belief.width, profiles, cells, clock,
@@ -155,14 +167,18 @@ def choose_from(spread_of: Callable[[float], tuple[NDArray[np.float64], NDArray[
     its bins' errors (radians, bins ``width`` wide): a belief over several robots (spin
     rates, say) gives each candidate its own.
     """
-    best, best_score = 0.0, -math.inf
+    # (score, heading) of the best drive whose robots leave or stay wherever along their
+    # cell they stand (:data:`SHORT`), and of any drive.
+    steady, anything = (-math.inf, 0.0), (-math.inf, 0.0)
     for c in range(policy.headings):
         u = 2 * math.pi * c / policy.headings - math.pi
         spread, errors = spread_of(u)
-        post = outcomes(spread, errors, width, u, profiles, cells, clock, policy.samples,
-                        rng, identify)
+        p = pieces(spread, np.asarray(u + errors, dtype=np.float64), width, profiles, cells)
+        post = _outcomes(p, cells, clock, policy.samples, rng, identify)
         if post is None:
             continue
+        unsure = (p.distance >= SHORT) & (p.distance - p.within < SHORT)
+        steadfast = float(p.weight[unsure].sum()) <= SHORT_SHARE * float(p.weight.sum())
         top = post.max(axis=0)
         if policy.score == "peak":
             score = float(top.sum())
@@ -174,9 +190,11 @@ def choose_from(spread_of: Callable[[float], tuple[NDArray[np.float64], NDArray[
             with np.errstate(divide="ignore", invalid="ignore"):
                 h = np.where(post > 0, post * np.log(post / cells.length[:, None]), 0.0)
             score = float(h.sum())
-        if score > best_score + 1e-12:
-            best, best_score = u, score
-    return best
+        if score > anything[0] + 1e-12:
+            anything = (score, u)
+        if steadfast and score > steady[0] + 1e-12:
+            steady = (score, u)
+    return steady[1] if steady[0] > -math.inf else anything[1]
 
 
 def choose_telling(groups_of: Callable[[float], list[tuple[float, float, NDArray[np.float64],
