@@ -365,3 +365,23 @@ def test_a_run_of_drives_says_lost_when_their_odds_multiply_below_a_hundredth(
         loc.update(0.0, 1.0)
     assert loc.lost_at == lost_at
     assert loc.explained[-1] == (odds[-1] >= 1)
+
+
+@pytest.mark.parametrize(("peaks", "stage", "stalled"), [
+    ([0.30, 0.31, 0.3105], 5, True),       # grew by less than STALL in two stages
+    ([0.30, 0.31, 0.33], 5, False),        # most of the mass elsewhere: growing is enough
+    ([0.889, 0.891, 0.893], 10, True),     # corner pushes, a thousandth a stage
+    ([0.90, 0.95, 0.98], 10, False),       # on its way to 0.99
+    ([0.95, 0.96, 0.97], 28, True),        # on its way, but not in the 2 stages left
+    ([0.95, 0.96, 0.97], 26, False)])
+def test_a_peak_that_would_not_reach_the_goal_in_the_stages_left_has_stalled(
+        lab: bl.World, peaks: list[float], stage: int, stalled: bool) -> None:
+    # A stalled peak makes the next drive tell the hypotheses apart instead of growing
+    # the peak: once one cell holds most of the mass, growth at a pace that cannot reach
+    # 1 - delta in the stages left is no growth.
+    from blindloc.planning.localizer import Localizer
+
+    loc = Localizer(lab.cells, lab.profiles, SIGMA, DriveClock(),
+                    Policy(delta=0.01, max_stages=30), np.random.default_rng(1))
+    loc.peaks, loc.stage = peaks, stage
+    assert loc._stalled() is stalled

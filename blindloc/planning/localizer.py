@@ -183,10 +183,7 @@ class Localizer:
         """Return the heading of the next drive."""
         if self.rates.nodes[0].belief is None or (self.stage == 0 and self.first is not None):
             return float(self.first if self.first is not None else self.facing)
-        # A peak that has stopped growing for two stages: the next drive should tell the
-        # remaining hypotheses apart instead (the myopic score hops in a corner).
-        p = self.peaks
-        stalled = len(p) >= 3 and p[-1] <= max(p[-3:-1]) + STALL
+        stalled = self._stalled()
         mix = self.rates.spreads(self.sigma, LOOKAHEAD_FLOOR)
         if self.calibrating:
             return choose_telling(lambda u: mix.by_spin(self.turned + self.turn(u)),
@@ -195,6 +192,21 @@ class Localizer:
         return choose_from(lambda u: mix.at(self.turned + self.turn(u)), mix.width,
                            self.profiles, self.cells, mix.clock, self.policy, self.rng,
                            identify=stalled)
+
+    def _stalled(self) -> bool:
+        """Whether the peak has stopped growing: the next drive should tell apart instead.
+
+        The myopic score hops in a corner: a peak that grew by less than STALL in two
+        stages, or, once it holds most of the mass, one that at its pace of the last two
+        stages would not reach ``1 - delta`` in the stages left (corner pushes that each
+        add a thousandth).
+        """
+        p = self.peaks
+        if len(p) < 3:
+            return False
+        grown, goal = p[-1] - max(p[-3:-1]), 1 - self.policy.delta
+        left = self.policy.max_stages - self.stage
+        return grown <= STALL or (p[-1] >= 0.5 and grown / 2 * left < goal - p[-1])
 
     def turn(self, heading: float) -> float:
         """Return the turn to ``heading`` from the last one, radians (counter-clockwise > 0).
