@@ -177,7 +177,7 @@ def choose_from(spread_of: Callable[[float], tuple[NDArray[np.float64], NDArray[
         post = _outcomes(p, cells, clock, policy.samples, rng, identify)
         if post is None:
             continue
-        unsure = (p.distance >= SHORT) & (p.distance - p.within < SHORT)
+        unsure = (p.distance >= SHORT) & _ends_at_once(p)
         steadfast = float(p.weight[unsure].sum()) <= SHORT_SHARE * float(p.weight.sum())
         top = post.max(axis=0)
         if policy.score == "peak":
@@ -195,6 +195,11 @@ def choose_from(spread_of: Callable[[float], tuple[NDArray[np.float64], NDArray[
         if steadfast and score > steady[0] + 1e-12:
             steady = (score, u)
     return steady[1] if steady[0] > -math.inf else anything[1]
+
+
+def _ends_at_once(p: Pieces) -> NDArray[np.bool_]:
+    """Which traced drives end within SHORT of some point of their source cell."""
+    return np.asarray(p.distance - p.within < SHORT)
 
 
 def choose_telling(groups_of: Callable[[float], list[tuple[float, float, NDArray[np.float64],
@@ -222,7 +227,7 @@ def choose_telling(groups_of: Callable[[float], list[tuple[float, float, NDArray
             if total > 0:
                 mean, var = clock.rough(p.distance, p.within)
                 rows.append((weight, value, p.weight / total, mean, var))
-                short += weight * float(p.weight[p.distance - p.within < SHORT].sum()) / total
+                short += weight * float(p.weight[_ends_at_once(p)].sum()) / total
         if len(rows) < 2:
             continue
         w = np.array([r[0] for r in rows])
