@@ -120,6 +120,32 @@ def test_a_start_point_inside_moves_at_once_and_outside_is_refused() -> None:
         simulate(cspace, [0.5], 0.01, (4.0, 3.0), 0.05, trials=10, start=(5.0, 2.0))
 
 
+def test_a_stopped_drive_ends_where_the_clock_says_or_at_a_wall_first() -> None:
+    # The square is 4 m across (C: its own walls, radius 0). From (1, 2) east: 3 m to the
+    # wall. A stop after 1 m ends at x = 2 spread by the speed error (3% of 1 m) and the
+    # stop's spread; one after 5 m meets the wall first and ends on it.
+    cspace = configuration_space(parse_map(SQUARE, "square.yaml"), 0.05)
+    stop = simmod.Stopping(speed_sigma=0.03, spread=0.004)
+    out = simulate(cspace, [0.0, 0.0], 0.0, (2.0, 2.0), 0.05, trials=20_000, seed=2,
+                   start=(1.0, 2.0), distances=[1.0, None], stopping=stop, keep=20_000)
+    x = out.paths[:, 1, 0]
+    assert np.allclose(out.paths[:, 1, 1], 2.0)
+    assert float(np.mean(x)) == pytest.approx(2.0 + 0.03**2, abs=2e-3)
+    assert float(np.std(x)) == pytest.approx(np.hypot(0.03, 0.004), rel=0.05)
+    # The second stage drives to the bump from wherever the first one stopped.
+    assert np.allclose(out.final, [4.0, 2.0])
+    far = simulate(cspace, [0.0], 0.0, (4.0, 2.0), 0.05, trials=1000, seed=2,
+                   start=(1.0, 2.0), distances=[5.0], stopping=stop)
+    assert far.success == 1.0 and np.allclose(far.final, [4.0, 2.0])
+    # Plans without stopped drives draw nothing more: their runs do not change.
+    plain = simulate(cspace, [0.3, 2.0], 0.01, (2.0, 2.0), 0.05, trials=300, seed=4)
+    none = simulate(cspace, [0.3, 2.0], 0.01, (2.0, 2.0), 0.05, trials=300, seed=4,
+                    distances=[None, None], stopping=stop)
+    assert np.array_equal(plain.final, none.final)
+    with pytest.raises(InputError, match="one distance"):
+        simulate(cspace, [0.0], 0.0, (2.0, 2.0), 0.05, trials=10, distances=[-1.0])
+
+
 def test_wilson_interval() -> None:
     lo, hi = wilson(50, 100)
     assert (lo, hi) == (pytest.approx(0.4038, abs=1e-4), pytest.approx(0.5962, abs=1e-4))

@@ -2,7 +2,8 @@
 
 Each trial is a robot somewhere on the boundary of C. At stage k it adds r_k ~ N(0, sigma^2)
 to the heading error it carries, E_k = r_1 + ... + r_k, turns to ``u_k + E_k`` and drives
-until it meets a wall, or stays if that heading points into its own wall. With
+until it meets a wall, or stays if that heading points into its own wall; a stage that
+carries a distance stops sooner where the clock says so (:class:`Stopping`). With
 ``independent=True`` the error is drawn afresh from N(0, k sigma^2) every stage instead: the
 assumption the seed's belief update makes.
 """
@@ -36,6 +37,45 @@ MAX_DRAWS = 200_000_000
 
 #: Trials driven per kernel call (bounds memory; the result does not depend on it).
 CHUNK = 4096
+
+
+@dataclass(frozen=True)
+class Stopping:
+    """Where a drive that the clock stops ends: the speed error and the stop's timing.
+
+    A drive commanded to stop after ``D`` metres runs ``D / speed`` seconds (plus the
+    latency, which the driver waits out) at a pace off by ``1 + speed_sigma * eta``, and its
+    stop comes ``spread / speed`` seconds early or late: it covers ``(D + spread * z) / (1 +
+    speed_sigma * eta)`` metres, eta and z standard normals of that drive. A wall in the
+    way ends it sooner, at the bump.
+
+    Attributes
+    ----------
+    speed_sigma : float
+        Std. dev. of a drive's speed error, a fraction of its duration (a robot profile's
+        ``speed_sigma``).
+    spread : float
+        Std. dev. of where the stop falls, metres: the latency's std. dev. times the speed.
+    """
+
+    # The nominal robot profile's: speed_sigma, and latency_sigma (0.05 s) x drive_speed.
+    speed_sigma: float = 0.03
+    spread: float = 0.01
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.speed_sigma) and 0 <= self.speed_sigma <= 0.5):
+            raise InputError(f"the speed error must be a fraction in 0..0.5, got "
+                             f"{self.speed_sigma:g}")
+        if not (math.isfinite(self.spread) and 0 <= self.spread <= 1):
+            raise InputError(f"the stop's spread must lie in 0..1 m, got {self.spread:g}")
+
+    def travel(self, distance: float, rng: np.random.Generator, n: int
+               ) -> NDArray[np.float64]:
+        """Draw how far ``n`` drives commanded to stop after ``distance`` metres go."""
+        eta, z = rng.standard_normal(n), rng.standard_normal(n)
+        # The emulator's floor on the pace: a drive at a fifth of its speed is a stall.
+        pace = np.maximum(1 + self.speed_sigma * eta, 0.2)
+        return np.asarray(np.maximum(distance + self.spread * z, 0.0) / pace)
 
 
 @dataclass(frozen=True)
@@ -158,6 +198,23 @@ class Simulator:
                              f"space of the robot's centre (the configuration space)")
         return q, -1
 
+    def place(self, points: NDArray[np.float64]
+              ) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+        """Put points of another C of the map's boundary (the model's) on this one's.
+
+        Each goes to the foot of the nearest edge, 512 points at a time.
+        """
+        q = np.empty_like(points, dtype=np.float64)
+        edge = np.empty(len(points), dtype=np.int64)
+        for lo in range(0, len(points), 512):
+            p = points[lo:lo + 512, None, :]
+            t = np.clip(np.einsum("pek,ek->pe", p - self.a, self.e) / self.length**2, 0, 1)
+            foot = self.a + t[..., None] * self.e
+            best = np.argmin(np.hypot(*np.moveaxis(foot - p, -1, 0)), axis=1)
+            q[lo:lo + 512] = foot[np.arange(len(best)), best]
+            edge[lo:lo + 512] = best
+        return q, edge
+
     def drive(self, q: NDArray[np.float64], edge: NDArray[np.int64],
               heading: NDArray[np.float64]) -> NDArray[np.bool_]:
         """Drive robots at ``q`` (on edges ``edge``) along ``heading``, in place; who moved."""
@@ -172,6 +229,28 @@ class Simulator:
         """:meth:`drive` testing every edge of C, without the grid: the reference."""
         return np.asarray(drive(q, edge, heading, self.a, self.e, self.prev, self.next,
                                 CORNER), dtype=bool)
+
+
+def drive_stage(sim: Simulator, q: NDArray[np.float64], edge: NDArray[np.int64],
+                heading: NDArray[np.float64], travel: NDArray[np.float64] | None = None) -> int:
+    """Drive robots one stage, in place, :data:`CHUNK` at a time; return how many moved.
+
+    ``travel`` (metres, per robot): a drive the clock stops after that far, unless the
+    bump comes first; it ends inside C (edge -1). None: every drive ends at the bump.
+    """
+    moved = 0
+    for lo in range(0, len(q), CHUNK):
+        hi = min(lo + CHUNK, len(q))
+        qc, ec, h = q[lo:hi].copy(), edge[lo:hi].copy(), heading[lo:hi]
+        moved += int(sim.drive(qc, ec, h).sum())
+        if travel is not None:
+            want = travel[lo:hi]
+            short = np.hypot(*(qc - q[lo:hi]).T) > want
+            qc[short] = q[lo:hi][short] + want[short, None] * np.column_stack(
+                [np.cos(h[short]), np.sin(h[short])])
+            ec[short] = -1
+        q[lo:hi], edge[lo:hi] = qc, ec
+    return moved
 
 
 def turns(headings: Sequence[float] | NDArray[np.float64],
@@ -192,7 +271,9 @@ def simulate(cspace: CSpace, headings: Sequence[float], sigma: float, target: tu
              independent: bool = False, keep: int = 0,
              progress: Callable[[int, int], None] | None = None,
              initial_sigma: float = 0.0, bias: float = 0.0, bias_sigma: float = 0.0,
-             turned: Sequence[float] | None = None, snap: float = 1e-6) -> Outcome:
+             turned: Sequence[float] | None = None, snap: float = 1e-6,
+             distances: Sequence[float | None] | None = None,
+             stopping: Stopping | None = None) -> Outcome:
     """Run a plan ``trials`` times with random starts and heading errors.
 
     Parameters
@@ -231,6 +312,11 @@ def simulate(cspace: CSpace, headings: Sequence[float], sigma: float, target: tu
         :func:`turns` of the headings from heading 0.
     snap : float
         A ``start`` point outside ``cspace`` but this close to it (metres) starts on it.
+    distances : sequence of float or None, optional
+        Per stage, the distance (metres) after which the clock stops the drive, or None: it
+        drives to the bump (the default for every stage).
+    stopping : Stopping, optional
+        How far a stopped drive goes (default :class:`Stopping`'s).
 
     Returns
     -------
@@ -254,9 +340,13 @@ def simulate(cspace: CSpace, headings: Sequence[float], sigma: float, target: tu
         raise InputError(f"the spin-rate bias must be a number > -1, got {bias:g}")
     if not (math.isfinite(bias_sigma) and bias_sigma >= 0):
         raise InputError(f"the spin-rate bias sigma must be >= 0, got {bias_sigma:g}")
+    k = len(headings)
+    stops = [None] * k if distances is None else list(distances)
+    if len(stops) != k or any(d is not None and not (math.isfinite(d) and d > 0)
+                              for d in stops):
+        raise InputError(f"need one distance (> 0 metres) or None per stage, got {stops}"[:200])
     sim = Simulator(cspace, snap=snap)
     rng = np.random.default_rng(seed)
-    k = len(headings)
     u = np.asarray(headings, dtype=np.float64)
     if not (math.isfinite(initial_sigma) and initial_sigma >= 0):
         raise InputError(f"the initial heading sigma must be >= 0 radians, got {initial_sigma}")
@@ -283,17 +373,16 @@ def simulate(cspace: CSpace, headings: Sequence[float], sigma: float, target: tu
         # Drawn last, so that a plan's other draws do not change with it.
         rate = bias + (rng.standard_normal((trials, 1)) * bias_sigma if bias_sigma > 0 else 0)
         error = error + rate * np.cumsum(spins)
+    # Drawn last, so that a plan's other draws do not change with them.
+    stopping = stopping or Stopping()
+    travel = {stage: stopping.travel(d, rng, trials) for stage, d in enumerate(stops)
+              if d is not None}
     keep = min(keep, trials)
     paths = np.empty((keep, k + 1, 2))
     paths[:, 0] = q[:keep]
     stuck = np.empty(k)
     for stage in range(k):
-        moved = 0
-        for lo in range(0, trials, CHUNK):
-            hi = min(lo + CHUNK, trials)
-            qc, ec = q[lo:hi].copy(), edge[lo:hi].copy()
-            moved += int(sim.drive(qc, ec, u[stage] + error[lo:hi, stage]).sum())
-            q[lo:hi], edge[lo:hi] = qc, ec
+        moved = drive_stage(sim, q, edge, u[stage] + error[:, stage], travel.get(stage))
         stuck[stage] = 1 - moved / trials
         paths[:, stage + 1] = q[:keep]
         if progress is not None:
