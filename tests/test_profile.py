@@ -19,7 +19,7 @@ from blindloc.errors import InputError
 from blindloc.robot import oi
 from blindloc.robot.emulator import Emulator, Pose, PtyServer
 from blindloc.robot.profile import RobotProfile, calibrated, nominal, parse_profile
-from tests.test_robot import FakeClock
+from tests.test_robot import FakeClock, virtual_link
 
 ROOT = Path(__file__).resolve().parent.parent
 MAPS = ROOT / "maps"
@@ -172,7 +172,7 @@ def test_calibrate_plan_simulate_and_execute_online_with_one_profile(
                    seed=5, rate_error=0.04, speed_sigma=0.02, latency=0.05,
                    latency_sigma=0.01, snap=world.snap)
     server = PtyServer(emu, clock.now, 115200).start()
-    clock.settle = server.settle
+    virtual_link(clock, server, monkeypatch)
     try:
         before = emu.pose.theta
         code, _, err = run(capsys, "calibrate", "--port", server.path, "--turns", 2,

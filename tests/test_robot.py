@@ -7,6 +7,7 @@ import math
 import re
 from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -100,6 +101,25 @@ class FakeClock:
             hook(self.t)
 
 
+def virtual_link(clock: FakeClock, server: PtyServer, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Run a driver on ``clock`` against ``server``: each byte it writes is counted, so that
+    the clock's jumps wait for exactly those bytes to be handled, not for a quiet link."""
+    clock.settle = server.settle
+    init = Roomba.__init__
+
+    def counted(self: Roomba, port: Any, model: oi.Model, clock: Any = None,
+                sent: Callable[[bytes], None] | None = None) -> None:
+        def both(data: bytes) -> None:
+            if sent is not None:
+                sent(data)
+            server.wrote(data)
+
+        init(self, port, model, clock, both)
+
+    # Every driver made from here on (the CLI's too) tells the emulator what it wrote.
+    monkeypatch.setattr(Roomba, "__init__", counted)
+
+
 @pytest.fixture(scope="module")
 def lab() -> tuple[object, object, dict[str, object]]:
     world = parse_map((MAPS / "lab.yaml").read_bytes(), str(MAPS / "lab.yaml"))
@@ -109,7 +129,8 @@ def lab() -> tuple[object, object, dict[str, object]]:
 
 
 @pytest.fixture
-def rig(lab: tuple[object, object, dict[str, object]], request: pytest.FixtureRequest
+def rig(lab: tuple[object, object, dict[str, object]], request: pytest.FixtureRequest,
+        monkeypatch: pytest.MonkeyPatch
         ) -> Iterator[tuple[Emulator, PtyServer, Roomba, FakeClock, list[bytes]]]:
     _, cspace, _ = lab
     options = getattr(request, "param", {})
@@ -119,7 +140,7 @@ def rig(lab: tuple[object, object, dict[str, object]], request: pytest.FixtureRe
                    bumper=options.get("bumper", True))
     server = PtyServer(emu, clock.now, options.get("robot_baud", 115200),
                        stale=options.get("stale", False)).start()
-    clock.settle = server.settle
+    virtual_link(clock, server, monkeypatch)
     sent: list[bytes] = []
     robot = Roomba(open_port(server.path, options.get("baud", 115200), timeout=2.0), CREATE2,
                    clock, sent=sent.append)
@@ -149,11 +170,31 @@ def test_executing_a_plan_brings_the_robot_to_the_planned_point(
     assert len(rows) == len(steps) and all(r["bumps"] for r in rows)  # type: ignore[arg-type]
 
 
+def test_a_drive_the_clock_stops_ends_after_its_time_without_a_bump(
+        rig: tuple[Emulator, PtyServer, Roomba, FakeClock, list[bytes]]) -> None:
+    # From the lab's south wall, facing north: 1.5 s at 0.2 m/s is 0.3 m, well short of
+    # any wall; the stop falls on its time, not on the next 15 ms poll.
+    emu, server, robot, _, _ = rig
+    robot.connect()
+    robot.safe()
+    robot.spin(math.pi / 2, RATE, 200)
+    drove = robot.drive_until_bump(200, 60, stop_after=1.5)
+    server.settle()
+    assert drove.bumps == 0 and drove.seconds == pytest.approx(1.5, abs=1e-6)
+    assert (emu.pose.x, emu.pose.y) == (pytest.approx(1.0, abs=1e-6),
+                                        pytest.approx(0.17 + 0.3, abs=1e-3))
+    assert emu.pose.edge == -1
+    # A stop later than the wall: the bump ends it.
+    drove = robot.drive_until_bump(200, 60, stop_after=600.0)
+    server.settle()
+    assert drove.bumps and drove.seconds < 600
+
+
 @pytest.mark.parametrize(("start", "heading"), [((2.5, 1.5), 0.03), ((0.9, 3.1), -0.04)],
                          ids=["centre", "north-west"])
 def test_a_plan_from_anywhere_brings_a_robot_put_down_inside_to_the_planned_point(
         lab: tuple[object, object, dict[str, object]], start: tuple[float, float],
-        heading: float) -> None:
+        heading: float, monkeypatch: pytest.MonkeyPatch) -> None:
     # Put down in the middle of the floor, facing the initial heading only roughly: the
     # plan's first drive takes it to a wall, the rest to the planned point.
     world, cspace, _ = lab
@@ -164,7 +205,7 @@ def test_a_plan_from_anywhere_brings_a_robot_put_down_inside_to_the_planned_poin
     emu = Emulator(cspace, Pose(start[0], start[1], heading), CREATE2, sigma=0.0)  # type: ignore[arg-type]
     assert emu.pose.edge == -1   # inside C, on no wall
     server = PtyServer(emu, clock.now, 115200).start()
-    clock.settle = server.settle
+    virtual_link(clock, server, monkeypatch)
     robot = Roomba(open_port(server.path, 115200, timeout=2.0), CREATE2, clock)
     try:
         robot.connect()
@@ -461,7 +502,7 @@ def test_the_emulator_speaks_each_generation_s_dialect() -> None:
 
 
 def test_the_closed_loop_drives_the_emulator_to_the_cell_it_believes(
-        tmp_path: Path) -> None:
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     # execute --online's loop over the pty: the emulated robot drives at a pace off by
     # 3% and starts each drive late; the headings come from the belief its measured
     # durations sharpen, and it stops where the belief says, within 2 epsilon.
@@ -477,7 +518,7 @@ def test_the_closed_loop_drives_the_emulator_to_the_cell_it_believes(
     emu = Emulator(run.world.physics, Pose(1.0, 0.17, 0.0), CREATE2, sigma=0.01, seed=4,
                    speed_sigma=0.03, latency=0.05, latency_sigma=0.01, snap=run.world.snap)
     server = PtyServer(emu, clock.now, 115200).start()
-    clock.settle = server.settle
+    virtual_link(clock, server, monkeypatch)
     robot = Roomba(open_port(server.path, 115200, timeout=2.0), CREATE2, clock)
     log = tmp_path / "run.jsonl"
     try:
@@ -508,7 +549,8 @@ def test_execute_online_needs_the_map(capsys: pytest.CaptureFixture[str],
 
 
 def test_drive_calibration_recovers_the_emulators_speed_and_its_spread(
-        capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+        capsys: pytest.CaptureFixture[str], tmp_path: Path,
+        monkeypatch: pytest.MonkeyPatch) -> None:
     # Wall-to-wall drives in a 4 m square with a known pace error: the calibration's speed
     # and spread are the emulator's, within what 16 drives at 0.5 m/s can tell.
     from blindloc.robot.calibration import drive_calibration
@@ -518,7 +560,7 @@ def test_drive_calibration_recovers_the_emulators_speed_and_its_spread(
     clock = FakeClock()
     emu = Emulator(square, Pose(0.0, 2.0, 0.0), CREATE2, speed_sigma=0.05, seed=3)
     server = PtyServer(emu, clock.now, 115200).start()
-    clock.settle = server.settle
+    virtual_link(clock, server, monkeypatch)
     robot = Roomba(open_port(server.path, 115200, timeout=2.0), CREATE2, clock)
     times = []
     try:

@@ -24,7 +24,7 @@ from blindloc.planning.rates import Rates
 from blindloc.robot import oi
 from blindloc.robot.emulator import Emulator, Pose, PtyServer
 from blindloc.sim.simulate import Simulator
-from tests.test_robot import FakeClock
+from tests.test_robot import FakeClock, virtual_link
 
 MAPS = Path(__file__).resolve().parent.parent / "maps"
 SIGMA = 0.01
@@ -250,7 +250,7 @@ def test_localize_on_the_emulator_with_a_9_percent_fast_spin_and_no_calibration(
                    seed=6, rate_error=0.09, speed_sigma=0.03, latency=0.0,
                    latency_sigma=0.0, snap=lab.snap)
     server = PtyServer(emu, clock.now, 115200).start()
-    clock.settle = server.settle
+    virtual_link(clock, server, monkeypatch)
     log, pose, learnt = tmp_path / "run.jsonl", tmp_path / "pose.yaml", tmp_path / "robot.yaml"
     try:
         code = main(["localize", str(MAPS / "lab.yaml"), "--port", server.path, "--yes",

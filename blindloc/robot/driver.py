@@ -271,13 +271,22 @@ class Roomba:
         self.stop()
         return seconds
 
-    def drive_until_bump(self, speed_mm_s: int, max_seconds: float) -> Drive:
-        """Drive straight until a bumper fires; abort after ``max_seconds`` without one."""
+    def drive_until_bump(self, speed_mm_s: int, max_seconds: float,
+                         stop_after: float | None = None) -> Drive:
+        """Drive straight until a bumper fires; abort after ``max_seconds`` without one.
+
+        With ``stop_after`` (seconds) the drive also ends, without a bump (``bumps`` 0),
+        once that long has passed since it was commanded: a drive the clock stops.
+        """
         self.write(oi.drive(speed_mm_s, oi.STRAIGHT))
         self.moving = True
         start = self.clock.now()
         polls = 0
         while True:
+            if stop_after is not None and self.clock.now() - start >= stop_after - 1e-9:
+                # Before the next query: its wait for the sensors would make the stop late.
+                self.stop()
+                return Drive(seconds=self.clock.now() - start, bumps=0)
             g = self.check(polls)
             polls += 1
             elapsed = self.clock.now() - start
@@ -288,7 +297,9 @@ class Roomba:
                 self.stop()
                 raise SafetyAbort(f"no bump after {max_seconds:.1f} s of driving, longer than "
                                   "any drive in this map can take: stopped")
-            self.clock.sleep(POLL)
+            # The stop falls on its time, not on the next poll: a poll late is 3 mm long.
+            self.clock.sleep(POLL if stop_after is None else
+                             max(min(POLL, stop_after - elapsed), 0.0))
 
 
 def run_plan(robot: Roomba, turns: list[float], rate: float, speed_mm_s: int,

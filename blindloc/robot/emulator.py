@@ -261,6 +261,8 @@ class PtyServer:
         self.path = os.ttyname(self.slave)
         self.stopped = threading.Event()
         self.busy = threading.Event()
+        #: Bytes the driver says it wrote (:meth:`wrote`) and bytes read off the link.
+        self.expected = self.received = 0
         self.lock = threading.Lock()
         self.thread = threading.Thread(target=self._serve, daemon=True)
         if stale:
@@ -272,12 +274,24 @@ class PtyServer:
         self.thread.start()
         return self
 
+    def wrote(self, data: bytes) -> None:
+        """Count bytes a driver wrote to the link; :meth:`settle` then waits for just those."""
+        self.expected += len(data)
+
     def settle(self) -> None:
         """Wait until every byte written to the robot has been handled (virtual time).
 
         A driver on a virtual clock calls this before its clock jumps, so that each command
-        takes effect at the virtual time it was sent.
+        takes effect at the virtual time it was sent. A driver that counts its bytes
+        (:meth:`wrote`) is settled once they have all been read and handled; otherwise the
+        link counts as settled once it has been quiet for :data:`SETTLE`.
         """
+        while self.expected and not self.stopped.is_set():
+            if self.received >= self.expected and not self.busy.is_set() and not \
+                    struct.unpack("i", fcntl.ioctl(self.master, termios.FIONREAD,
+                                                   b"\0\0\0\0"))[0]:
+                return
+            time.sleep(0.00005)
         quiet_since = None
         while not self.stopped.is_set():
             waiting = struct.unpack("i", fcntl.ioctl(self.master, termios.FIONREAD,
@@ -307,6 +321,7 @@ class PtyServer:
             except OSError:
                 self.busy.clear()
                 return
+            self.received += len(data)
             try:
                 if self._rate() != self.baud:
                     continue   # garbage at the wrong baud: a real robot stays silent
