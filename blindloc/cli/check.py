@@ -59,7 +59,7 @@ from blindloc.errors import InputError
 from blindloc.robot.profile import nominal
 from blindloc.sim.robustness import summarize
 from blindloc.sim.robustness import sweep as robust_sweep
-from blindloc.sim.simulate import MAX_TRIALS, Outcome
+from blindloc.sim.simulate import MAX_TRIALS, Outcome, Stopping
 from blindloc.sim.simulate import SLACK as SUCCESS_SLACK
 from blindloc.world import PlanRun
 from blindloc.world.terms import plan_bias_sigma
@@ -243,16 +243,27 @@ def simulate(
     if sweep:
         _sweep(run, trials, seed, base, where, independent, initial_sigma, as_json, quiet)
         return
+    # A drive the clock stops goes as far as the robot simulated does: its speed error and
+    # latency, when given, else the plan's.
+    stopping = None if robot is None and speed_sigma is None and latency_sigma is None and \
+        drive_speed is None else Stopping(profile.speed_sigma,
+                                          profile.latency_sigma * profile.drive_speed)
     with progress_bar("simulating", quiet) as update:
         out = run.world.simulate(run.doc, trials, seed, sigma=noise, start=where,
                                  independent=independent, progress=update,
                                  initial_sigma=initial_sigma, bias=bias,
-                                 bias_sigma=profile.bias_sigma)
+                                 bias_sigma=profile.bias_sigma, stopping=stopping)
     # The plan's own claim, unless asked to predict for other conditions.
     recompute = chosen is not None or sigma is not None or base != run.sigma or \
         noise_scale != 1.0 or \
         (isinstance(where, str) and where != run.start) or \
         (initial_sigma is not None and initial_sigma != run.initial_sigma)
+    if recompute and run.on_walls < len(run.headings):
+        # The endgame's quadrature belongs to the planner: its number stands as made.
+        recompute = False
+        if not quiet:
+            err.print("the plan's last drives are stopped by the clock: its prediction is "
+                      "the plan's own, made for its own conditions")
     predictor = chosen or run.model
     predicted = float(run.doc["result"]["probability"])
     belief = None

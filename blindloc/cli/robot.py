@@ -66,7 +66,7 @@ CalibrationOpt = Annotated[str | None, typer.Option(
     "--calibration", metavar="FILE", hidden=True, help="The old name of --robot.")]
 
 
-def _dry_run(turns: list[float], rate: float, speed: int) -> None:
+def _dry_run(turns: list[float], stops: list[float | None], rate: float, speed: int) -> None:
     def show(what: str, data: bytes) -> None:
         emit(f"{what:<34} {' '.join(str(b) for b in data)}")
 
@@ -74,7 +74,7 @@ def _dry_run(turns: list[float], rate: float, speed: int) -> None:
     show("start (Passive)", bytes([oi.START]))
     show("query bumps, drops, cliffs", oi.query(1))
     show("safe", bytes([oi.CONTROL]))
-    for k, turn in enumerate(turns, start=1):
+    for k, (turn, stop) in enumerate(zip(turns, stops, strict=True), start=1):
         if turn:
             show(f"stage {k}: spin {math.degrees(turn):+.1f} deg for "
                  f"{abs(turn) / rate:.3f} s", oi.drive(speed, oi.SPIN_LEFT if turn > 0
@@ -82,7 +82,8 @@ def _dry_run(turns: list[float], rate: float, speed: int) -> None:
             show(f"stage {k}: stop", oi.stop())
         show(f"stage {k}: drive straight", oi.drive(speed, oi.STRAIGHT))
         show(f"stage {k}: poll every 15 ms", oi.query(1))
-        show(f"stage {k}: stop at the bump", oi.stop())
+        show(f"stage {k}: stop at the bump" if stop is None else
+             f"stage {k}: stop at the bump or after {stop:.3f} s", oi.stop())
     show("end: stop", oi.stop())
     show("end: Passive", bytes([oi.START]))
 
@@ -138,7 +139,11 @@ def execute(
     min_hole_area: MinHoleOpt = None,
     quiet: QuietOpt = False,
 ) -> None:
-    """Replay a plan on a Roomba: per stage, spin by the turn, drive until the bump."""
+    """Replay a plan on a Roomba: per stage, spin by the turn, drive until the bump.
+
+    A step with a distance (a goal plan's last drives) stops when the clock says it has gone
+    that far at the drive speed, or at the bump if a wall comes first.
+    """
     if robot is not None and calibration is not None:
         raise InputError("--calibration is the old name of --robot: give one of them")
     robot = robot if robot is not None else calibration
@@ -149,7 +154,7 @@ def execute(
     if map_file is not None:
         run = open_plan(plan_file, map_file, None, False,
                         map_options(region, unknown_free, simplify, min_hole_area), quiet=quiet)
-        doc, turns = run.doc, [float(s["turn"]) for s in run.doc["steps"]]
+        doc = run.doc
         lo, hi = np.min(run.world.cspace.rings[0], axis=0), np.max(run.world.cspace.rings[0],
                                                                    axis=0)
         longest = float(np.hypot(*(hi - lo)))
@@ -157,10 +162,14 @@ def execute(
     else:
         text, source = read_text(plan_file, "plan")
         doc = parse_plan(text, source)
-        turns = [float(s["turn"]) for s in doc["steps"]]
         made = None if doc.get("robot") is None else \
             profile_from_dict(doc["robot"], f"{source}: robot")
     profile = robot_profile(robot, made, **given)
+    turns = [float(s["turn"]) for s in doc["steps"]]
+    # A stopped drive runs its distance at the drive speed, and the latency the start and
+    # the stop cost besides (the drive-time model's mean).
+    stops = [None if s.get("distance") is None else
+             float(s["distance"]) / profile.drive_speed + profile.latency for s in doc["steps"]]
     speed_ms = profile.drive_speed
     v = wheel_speed(speed_ms)
     rate = spin_rate(profile)
@@ -177,7 +186,7 @@ def execute(
         raise InputError("--online needs --map (its belief lives on the map) and a robot, "
                          "not --dry-run")
     if dry_run:
-        _dry_run(turns, rate, v)
+        _dry_run(turns, stops, rate, v)
         return
     if port is None:
         raise InputError("--port is needed to move a robot (or use --dry-run)")
@@ -218,15 +227,17 @@ def execute(
         with Progress(TextColumn("{task.description}"), BarColumn(), TimeElapsedColumn(),
                       console=err, transient=True, disable=quiet or not err.is_terminal) as bar:
             task = bar.add_task("stage 1", total=len(turns))
-            for k, turn in enumerate(turns, start=1):
+            for k, (turn, stop) in enumerate(zip(turns, stops, strict=True), start=1):
                 bar.update(task, description=f"stage {k}/{len(turns)}: spin")
                 spun = roomba.spin(turn, rate, v)
                 bar.update(task, description=f"stage {k}/{len(turns)}: drive")
-                drove = roomba.drive_until_bump(v, limit)
+                drove = roomba.drive_until_bump(v, limit, stop)
                 if sink is not None:
                     sink.write(json.dumps({"stage": k, "turn": turn, "spin_s": round(spun, 4),
                                            "drive_s": round(drove.seconds, 4),
-                                           "bumps": drove.bumps}) + "\n")
+                                           "bumps": drove.bumps,
+                                           **({} if stop is None else {"stop_s": stop})})
+                               + "\n")
                     sink.flush()
                 bar.advance(task)
         if not quiet:

@@ -37,6 +37,7 @@ def plan_document(plan: Plan, world: Map, epsilon: float,
     ``robot`` is the robot profile the plan was made for, when one was given.
     """
     s = plan.settings
+    stopped = any(st.distance is not None for st in plan.steps)
     where: dict[str, Any] = {"name": world.name, "sha256": world.sha256}
     if options is not None:
         where["options"] = options
@@ -45,7 +46,9 @@ def plan_document(plan: Plan, world: Map, epsilon: float,
         "map": where,
         "model": {"epsilon": epsilon, "sigma": s.sigma, "robot_radius": world.robot_radius,
                   "entropy": s.entropy, "belief": s.model, "bins_per_sigma": s.bins_per_sigma,
-                  "bias_sigma": s.bias_sigma},
+                  "bias_sigma": s.bias_sigma,
+                  **({} if not stopped else {"speed_sigma": s.stopping.speed_sigma,
+                                             "stop_spread": s.stopping.spread})},
         **({} if robot is None else {"robot": robot}),
         "planner": {"alpha": s.alpha, "candidates": s.candidates, "delta": s.delta,
                     "max_steps": s.max_steps, "subplan_steps": s.subplan_steps,
@@ -56,7 +59,9 @@ def plan_document(plan: Plan, world: Map, epsilon: float,
         "initial_heading_sigma": s.initial_sigma,
         "start": s.start,
         "steps": [{"heading": st.heading, "turn": st.turn, "entropy": st.entropy,
-                   "peak": st.peak, "cell": st.cell} for st in plan.steps],
+                   "peak": st.peak, "cell": st.cell,
+                   **({} if st.distance is None else {"distance": st.distance})}
+                  for st in plan.steps],
         "result": {"point": list(plan.point), "segment": [list(p) for p in plan.segment],
                    "probability": plan.probability, "entropy": plan.entropy,
                    "localized": plan.localized, "cell": plan.cell, "stages": len(plan.steps),
@@ -112,6 +117,8 @@ FIELDS = [
     Field("model.robot_radius", "number", 0, 1e3),
     Field("model.belief", "string", optional=True, choices=("joint", "paper")),
     Field("model.bias_sigma", "number", 0, 1, optional=True),
+    Field("model.speed_sigma", "number", 0, 0.5, optional=True),
+    Field("model.stop_spread", "number", 0, 1, optional=True),
     Field("planner", "object"),
     Field("planner.delta", "number", 0, 1, open_lo=True),
     Field("planner.max_steps", "integer", 1, 100_000, optional=True),
@@ -124,6 +131,7 @@ FIELDS = [
     Field("steps[].turn", "number", -2 * math.pi, 2 * math.pi),
     Field("steps[].entropy", "number"), Field("steps[].peak", "number", 0, 1),
     Field("steps[].cell", "integer", 0, 10**9, optional=True),
+    Field("steps[].distance", "number", 0, 1e3, optional=True, nullable=True, open_lo=True),
     Field("result", "object"),
     Field("result.point", "point", -1e7, 1e7),
     Field("result.segment", "list"), Field("result.segment[]", "point", -1e7, 1e7),
@@ -169,8 +177,9 @@ def parse_plan(text: str, source: str) -> dict[str, Any]:
 
 
 #: What a simulation reads of a plan document (:func:`check_terms`).
-SIMULATED = ("model", "model.sigma", "model.bias_sigma", "initial_heading_sigma", "start",
-             "steps", "steps[]", "steps[].heading", "steps[].turn", "result", "result.point")
+SIMULATED = ("model", "model.sigma", "model.bias_sigma", "model.speed_sigma",
+             "model.stop_spread", "initial_heading_sigma", "start", "steps", "steps[]",
+             "steps[].heading", "steps[].turn", "steps[].distance", "result", "result.point")
 
 
 def check_terms(doc: Any, source: str = "plan") -> None:

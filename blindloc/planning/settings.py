@@ -14,6 +14,7 @@ from blindloc.belief.interior import check_initial_sigma
 from blindloc.belief.joint import BINS_PER_SIGMA
 from blindloc.errors import InputError
 from blindloc.sim.robustness import Robustness
+from blindloc.sim.simulate import Stopping
 
 Search = Literal["greedy", "beam", "rooms", "auto"]
 Model = Literal["paper", "joint"]
@@ -97,6 +98,9 @@ class Settings:
         ``1 + B`` times the commanded one, B ~ N(0, bias_sigma^2) fixed for the run. The
         planner predicts over three values of B (Gauss-Hermite), so it prefers drives that
         survive a calibration residual.
+    stopping : Stopping
+        How far the drives that the clock stops go (a goal's last drives): the speed error
+        and the stop's spread.
     """
 
     sigma: float = 0.01
@@ -120,6 +124,7 @@ class Settings:
     start: Start = "boundary"
     goal: tuple[float, float] | None = None
     bias_sigma: float = 0.0
+    stopping: Stopping = Stopping()
 
     def __post_init__(self) -> None:
         for a in (self.alpha, *self.alphas):
@@ -182,13 +187,18 @@ class Verified:
 
 @dataclass(frozen=True)
 class Step:
-    """One stage of a plan: the commanded heading and the predicted belief after it."""
+    """One stage of a plan: the commanded heading and the predicted belief after it.
+
+    ``distance`` (metres), when set, is a drive the clock stops after that far (or the
+    bumper, if a wall comes first); None: a drive to the bump.
+    """
 
     heading: float
     turn: float
     entropy: float
     peak: float
     cell: int
+    distance: float | None = None
 
 
 @dataclass(frozen=True)

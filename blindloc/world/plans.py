@@ -89,18 +89,28 @@ class PlanRun:
         """The plan's initial heading error, radians (older plans: 0)."""
         return plan_initial_sigma(self.doc)
 
+    @property
+    def on_walls(self) -> int:
+        """The stages before the plan's first drive the clock stops (all: it has none)."""
+        stops = [k for k, st in enumerate(self.doc["steps"]) if st.get("distance") is not None]
+        return stops[0] if stops else len(self.headings)
+
     def predicted(self, sigma: float | None = None, model: Model | None = None, *,
                   start: Start | None = None, initial_sigma: float | None = None
                   ) -> list[NDArray[np.float64]]:
         """Return the predicted belief before the first stage and after every stage.
 
         Each condition left out is the plan's own (the per-stage sigma, the belief model,
-        where the robot starts and how well it knows its initial heading).
+        where the robot starts and how well it knows its initial heading). The belief over
+        the walls' cells ends where a drive the clock stops takes the robot off them: from
+        there on each stage repeats the belief before it.
         """
-        return self.world.track(self.headings, self.sigma if sigma is None else sigma,
-                                model or self.model, start=start or self.start,
-                                initial_sigma=self.initial_sigma if initial_sigma is None
-                                else initial_sigma)
+        k = self.on_walls
+        out = self.world.track(self.headings[:k], self.sigma if sigma is None else sigma,
+                               model or self.model, start=start or self.start,
+                               initial_sigma=self.initial_sigma if initial_sigma is None
+                               else initial_sigma)
+        return out + [out[-1]] * (len(self.headings) - k)
 
 
 def load_plan(plan_file: str, map_file: str, cache: bool | str | Path | None = True,

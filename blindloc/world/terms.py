@@ -14,7 +14,7 @@ from blindloc.geometry.cspace import CSpace
 from blindloc.planning import Plan, Settings, Start, Verified
 from blindloc.planning.planio import check_terms
 from blindloc.sim.robustness import Robustness, tolerance
-from blindloc.sim.simulate import Outcome, simulate, turns
+from blindloc.sim.simulate import Outcome, Stopping, simulate, turns
 
 
 @dataclass(frozen=True)
@@ -28,6 +28,8 @@ class PlanTerms:
     initial_sigma: float = 0.0
     turns: list[float] | None = None
     bias_sigma: float = 0.0
+    distances: list[float | None] | None = None
+    stopping: Stopping | None = None
 
 
 def plan_terms(plan: Plan | Mapping[str, Any]) -> PlanTerms:
@@ -39,20 +41,24 @@ def plan_terms(plan: Plan | Mapping[str, Any]) -> PlanTerms:
     if isinstance(plan, Plan):
         s = plan.settings
         return PlanTerms([st.heading for st in plan.steps], s.sigma, plan.point, s.start,
-                         s.initial_sigma, [st.turn for st in plan.steps], s.bias_sigma)
+                         s.initial_sigma, [st.turn for st in plan.steps], s.bias_sigma,
+                         [st.distance for st in plan.steps], s.stopping)
     check_terms(plan)
     point = plan["result"]["point"]
     return PlanTerms([float(st["heading"]) for st in plan["steps"]],
                      float(plan["model"]["sigma"]), (float(point[0]), float(point[1])),
                      plan_start(plan), plan_initial_sigma(plan),
-                     [float(st["turn"]) for st in plan["steps"]], plan_bias_sigma(plan))
+                     [float(st["turn"]) for st in plan["steps"]], plan_bias_sigma(plan),
+                     [None if st.get("distance") is None else float(st["distance"])
+                      for st in plan["steps"]], plan_stopping(plan))
 
 
-def settings_terms(s: Settings, headings: list[float], point: tuple[float, float]
-                   ) -> PlanTerms:
+def settings_terms(s: Settings, headings: list[float], point: tuple[float, float],
+                   distances: list[float | None] | None = None) -> PlanTerms:
     """Return the terms of a plan still being made: its headings, to end at ``point``."""
     return PlanTerms(headings, s.sigma, point, s.start, s.initial_sigma,
-                     list(turns(headings, s.initial_heading)), s.bias_sigma)
+                     list(turns(headings, s.initial_heading)), s.bias_sigma, distances,
+                     s.stopping)
 
 
 def plan_start(doc: Mapping[str, Any]) -> Start:
@@ -72,13 +78,21 @@ def plan_bias_sigma(doc: Mapping[str, Any]) -> float:
     return float(value) if isinstance(value, (int, float)) else 0.0
 
 
+def plan_stopping(doc: Mapping[str, Any]) -> Stopping:
+    """Return the stopped drives' model a plan document was made for (older: the default)."""
+    model, default = doc["model"], Stopping()
+    return Stopping(float(model.get("speed_sigma", default.speed_sigma)),
+                    float(model.get("stop_spread", default.spread)))
+
+
 def simulate_terms(physics: CSpace, epsilon: float, snap: float, t: PlanTerms, trials: int,
                    seed: int, *, sigma: float | None = None,
                    start: tuple[float, float] | Literal["anywhere", "boundary"] | None = None,
                    independent: bool = False, keep: int = 0,
                    progress: Callable[[int, int], None] | None = None,
                    initial_sigma: float | None = None, bias: float = 0.0,
-                   bias_sigma: float | None = None) -> Outcome:
+                   bias_sigma: float | None = None, stopping: Stopping | None = None
+                   ) -> Outcome:
     """Simulate a plan in ``physics`` (see :meth:`blindloc.world.World.simulate`)."""
     where = t.start if start is None else start
     return simulate(physics, t.headings, t.sigma if sigma is None else sigma, t.target,
@@ -87,7 +101,8 @@ def simulate_terms(physics: CSpace, epsilon: float, snap: float, t: PlanTerms, t
                     keep=keep, progress=progress,
                     initial_sigma=t.initial_sigma if initial_sigma is None else initial_sigma,
                     bias=bias, bias_sigma=t.bias_sigma if bias_sigma is None else bias_sigma,
-                    turned=t.turns, snap=snap)
+                    turned=t.turns, snap=snap, distances=t.distances,
+                    stopping=stopping or t.stopping)
 
 
 #: A verification whose interval straddles 1 - delta is rerun with 4 times the robots, up to
@@ -124,13 +139,18 @@ def verify_terms(physics: CSpace, epsilon: float, snap: float, t: PlanTerms, tri
 
 def verifier(physics: CSpace, epsilon: float, snap: float, s: Settings, trials: int,
              seed: int, phase: Callable[[str], None] | None = None
-             ) -> Callable[[list[float], tuple[float, float]], Verified]:
-    """Return the planner's check of a plan: :func:`verify_terms` of its headings."""
-    def check(headings: list[float], point: tuple[float, float]) -> Verified:
+             ) -> Callable[..., Verified]:
+    """Return the planner's check of a plan: :func:`verify_terms` of its headings.
+
+    It is called ``check(headings, point)``, or with the stages' stop distances after them.
+    """
+    def check(headings: list[float], point: tuple[float, float],
+              distances: list[float | None] | None = None) -> Verified:
         if phase is not None:
             phase(f"verifying a plan of {len(headings)} stages ({trials:,} simulated runs)")
-        out = verify_terms(physics, epsilon, snap, settings_terms(s, headings, point), trials,
-                           seed, s.delta)
+        out = verify_terms(physics, epsilon, snap,
+                           settings_terms(s, headings, point, distances), trials, seed,
+                           s.delta)
         return Verified(trials=out.trials, seed=seed, success=out.success, ci95=out.ci95)
     return check
 
