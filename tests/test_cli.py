@@ -720,10 +720,10 @@ def test_plan_that_stops_short_exits_3(capsys: pytest.CaptureFixture[str],
     (["--start", "middle"], "--start must be boundary or anywhere"),
     (["--goal", "2"], "--goal: expected 2 numbers"),
     (["--goal", "5,5"], "lies inside an obstacle or outside the map"),
-    (["--goal", "2,2"], "from the nearest wall the robot's centre can touch"),
+    (["--goal", "nan,2"], "--goal: expected finite numbers"),
 ], ids=["alpha-high", "alpha-zero", "epsilon", "sigma", "entropy", "alphas", "jobs", "search",
         "initial-sigma-negative", "initial-sigma-nan", "initial-sigma-large", "start",
-        "goal-one-number", "goal-outside", "goal-far-from-walls"])
+        "goal-one-number", "goal-outside", "goal-not-a-number"])
 def test_plan_bad_values_are_one_line_exit_1(capsys: pytest.CaptureFixture[str],
                                              tmp_path: Path, args: list[str],
                                              says: str) -> None:
@@ -771,14 +771,19 @@ def test_plan_to_a_goal_ends_on_the_goal_cell(capsys: pytest.CaptureFixture[str]
     from blindloc.world import load
 
     plan = tmp_path / "plan.json"
-    goal = (4.9, 2.5)   # the lab's corner at the foot of its L-shaped block
+    # The lab's corner at the foot of its L-shaped block, 0.1 m inside the wall: the
+    # robot's centre reaches no nearer than 0.17 m, so the goal moves to the corner of C.
     code, _, err = run(capsys, "plan", LAB, "--goal", "4.9,2.5", "-o", plan,
                        "--cache-dir", tmp_path)
     doc = json.loads(plan.read_text())
     assert code == 0, err
+    goal = (4.83, 2.43)
+    assert "moved to (4.830, 2.430)" in err
     cell, _ = nearest_cell(load(LAB, cache=False).cells, goal)
-    assert doc["result"]["goal"] == list(goal) and doc["result"]["cell"] == cell
-    assert "goal cell" in err
+    assert doc["result"]["goal"] == pytest.approx(goal) and doc["result"]["cell"] == cell
+    assert doc["result"]["point"] == pytest.approx(goal) and "goal" in err
+    # A corner goal is reached by pushes alone: no drive stopped by the clock.
+    assert all("distance" not in st for st in doc["steps"])
     code, out, _ = run(capsys, "simulate", plan, "--map", LAB, "--trials", "20000", "--json",
                        "--cache-dir", tmp_path)
     assert code == 0 and json.loads(out)["success"] >= 0.95

@@ -68,7 +68,7 @@ from blindloc.cli.profile import (
 from blindloc.cli.timing import make_clock, read_durations
 from blindloc.errors import InputError
 from blindloc.planning import Settings
-from blindloc.sim.simulate import MAX_TRIALS
+from blindloc.sim.simulate import MAX_TRIALS, Stopping
 
 
 @app.command(epilog="Example: blindloc track maps/lab.yaml --headings 1.57,0,-1.57 --json")
@@ -245,9 +245,13 @@ def plan(
              "stage is a drive from where it stands to a wall.")] = "boundary",
     goal: Annotated[str | None, typer.Option(
         metavar="X,Y",
-        help="Where the plan must end, metres (a charging dock, say): on the wall cell "
-             "nearest to X,Y, which must lie in the free space within 0.5 m of a wall the "
-             "robot can touch. Default: whichever cell the search gathers the robot in.")
+        help="Where the plan must end, metres (a charging dock, a workbench): any point of "
+             "the free space. The plan localizes the robot beside a corner near it, pushes it "
+             "into the corner, and drives there, the last drives stopped by the clock (the "
+             "profile's speed error and latency spread them). Success: within epsilon of "
+             "X,Y. A point closer to a wall than the robot's radius moves to the nearest "
+             "point its centre reaches (a warning says where). Default: whichever cell the "
+             "search gathers the robot in.")
     ] = None,
     entropy_kind: EntropyOpt = "true",
     alphas: Annotated[str | None, typer.Option(
@@ -306,9 +310,10 @@ def plan(
     """Active localization: plan the headings that gather the belief into one cell.
 
     Algorithms 2-4 of the paper. The plan goes to -o (stdout by default) as JSON; a summary
-    and progress go to stderr. Exit 0 when the plan localizes (peak, or with --goal the goal
-    cell's mass, >= 1 - delta, predicted and, unless --verify 0, simulated), 3 when the
-    planner stopped short (the plan is still written, with "localized": false).
+    and progress go to stderr. Exit 0 when the plan localizes (peak, or with --goal the
+    chance of ending within epsilon of it, >= 1 - delta, predicted and, unless --verify 0,
+    simulated), 3 when the planner stopped short (the plan is still written, with
+    "localized": false).
     """
     profile = robot_profile(robot, radius=robot_radius, sigma=sigma, bias_sigma=bias_sigma)
     sigma, bias_sigma = profile.sigma, profile.bias_sigma
@@ -331,7 +336,9 @@ def plan(
                         beam_width=beam_width, model=check_model(model),
                         initial_sigma=initial_sigma, bias_sigma=bias_sigma,
                         start="anywhere" if where == "anywhere" else "boundary",
-                        goal=None if aim is None else (aim[0], aim[1]))
+                        goal=None if aim is None else (aim[0], aim[1]),
+                        stopping=Stopping(profile.speed_sigma,
+                                          profile.latency_sigma * profile.drive_speed))
     if output != "-":
         check_output(Path(output))
     t0 = time.perf_counter()
@@ -360,12 +367,15 @@ def plan(
                                  profile.override(radius=w.map.robot_radius)))
     if not quiet:
         x, y = result.point
-        what = "peak" if result.goal is None else "goal cell"
+        what, place = ("peak", "on the cell at") if result.goal is None else \
+            ("goal", "within epsilon of")
         v = result.verified
         checked = "" if v is None else \
             f" (simulated {v.success:.4f}, 95%: {v.ci95[0]:.4f} .. {v.ci95[1]:.4f})"
-        err.print(f"{w.map.name}: {len(result.steps)} stages, {what} {result.probability:.4f}"
-                  f"{checked} on the cell at ({x:.3f}, {y:.3f}), "
+        stopped = sum(st.distance is not None for st in result.steps)
+        err.print(f"{w.map.name}: {len(result.steps)} stages"
+                  + (f" ({stopped} stopped by the clock)" if stopped else "")
+                  + f", {what} {result.probability:.4f}{checked} {place} ({x:.3f}, {y:.3f}), "
                   f"{'localized' if result.localized else 'NOT localized'}, "
                   f"{time.perf_counter() - t0:.1f} s"
                   + ("" if output == "-" else f"; wrote {output}"))

@@ -18,14 +18,17 @@ import numpy as np
 from numpy.typing import NDArray
 
 from blindloc.belief.cell import nearest_cell, uniform_prior
+from blindloc.belief.joint import JointBelief
 from blindloc.errors import InputError
 from blindloc.geometry.cells import Cells
+from blindloc.geometry.cspace import CSpace
 from blindloc.geometry.maps import Map
 from blindloc.geometry.paths import Geometry
 from blindloc.geometry.visibility import Profiles
 from blindloc.planning.beam import BEAM_DIRECTIONS, _beam_search
 from blindloc.planning.goal import to_goal
 from blindloc.planning.greedy import _greedy
+from blindloc.planning.reach import plan_goal
 from blindloc.planning.rooms import _rooms_search, room_count
 from blindloc.planning.settings import Plan, Settings, Verified
 from blindloc.planning.state import Store, _init_worker, _outcome, _Planner
@@ -66,7 +69,8 @@ def plan(cells: Cells, profiles: Profiles, geometry: Geometry | Callable[[], Geo
          settings: Settings, prior: NDArray[np.float64] | None = None, jobs: int = 0,
          progress: Callable[[int, float, float], None] | None = None,
          store: Store | None = None, phase: Callable[[str], None] | None = None,
-         verify: Callable[[list[float], tuple[float, float]], Verified] | None = None) -> Plan:
+         verify: Callable[..., Verified] | None = None,
+         endgame: tuple[CSpace, CSpace] | None = None) -> Plan:
     """Plan the headings that gather the belief into one cell (Algorithm 4, or a beam search).
 
     Parameters
@@ -98,7 +102,13 @@ def plan(cells: Cells, profiles: Profiles, geometry: Geometry | Callable[[], Geo
         the model says localizes is checked with it, and counts as localized only if the
         simulation confirms it (:func:`holds`); when the first such plan falls short the
         same search runs once more, aiming past ``1 - delta`` by the shortfall, then
-        ``auto``'s next searches. The plan returned is always verified.
+        ``auto``'s next searches. The plan returned is always verified. For a goal plan
+        it is called ``verify(headings, point, distances)``.
+    endgame : tuple of CSpace, optional
+        The model's C and the physics' C. With them a goal is reached anywhere
+        (:func:`blindloc.planning.reach.plan_goal`: corner pushes and drives the clock
+        stops); without, the plan ends on the goal's nearest cell, which must lie within
+        :data:`GOAL_REACH` of it.
 
     Returns
     -------
@@ -137,6 +147,18 @@ def plan(cells: Cells, profiles: Profiles, geometry: Geometry | Callable[[], Geo
         # Localized wherever the search likes: now carry the robot on to the goal.
         return to_goal(who, headings, who.replay(p0, headings), progress)[0]
 
+    if s.goal is not None and endgame is not None:
+        def localize(aimed: Settings) -> Plan:
+            return plan(cells, profiles, geometry, aimed, prior=p0, jobs=jobs, progress=progress,
+                        store=store, phase=phase)
+
+        def belief(headings: list[float]) -> tuple[NDArray[np.float64], JointBelief | None]:
+            b = planner.start(p0) if not planner.k0 else None
+            for k, u in enumerate(headings, start=1):
+                b = planner.replay_one(b, u, k)
+            return (p0, None) if b is None else (b.p, b.joint)
+
+        return plan_goal(cells, s, endgame, localize, belief, verify, phase)
     if s.goal is not None:
         _, gap = nearest_cell(cells, s.goal)
         if gap > GOAL_REACH:

@@ -35,8 +35,9 @@ from blindloc.geometry.visibility import Profiles, visibility_profiles
 from blindloc.planning import Model, Plan, Settings, Start
 from blindloc.planning import plan as make_plan
 from blindloc.planning.planio import dumps
+from blindloc.planning.reach import reachable_goal
 from blindloc.robot.profile import RobotProfile
-from blindloc.sim.simulate import Outcome
+from blindloc.sim.simulate import Outcome, Stopping
 from blindloc.world.bundled import resolve_map
 from blindloc.world.cache import (
     cache_key,
@@ -305,7 +306,7 @@ class World:
             except TypeError as exc:
                 raise InputError(f"not a planner setting: {exc}") from None
         if s.goal is not None:
-            self.check_goal(s.goal)
+            s = replace(s, goal=self.check_goal(s.goal))
         if verify < 0 or verify_seed < 0:
             raise InputError(f"verification needs trials >= 0 and a seed >= 0, got {verify} "
                              f"and {verify_seed}")
@@ -313,7 +314,8 @@ class World:
         check = verifier(self.physics, self.epsilon, self.snap, s, verify, verify_seed, phase)
         made = make_plan(self.cells, self.profiles, lambda: self.geometry, s, prior=prior,
                          jobs=jobs, progress=progress, store=self, phase=phase,
-                         verify=check if verify else None)
+                         verify=check if verify else None,
+                         endgame=(self.cspace, self.physics))
         if not (verify and made.localized):
             return made
         if phase is not None:
@@ -321,21 +323,9 @@ class World:
         return replace(made, robustness=robustness(self.physics, self.epsilon, self.snap, made,
                                                    verify, verify_seed))
 
-    def check_goal(self, point: tuple[float, float]) -> None:
-        """Refuse a goal inside an obstacle or outside the map.
-
-        The planner refuses one too far from every wall
-        (:data:`~blindloc.planning.auto.GOAL_REACH`).
-
-        Raises
-        ------
-        InputError
-            The point is not in the map's free space.
-        """
-        x, y = point
-        if not self.map.polygon().covers(shapely.Point(x, y)):
-            raise InputError(f"--goal {x:g},{y:g} lies inside an obstacle or outside the map "
-                             f"{self.map.name!r}; a goal is a point of the free space")
+    def check_goal(self, point: tuple[float, float]) -> tuple[float, float]:
+        """Return the goal the robot's centre can reach (:func:`~.reach.reachable_goal`)."""
+        return reachable_goal(self.map, self.cspace, point, self.warn)
 
     def plan_json(self, plan: Plan, robot: RobotProfile | None = None) -> str:
         """Return a plan made on this world as plan-format JSON, with the map options.
@@ -350,7 +340,8 @@ class World:
                  start: tuple[float, float] | Literal["anywhere", "boundary"] | None = None,
                  independent: bool = False, keep: int = 0,
                  progress: Progress | None = None, initial_sigma: float | None = None,
-                 bias: float = 0.0, bias_sigma: float | None = None) -> Outcome:
+                 bias: float = 0.0, bias_sigma: float | None = None,
+                 stopping: Stopping | None = None) -> Outcome:
         """Check a plan by Monte Carlo simulation of the robot's physics.
 
         The robots move in :attr:`physics`, whose arcs are far finer than the model's.
@@ -380,6 +371,8 @@ class World:
             Spin-rate bias: every turn is ``1 + bias`` times the plan's.
         bias_sigma : float, optional
             Std. dev. of a spin-rate bias drawn per robot and added (default: the plan's).
+        stopping : Stopping, optional
+            How far the drives the clock stops go (default: the plan's).
 
         Returns
         -------
@@ -389,7 +382,7 @@ class World:
         return simulate_terms(self.physics, self.epsilon, self.snap, plan_terms(plan), trials,
                               seed, sigma=sigma, start=start, independent=independent,
                               keep=keep, progress=progress, initial_sigma=initial_sigma,
-                              bias=bias, bias_sigma=bias_sigma)
+                              bias=bias, bias_sigma=bias_sigma, stopping=stopping)
 
 
 def _cache_dir(cache: bool | str | Path | None) -> Path | None:
