@@ -25,14 +25,25 @@ ROOT = Path(__file__).resolve().parent.parent
 CONDITIONS = [("anywhere", 0.0), ("boundary", 0.05), ("anywhere", 0.05)]
 TRIALS = 20_000
 SEED = 7
-#: The goals: map, what the place is, the point (metres).
+#: The goals: map, what the place is, the point (metres). The office's six after its
+#: corners are issue 28's: mid-wall, beside a doorway's jamb, and one in the open per room.
 GOALS = [
     ("office", "west room: the south-west corner", (0.1, 0.1)),
-    ("office", "SE room: mid-wall, between the cabinet and the east wall", (11.7, 0.05)),
-    ("office", "NE room: beside door 2, east of the opening", (8.95, 4.6)),
+    ("office", "SE room: the short wall between the cabinet and the east wall", (11.7, 0.05)),
     ("office", "NE room: its south-west corner, 1.45 m from door 3", (5.1, 4.6)),
+    ("office", "SE room: mid-wall, south", (7.6, 0.2)),
+    ("office", "west room: mid-wall, south", (2.5, 0.2)),
+    ("office", "NE room: beside door 2's east jamb", (9.1, 4.75)),
+    ("office", "west room: in the open", (2.5, 4.0)),
+    ("office", "SE room: in the open", (8.5, 3.6)),
+    ("office", "NE room: in the open", (7.5, 7.0)),
     ("lab", "the south-west corner", (0.1, 0.1)),
     ("lab", "the corner at the foot of the L-shaped block", (4.9, 2.5)),
+    ("lab", "south wall, 0.73 m from a corner", (3.2, 0.2)),
+    ("lab", "in the open, 0.6 m from the east wall", (4.4, 1.2)),
+    ("turtlebot3-world", "a corner of the south wall", (1.033, -2.395)),
+    ("turtlebot3-world", "mid-wall, south, 1 m from its corners", (0.0, -2.37)),
+    ("turtlebot3-world", "between four pillars", (0.55, 0.55)),
 ]
 
 
@@ -76,7 +87,7 @@ def starts() -> str:
 
 def goals() -> str:
     """The goal table: stages and success per goal."""
-    lines = ["| map | goal | point | cell | stages | predicted | verified | simulated "
+    lines = ["| map | goal | point | stages | stopped | predicted | verified | simulated "
              "| difference | localized | seconds |",
              "|---|---|---|---:|---:|---:|---:|---:|---:|---|---:|"]
     for name, what, point in GOALS:
@@ -85,12 +96,18 @@ def goals() -> str:
         t0 = time.perf_counter()
         made = w.plan(Settings(goal=point))
         row = _row(w, made, time.perf_counter() - t0)
-        lines.append(f"| {label(name)} | {what} | ({point[0]:g}, {point[1]:g}) | {made.cell} | "
-                     + " | ".join(row) + " |")
+        stopped = sum(st.distance is not None for st in made.steps)
+        lines.append(f"| {label(name)} | {what} | ({point[0]:g}, {point[1]:g}) | {row[0]} | "
+                     f"{stopped} | " + " | ".join(row[1:]) + " |")
         print(lines[-1], flush=True)
-    intro = ("`blindloc plan MAP --goal X,Y` (the default planner, verified): each plan "
-             "localizes the robot wherever the search gathers it best, then carries it into "
-             "the cell nearest to the goal. Columns as above.")
+    intro = ("`blindloc plan MAP --goal X,Y` (the default planner, verified; the nominal "
+             "robot: sigma 0.01 rad, a 3% speed error, a 0.05 s latency spread): each plan "
+             "localizes the robot beside the corner near the goal whose endgame promises "
+             "most, pushes it into that corner, and drives it on to the goal, *stopped* of "
+             "the drives stopped by the clock (docs/planners.md, *Goals anywhere*). Success: "
+             "within epsilon (0.05 m) of the goal, or of the nearest point the robot's "
+             "centre reaches for a goal closer to a wall than its radius (the three corners). "
+             "Other columns as above.")
     return intro + "\n\n" + "\n".join(lines) + "\n"
 
 

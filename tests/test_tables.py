@@ -180,10 +180,11 @@ def test_the_start_table_is_blindloc_plan_start_anywhere(cli: CLI) -> None:
 
 
 def test_the_goal_table_is_blindloc_plan_goal(cli: CLI) -> None:
-    got = row(RESULTS, "goals", "lab", "the corner at the foot of the L-shaped block")
-    plan = ("lab", "--goal", "4.9,2.5")
+    got = row(RESULTS, "goals", "lab", "south wall, 0.73 m from a corner")
+    plan = ("lab", "--goal", "3.2,0.2")
     doc, _ = cli.plan(*plan)
-    assert got[3:8] == [str(doc["result"]["cell"]), *plan_columns(doc),
+    stopped = sum("distance" in st for st in doc["steps"])
+    assert got[3:8] == [str(len(doc["steps"])), str(stopped), p4(doc["result"]["probability"]),
                         p4(doc["verified"]["success"]), pm(seed7(cli, plan))]
 
 
