@@ -112,3 +112,45 @@ def test_executing_a_goal_plan_drives_the_emulator_to_the_goal(
     assert stopped and all(r["bumps"] == 0 and r["drive_s"] == pytest.approx(r["stop_s"], abs=1e-3)
                            for r in stopped), json.dumps(stopped)
     assert math.hypot(emu.pose.x - goal[0], emu.pose.y - goal[1]) <= 2 * 0.05
+
+
+def test_localize_drives_on_to_the_goal_with_the_rates_it_learnt(
+        lab: World, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    # An uncalibrated robot (it spins 7% fast) localizes from the map alone, then drives
+    # on to a point in the open, 0.6 m from the east wall: its turns are only right if it
+    # uses the spin rate it learnt, and the last leg only if it knows its heading error.
+    clock = FakeClock()
+    monkeypatch.setattr("blindloc.cli.closed.SystemClock", lambda: clock)
+    emu = Emulator(lab.physics, Pose(1.0, 0.17, 0.0), CREATE2, sigma=0.01, seed=6,
+                   rate_error=0.07, speed_sigma=0.03, latency=0.1,
+                   latency_sigma=0.05, snap=lab.snap)
+    server = PtyServer(emu, clock.now, 115200).start()
+    virtual_link(clock, server, monkeypatch)
+    log = tmp_path / "run.jsonl"
+    goal = (4.4, 1.2)
+    try:
+        code = main(["localize", str(MAPS / "lab.yaml"), "--port", server.path, "--yes",
+                     "--log", str(log), "--goal", "4.4,1.2", "-q"])
+        server.settle()
+    finally:
+        server.close()
+    assert code in (0, 3), capsys.readouterr().err
+    rows = [json.loads(line) for line in log.read_text().splitlines()]
+    onward = [r for r in rows if r.get("record") == "goal"]
+    final = [r for r in rows if r.get("record") == "goal-final"]
+    assert onward and any("stop_s" in r for r in onward) and final
+    assert final[0]["goal"] == list(goal) and final[0]["predicted"] > 0.7
+    assert math.hypot(emu.pose.x - goal[0], emu.pose.y - goal[1]) <= 2 * 0.05
+
+
+def test_simulate_online_drives_the_localized_robots_on_to_the_goal(
+        capsys: pytest.CaptureFixture[str]) -> None:
+    code = main(["simulate", str(MAPS / "lab.yaml"), "--online", "--goal", "3.0,0.2",
+                 "--trials", "4", "--seed", "2", "--json", "--spin-prior", "0",
+                 "--speed-prior", "0", "--no-cache", "-q"])
+    report = json.loads(capsys.readouterr()[0])
+    assert report["goal"] == [3.0, 0.2] and report["goal_stages_median"] > 0
+    assert report["reached"] >= 0.75 and code == (0 if report["passed"] else 3)
+    # Without --online the option is refused.
+    assert main(["simulate", str(MAPS / "lab.yaml"), "--goal", "3.0,0.2"]) == 1

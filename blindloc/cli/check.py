@@ -28,6 +28,7 @@ from blindloc.cli.app import (
     check_sigma,
     map_options,
     open_plan,
+    parse_floats,
     parse_start,
 )
 from blindloc.cli.online import Closed, simulate_closed
@@ -143,6 +144,12 @@ def simulate(
     calibration_stages: CalibrationOpt = 6,
     spin_prior: SpinPriorOpt = None,
     speed_prior: SpeedPriorOpt = None,
+    goal: Annotated[str | None, typer.Option(
+        metavar="X,Y", help="With --online: once localized, each robot drives on to X,Y "
+        "(metres; any point of the free space) by the goal's plan made from its belief and "
+        "what its drives taught it (its heading error, spin rate and speed), as plan --goal "
+        "makes one (docs/planners.md, Goals anywhere). Reports the share within epsilon of "
+        "X,Y; exit 3 when that is below 1 - delta.")] = None,
     kidnap: Annotated[int | None, typer.Option(
         metavar="K", help="With --online: after stage K carry each robot to a point on the "
                           "walls at least 2 m away (a kidnapping, to see it noticed).")
@@ -150,6 +157,10 @@ def simulate(
     epsilon: Annotated[float | None, typer.Option(
         "--epsilon", "-e", metavar="M", show_default="0.05",
         help="With --online and a map: the cell half-length, metres.")] = None,
+    robot_radius: Annotated[float | None, typer.Option(
+        "--robot-radius", "-r", metavar="M", show_default="the profile's, else the map's",
+        help="With --online and a map: the robot's radius, metres, overriding the "
+             "profile's and the map's (a plan runs on its own).")] = None,
     drive_speed: DriveSpeedOpt = None,
     speed_sigma: SpeedSigmaOpt = None,
     latency: LatencyOpt = None,
@@ -190,19 +201,22 @@ def simulate(
                                                                  "--speed-bias"),
                         kidnap, delta, max_stages, score, on_lost_choice(on_lost, restarts),
                         restarts, spin_prior, speed_prior, epsilon, as_json, quiet,
-                        calibration_stages)
+                        calibration_stages,
+                        None if goal is None else _point(parse_floats(goal, "--goal", 2)))
         simulate_closed(plan_file, map_file, robot, {
             "sigma": sigma, "bias_sigma": bias_sigma, "drive_speed": drive_speed,
             "speed_sigma": speed_sigma, "latency": latency, "latency_sigma": latency_sigma,
-            "clock_resolution": clock_resolution},
+            "clock_resolution": clock_resolution, "radius": robot_radius},
             closed, map_options(region, unknown_free, simplify, min_hole_area),
             (cache_dir, no_cache))
         return
     unused = [name for name, v in (("--speed-bias", speed_bias_text != "0"),
+                                   ("--goal", goal is not None),
                                    ("--delta", delta is not None),
                                    ("--initial-heading", initial_heading is not None),
                                    ("--kidnap", kidnap is not None),
-                                   ("--epsilon", epsilon is not None)) if v]
+                                   ("--epsilon", epsilon is not None),
+                                   ("--robot-radius", robot_radius is not None)) if v]
     if unused or bias_range[0] != bias_range[1]:
         raise InputError(f"{', '.join(unused) or '--bias LO,HI'} only with --online")
     if map_file is None:
@@ -310,6 +324,10 @@ def simulate(
         err.print(f"wrote {plot}")
     if not passed:
         raise typer.Exit(ExitCode.NOT_REACHED)
+
+
+def _point(xy: list[float]) -> tuple[float, float]:
+    return xy[0], xy[1]
 
 
 def _sweep(run: PlanRun, trials: int, seed: int, sigma: float,

@@ -24,10 +24,11 @@ from blindloc.cli.app import (
     check_initial_sigma,
     map_options,
     open_world,
+    parse_floats,
     parse_start,
 )
 from blindloc.cli.link import baud_of, connected, wheel_speed
-from blindloc.cli.loop import learnt, run_online
+from blindloc.cli.loop import drive_on, learnt, run_online
 from blindloc.cli.output import err
 from blindloc.cli.profile import (
     BaudOpt,
@@ -58,17 +59,21 @@ from blindloc.cli.timing import (
     rate_prior,
 )
 from blindloc.errors import InputError
+from blindloc.planning import Settings
 from blindloc.planning.online import Localizer, Policy
+from blindloc.planning.onward import onward, onward_settings
 from blindloc.planning.pose import pose_message
 from blindloc.robot import oi
 from blindloc.robot.driver import SystemClock
 from blindloc.robot.profile import dump_profile
+from blindloc.sim.simulate import Stopping
 from blindloc.world.cache import atomic_write
 
 
 @app.command(epilog="Example: blindloc localize maps/lab.yaml --port /dev/ttyUSB0 --log "
                     "run.jsonl --pose-out pose.yaml. Exit codes: 0 localized, 3 not within "
-                    "--max-stages, 4 aborted for safety, 5 link error, 6 lost.")
+                    "--max-stages (or a --goal whose plan falls short of 1 - delta), 4 "
+                    "aborted for safety, 5 link error, 6 lost.")
 def localize(
     map_file: Annotated[str, typer.Argument(metavar="MAP", show_default=False,
                                             help="The map the robot is in.")],
@@ -114,6 +119,12 @@ def localize(
         metavar="FILE", help="When localized, write the robot profile with the spin rate "
                              "and drive speed the loop estimated (FILE may be --robot's).")
     ] = None,
+    goal: Annotated[str | None, typer.Option(
+        metavar="X,Y", help="Once localized, drive on to X,Y (metres; any point of the free "
+        "space): the goal's plan is made from the belief and what the drives taught the loop "
+        "(its heading error, spin rate and speed), as plan --goal makes one, and driven "
+        "open-loop; the log gets its stages. Exit 3 when its predicted chance of ending "
+        "within epsilon of X,Y is below 1 - delta (it is still driven).")] = None,
     max_drive_s: Annotated[float | None, typer.Option(
         metavar="S", show_default="from the map",
         help="Abort if a drive runs this many seconds without a bump.")] = None,
@@ -189,9 +200,19 @@ def localize(
                "delta": policy.delta, "max_stages": max_stages, "start": start,
                "initial_heading": heading, "initial_heading_sigma": initial_sigma,
                "spin_prior": prior.spin, "speed_prior": prior.speed, "on_lost": on_lost}
+    aim = None if goal is None else w.check_goal(_point(parse_floats(goal, "--goal", 2)))
+    made = None
     with connected(port, baud_of(baud, profile), oi.MODELS[profile.model], SystemClock(),
                    sink=sink) as roomba:
         run_online(roomba, w, loc, rate, v, limit, sink, assumed, quiet)
+        if aim is not None:
+            o = onward(loc)
+            settings = Settings(goal=aim, sigma=profile.sigma, delta=policy.delta,
+                                stopping=Stopping(profile.speed_sigma,
+                                                  profile.latency_sigma * profile.drive_speed))
+            made = w.plan(onward_settings(o, settings), prior=o.prior, verify=0)
+            drive_on(roomba, made, o, rate, v, profile.clock_speed, profile.latency, limit,
+                     sink, w.epsilon, quiet)
     mean, var = loc.rates.heading_error(loc.turned)
     if pose_out is not None:
         text = pose_message(loc.marginal, w.cells, loc.facing, mean, var)
@@ -204,3 +225,9 @@ def localize(
         atomic_write(update_profile, dump_profile(learnt(profile, loc, rate)).encode())
         if not quiet:
             err.print(f"wrote the robot profile {update_profile} with the rates it learnt")
+    if made is not None and made.probability < 1 - policy.delta:
+        raise typer.Exit(ExitCode.NOT_REACHED)
+
+
+def _point(xy: list[float]) -> tuple[float, float]:
+    return xy[0], xy[1]

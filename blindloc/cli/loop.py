@@ -9,7 +9,9 @@ import typer
 
 from blindloc.cli.app import ExitCode
 from blindloc.cli.output import err
+from blindloc.planning import Plan
 from blindloc.planning.online import Localizer
+from blindloc.planning.onward import Onward, commands
 from blindloc.robot.driver import Roomba
 from blindloc.robot.profile import RobotProfile
 from blindloc.world import World
@@ -77,6 +79,38 @@ def run_online(robot: Roomba, world: World, loc: Localizer, rate: float, speed_m
     if not quiet:
         err.print(f"localized in {loc.stage} stages: within {world.epsilon:g} m of ({x:.3f}, "
                   f"{y:.3f}) with probability {mass:.4f}", highlight=False)
+
+
+def drive_on(robot: Roomba, made: Plan, o: Onward, rate: float, speed_mm_s: int,
+             clock_speed: float, latency: float, limit: float, sink: IO[str] | None,
+             epsilon: float, quiet: bool = False) -> None:
+    """Drive a localized robot on to its goal: the goal's plan, commanded as the loop learnt it.
+
+    Each turn and stopped drive as :func:`~blindloc.planning.onward.commands` says, a
+    stopped drive timed for its distance at the clock's speed plus the mean latency.
+    ``sink`` gets a ``"record": "goal"`` line per stage and a ``"goal-final"`` one.
+    """
+    told = commands(made, o)
+    for k, (turn, distance) in enumerate(told, start=1):
+        spun = robot.spin(turn, rate, speed_mm_s)
+        stop = None if distance is None else distance / clock_speed + latency
+        drove = robot.drive_until_bump(speed_mm_s, limit, stop)
+        if sink is not None:
+            sink.write(json.dumps({"record": "goal", "stage": k, "turn": turn,
+                                   "distance": distance, "spin_s": round(spun, 4),
+                                   "drive_s": round(drove.seconds, 4), "bumps": drove.bumps,
+                                   **({} if stop is None else {"stop_s": stop})}) + "\n")
+            sink.flush()
+    assert made.goal is not None
+    if sink is not None:
+        sink.write(json.dumps({"record": "goal-final", "goal": list(made.goal),
+                               "stages": len(told), "predicted": made.probability}) + "\n")
+        sink.flush()
+    if not quiet:
+        x, y = made.goal
+        err.print(f"drove on to ({x:.3f}, {y:.3f}) in {len(told)} stages: within "
+                  f"{epsilon:g} m of it with predicted probability {made.probability:.4f}",
+                  highlight=False)
 
 
 def learnt(profile: RobotProfile, loc: Localizer, rate: float) -> RobotProfile:

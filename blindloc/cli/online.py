@@ -16,8 +16,11 @@ from blindloc.cli.output import emit, progress_bar
 from blindloc.cli.profile import robot_profile
 from blindloc.cli.timing import make_clock, rate_prior
 from blindloc.errors import InputError
+from blindloc.planning import Plan, Settings
 from blindloc.planning.online import Policy, RobotErrors, simulate_online
+from blindloc.planning.onward import Onward, onward_settings
 from blindloc.robot.profile import RobotProfile, nominal
+from blindloc.sim.simulate import Stopping, wilson
 from blindloc.world import MapOptions, World
 from blindloc.world.terms import plan_bias_sigma
 
@@ -48,6 +51,8 @@ class Closed:
     as_json: bool
     quiet: bool
     calibration: int = 6
+    #: Drive on to this point once localized (None: stop there).
+    goal: tuple[float, float] | None = None
 
 
 def simulate_closed(source: str, map_file: str | None, robot: str | None,
@@ -98,9 +103,20 @@ def simulate_closed(source: str, map_file: str | None, robot: str | None,
                     on_lost=ask.on_lost, restarts=ask.restarts, calibration=ask.calibration)
     with progress_bar("visibility", ask.quiet) as update:
         w.visibility(progress=update)
+    goal = None
+    if ask.goal is not None:
+        point = w.check_goal(ask.goal)
+        aim = Settings(goal=point, sigma=sigma, delta=delta,
+                       stopping=Stopping(profile.speed_sigma,
+                                         profile.latency_sigma * profile.drive_speed))
+
+        def onward_plan(o: Onward) -> Plan:
+            return w.plan(onward_settings(o, aim), prior=o.prior, verify=0)
+
+        goal = (point, onward_plan)
     with progress_bar("closed loop", ask.quiet) as update:
         out = simulate_online(w.physics, w.cells, w.profiles, sigma, clock, policy, ask.trials,
-                              ask.seed, progress=update, errors=e, rates=prior)
+                              ask.seed, progress=update, errors=e, rates=prior, goal=goal)
     p50, p95 = (float(v) for v in np.percentile(out.stages, [50, 95]))
     lo, hi = out.ci95
     right = out.right_ci95
@@ -121,6 +137,15 @@ def simulate_closed(source: str, map_file: str | None, robot: str | None,
               "speed_error": _error_summary(out.speed, out.localized),
               "success": out.rate, "ci95_interval": [lo, hi],
               "passed": out.rate >= 1 - delta}
+    glo, ghi = wilson(int(out.reached.sum()), ask.trials)
+    reached = float(out.reached.mean())
+    onward_median = float(np.median(out.onward[out.localized])) if out.localized.any() \
+        else None
+    if goal is not None:
+        report.update({"goal": list(goal[0]), "reached": reached,
+                       "reached_ci95_interval": [glo, ghi],
+                       "goal_stages_median": onward_median,
+                       "passed": reached >= 1 - delta})
     if ask.as_json:
         emit(json.dumps(report))
     else:
@@ -146,8 +171,12 @@ def simulate_closed(source: str, map_file: str | None, robot: str | None,
                           f"{spin['p50']:.4f} / {spin['p90']:.4f}")
         table.add_row("success (within epsilon of the peak cell)",
                       f"{out.rate:.4f}  (95%: {lo:.4f} .. {hi:.4f})")
+        if goal is not None:
+            table.add_row(f"then within epsilon of the goal ({goal[0][0]:g}, {goal[0][1]:g})",
+                          f"{reached:.4f}  (95%: {glo:.4f} .. {ghi:.4f})")
+            table.add_row("  the goal's stages after localizing: median", f"{onward_median}")
         emit(table)
-    if out.rate < 1 - delta:
+    if not report["passed"]:
         raise typer.Exit(ExitCode.NOT_REACHED)
 
 

@@ -34,8 +34,10 @@ from blindloc.planning.lookahead import (
     lookahead,
     outcomes,
 )
+from blindloc.planning.onward import Onward, commands, onward
 from blindloc.planning.rates import RatePrior
-from blindloc.sim.simulate import Simulator, wilson
+from blindloc.planning.settings import Plan
+from blindloc.sim.simulate import Simulator, Stopping, drive_stage, wilson
 
 __all__ = ["LOOKAHEAD_FLOOR", "Localizer", "OnlineOutcome", "Policy", "RatePrior",
            "RobotErrors", "choose", "lookahead", "outcomes", "simulate_online"]
@@ -115,6 +117,10 @@ class OnlineOutcome:
         Its spin-rate and speed biases: the truth, the final estimate and its std. dev.
     kidnapped : ndarray of bool
         Whether it was carried away (``RobotErrors.kidnap``).
+    reached : ndarray of bool
+        With a goal: whether it then drove on to within epsilon of the goal.
+    onward : ndarray of int
+        With a goal: the stages of its goal's plan (0: it did not localize).
     """
 
     stages: NDArray[np.int64]
@@ -129,6 +135,8 @@ class OnlineOutcome:
     spin: NDArray[np.float64] = field(repr=False, default_factory=lambda: np.zeros((0, 3)))
     speed: NDArray[np.float64] = field(repr=False, default_factory=lambda: np.zeros((0, 3)))
     kidnapped: NDArray[np.bool_] = field(repr=False, default_factory=lambda: np.zeros(0, bool))
+    reached: NDArray[np.bool_] = field(repr=False, default_factory=lambda: np.zeros(0, bool))
+    onward: NDArray[np.int64] = field(repr=False, default_factory=lambda: np.zeros(0, np.int64))
 
     @property
     def noticed(self) -> float:
@@ -168,7 +176,9 @@ def simulate_online(physics: CSpace, cells: Cells, profiles: Profiles, sigma: fl
                     progress: Callable[[int, int], None] | None = None,
                     log: Callable[[int, dict[str, float | int]], None] | None = None,
                     errors: RobotErrors | None = None,
-                    rates: RatePrior | None = None) -> OnlineOutcome:
+                    rates: RatePrior | None = None,
+                    goal: tuple[tuple[float, float], Callable[[Onward], Plan]] | None = None
+                    ) -> OnlineOutcome:
     """Localize simulated robots with the closed-loop policy.
 
     Each robot starts uniformly along the boundary of ``physics`` (or as ``errors`` says)
@@ -187,6 +197,11 @@ def simulate_online(physics: CSpace, cells: Cells, profiles: Profiles, sigma: fl
     rates : RatePrior, optional
         What each robot knows of its spin-rate and speed biases (default: that both are
         0); with a spread it estimates them as it localizes.
+    goal : (point, planner), optional
+        A robot that localizes then drives on to the point: ``planner(onward(robot))`` is
+        its goal's plan (:mod:`~blindloc.planning.onward`), commanded as
+        :func:`~blindloc.planning.onward.commands` says, each stopped drive timed for the
+        model's speed and latency and run at the robot's own.
     """
     if trials < 1 or seed < 0:
         raise InputError(f"needs trials >= 1 and a seed >= 0, got {trials} and {seed}")
@@ -216,7 +231,8 @@ def simulate_online(physics: CSpace, cells: Cells, profiles: Profiles, sigma: fl
            "success": np.zeros(trials, bool), "final": np.zeros((trials, 2)),
            "lost": np.zeros(trials, bool), "restarts": np.zeros(trials, np.int64),
            "spin": np.zeros((trials, 3)), "speed": np.zeros((trials, 3)),
-           "kidnapped": np.zeros(trials, bool)}
+           "kidnapped": np.zeros(trials, bool), "reached": np.zeros(trials, bool),
+           "onward": np.zeros(trials, np.int64)}
     for r in range(trials):
         # A stream of its own, so that drawing them leaves the robots' other draws as they
         # were without them.
@@ -256,11 +272,40 @@ def simulate_online(physics: CSpace, cells: Cells, profiles: Profiles, sigma: fl
             out["localized"][r] = True
             out["success"][r] = float(np.hypot(*(q[0] - cells.mid[cell]))) <= \
                 cells.epsilon + 1e-9
+            if goal is not None:
+                point, planner = goal
+                o = onward(robot)
+                made = planner(o)
+                _drive_on(sim, q, edge, theta, commands(made, o), b, s, sigma, clock, timer,
+                          np.random.default_rng([seed, r, 2]))
+                out["final"][r], out["onward"][r] = q[0], len(made.steps)
+                out["reached"][r] = float(np.hypot(*(q[0] - np.asarray(point)))) <= \
+                    cells.epsilon + 1e-9
         if progress is not None:
             progress(r + 1, trials)
     return OnlineOutcome(out["stages"], out["localized"], out["success"], trials, seed,
                          out["final"], out["lost"], out["restarts"], out["spin"],
-                         out["speed"], out["kidnapped"])
+                         out["speed"], out["kidnapped"], out["reached"], out["onward"])
+
+
+def _drive_on(sim: Simulator, q: NDArray[np.float64], edge: NDArray[np.int64], theta: float,
+              told: list[tuple[float, float | None]], spin: float, speed: float,
+              sigma: float, clock: DriveClock, timer: DriveClock,
+              rng: np.random.Generator) -> None:
+    """Move a robot through commanded (turn, distance) stages, in place.
+
+    It turns ``1 + spin`` times each turn, plus its heading noise; a stopped drive is
+    timed for ``distance`` at the model's speed and latency, and the robot covers that
+    time at its own (``1 + speed`` times as fast, its true latency ``timer.latency``).
+    """
+    stop = Stopping(timer.speed_sigma, timer.latency_sigma * clock.speed)
+    for turn, distance in told:
+        theta += (1 + spin) * turn + sigma * float(rng.standard_normal())
+        travel = None
+        if distance is not None:
+            meant = max(distance + clock.speed * (clock.latency - timer.latency), 0.0)
+            travel = stop.travel(meant * (1 + speed), rng, 1)
+        drive_stage(sim, q, edge, np.array([theta]), travel)
 
 
 def _carried(sim: Simulator, q: NDArray[np.float64], metres: float,
