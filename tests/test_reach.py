@@ -154,3 +154,29 @@ def test_simulate_online_drives_the_localized_robots_on_to_the_goal(
     assert report["reached"] >= 0.75 and code == (0 if report["passed"] else 3)
     # Without --online the option is refused.
     assert main(["simulate", str(MAPS / "lab.yaml"), "--goal", "3.0,0.2"]) == 1
+
+
+def test_execute_online_of_a_goal_plan_drives_on_to_its_goal(
+        lab: World, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    plan, log = tmp_path / "plan.json", tmp_path / "run.jsonl"
+    assert main(["plan", str(MAPS / "lab.yaml"), "--goal", "3.0,0.2", "-o", str(plan), "-q",
+                 "--verify", "0", "--no-cache"]) in (0, 3)
+    clock = FakeClock()
+    monkeypatch.setattr("blindloc.cli.robot.SystemClock", lambda: clock)
+    emu = Emulator(lab.physics, Pose(4.83, 1.5, 0.0), CREATE2, sigma=0.01, seed=8,
+                   speed_sigma=0.03, latency=0.1, latency_sigma=0.05, snap=lab.snap)
+    server = PtyServer(emu, clock.now, 115200).start()
+    virtual_link(clock, server, monkeypatch)
+    try:
+        # The rates known: the test is of the drive on, not of learning them.
+        code = main(["execute", str(plan), "--online", "--map", str(MAPS / "lab.yaml"),
+                     "--port", server.path, "--yes", "--log", str(log), "-q",
+                     "--spin-prior", "0", "--speed-prior", "0"])
+        server.settle()
+    finally:
+        server.close()
+    assert code == 0, capsys.readouterr().err
+    rows = [json.loads(line) for line in log.read_text().splitlines()]
+    assert [r for r in rows if r.get("record") == "goal"]
+    assert math.hypot(emu.pose.x - 3.0, emu.pose.y - 0.2) <= 2 * 0.05

@@ -28,7 +28,7 @@ from blindloc.cli.app import (
     parse_start,
 )
 from blindloc.cli.link import baud_of, connected, wheel_speed
-from blindloc.cli.loop import drive_on, learnt, run_online
+from blindloc.cli.loop import drive_on, goal_plan, learnt, run_online
 from blindloc.cli.output import err
 from blindloc.cli.profile import (
     BaudOpt,
@@ -59,14 +59,11 @@ from blindloc.cli.timing import (
     rate_prior,
 )
 from blindloc.errors import InputError
-from blindloc.planning import Settings
 from blindloc.planning.online import Localizer, Policy
-from blindloc.planning.onward import onward, onward_settings
 from blindloc.planning.pose import pose_message
 from blindloc.robot import oi
 from blindloc.robot.driver import SystemClock
 from blindloc.robot.profile import dump_profile
-from blindloc.sim.simulate import Stopping
 from blindloc.world.cache import atomic_write
 
 
@@ -206,11 +203,7 @@ def localize(
                    sink=sink) as roomba:
         run_online(roomba, w, loc, rate, v, limit, sink, assumed, quiet)
         if aim is not None:
-            o = onward(loc)
-            settings = Settings(goal=aim, sigma=profile.sigma, delta=policy.delta,
-                                stopping=Stopping(profile.speed_sigma,
-                                                  profile.latency_sigma * profile.drive_speed))
-            made = w.plan(onward_settings(o, settings), prior=o.prior, verify=0)
+            made, o = goal_plan(w, loc, aim, profile, policy.delta)
             drive_on(roomba, made, o, rate, v, profile.clock_speed, profile.latency, limit,
                      sink, w.epsilon, quiet)
     mean, var = loc.rates.heading_error(loc.turned)

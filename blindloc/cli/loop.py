@@ -9,11 +9,12 @@ import typer
 
 from blindloc.cli.app import ExitCode
 from blindloc.cli.output import err
-from blindloc.planning import Plan
+from blindloc.planning import Plan, Settings
 from blindloc.planning.online import Localizer
-from blindloc.planning.onward import Onward, commands
+from blindloc.planning.onward import Onward, commands, onward, onward_settings
 from blindloc.robot.driver import Roomba
 from blindloc.robot.profile import RobotProfile
+from blindloc.sim.simulate import Stopping
 from blindloc.world import World
 
 
@@ -79,6 +80,16 @@ def run_online(robot: Roomba, world: World, loc: Localizer, rate: float, speed_m
     if not quiet:
         err.print(f"localized in {loc.stage} stages: within {world.epsilon:g} m of ({x:.3f}, "
                   f"{y:.3f}) with probability {mass:.4f}", highlight=False)
+
+
+def goal_plan(world: World, loc: Localizer, goal: tuple[float, float], profile: RobotProfile,
+              delta: float) -> tuple[Plan, Onward]:
+    """Return the goal's plan for a localized loop (and what the loop knows), as made here."""
+    o = onward(loc)
+    settings = Settings(goal=goal, sigma=profile.sigma, delta=delta,
+                        stopping=Stopping(profile.speed_sigma,
+                                          profile.latency_sigma * profile.drive_speed))
+    return world.plan(onward_settings(o, settings), prior=o.prior, verify=0), o
 
 
 def drive_on(robot: Roomba, made: Plan, o: Onward, rate: float, speed_mm_s: int,

@@ -24,7 +24,7 @@ from blindloc.cli.app import (
     open_plan,
 )
 from blindloc.cli.link import baud_of, connected, spin_rate, wheel_speed
-from blindloc.cli.loop import run_online
+from blindloc.cli.loop import drive_on, goal_plan, run_online
 from blindloc.cli.output import emit, err
 from blindloc.cli.profile import (
     BaudOpt,
@@ -124,7 +124,9 @@ def execute(
         "--online", help="Close the loop (needs --map): choose each stage's heading from "
                          "the belief the drives' measured durations have sharpened, until "
                          "its peak reaches the plan's 1 - delta; the log adds the peak, its "
-                         "cell and point. Exit 3 if it does not, 6 at an impossible drive.")
+                         "cell and point. Exit 3 if it does not, 6 at an impossible drive. "
+                         "A goal plan's robot then drives on to the goal by the goal's plan "
+                         "made from what the loop learnt (as localize --goal).")
     ] = False,
     lookahead: LookaheadOpt = "reach",
     spin_prior: SpinPriorOpt = None,
@@ -223,6 +225,13 @@ def execute(
                             initial_heading=float(run.doc.get("initial_heading", 0.0)),
                             rates=rate_prior(profile, spin_prior, speed_prior))
             run_online(roomba, run.world, loc, rate, v, limit, sink, quiet=quiet)
+            goal = doc["result"].get("goal")
+            if goal is not None:
+                # A goal plan: drive on by the goal's plan made from what the loop learnt.
+                onward_plan, o = goal_plan(run.world, loc, (float(goal[0]), float(goal[1])),
+                                           profile, policy.delta)
+                drive_on(roomba, onward_plan, o, rate, v, profile.clock_speed,
+                         profile.latency, limit, sink, run.world.epsilon, quiet)
             return
         with Progress(TextColumn("{task.description}"), BarColumn(), TimeElapsedColumn(),
                       console=err, transient=True, disable=quiet or not err.is_terminal) as bar:
