@@ -115,7 +115,8 @@ def seed7(cli: CLI, plan: tuple[str, ...], *args: str) -> dict[str, Any]:
 
 #: The tables whose first column is the map, and the sweep (a grid under each map's name).
 MAP_TABLES = [(README, "summary"), (MODELS, "models"), (RESULTS, "simulation"),
-              (RESULTS, "start"), (RESULTS, "goals"), (RESULTS, "promise"), (RESULTS, "arcs"),
+              (RESULTS, "start"), (RESULTS, "goals"), (RESULTS, "goals-online"),
+              (RESULTS, "promise"), (RESULTS, "arcs"),
               (RESULTS, "sweep"), (RESULTS, "robust"), (RESULTS, "clock")]
 
 
