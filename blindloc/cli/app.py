@@ -258,6 +258,12 @@ def parse_floats(text: str, what: str, count: int | None = None) -> list[float]:
     return values
 
 
+def parse_point(text: str, what: str) -> tuple[float, float]:
+    """Parse ``X,Y``: two finite numbers (metres)."""
+    x, y = parse_floats(text, what, 2)
+    return x, y
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the CLI; return the exit code (the console script's entry point)."""
     args = sys.argv[1:] if argv is None else argv

@@ -28,7 +28,7 @@ from blindloc.cli.app import (
     check_sigma,
     map_options,
     open_plan,
-    parse_floats,
+    parse_point,
     parse_start,
 )
 from blindloc.cli.online import Closed, simulate_closed
@@ -202,7 +202,7 @@ def simulate(
                         kidnap, delta, max_stages, score, on_lost_choice(on_lost, restarts),
                         restarts, spin_prior, speed_prior, epsilon, as_json, quiet,
                         calibration_stages,
-                        None if goal is None else _point(parse_floats(goal, "--goal", 2)))
+                        None if goal is None else parse_point(goal, "--goal"))
         simulate_closed(plan_file, map_file, robot, {
             "sigma": sigma, "bias_sigma": bias_sigma, "drive_speed": drive_speed,
             "speed_sigma": speed_sigma, "latency": latency, "latency_sigma": latency_sigma,
@@ -325,9 +325,6 @@ def simulate(
     if not passed:
         raise typer.Exit(ExitCode.NOT_REACHED)
 
-
-def _point(xy: list[float]) -> tuple[float, float]:
-    return xy[0], xy[1]
 
 
 def _sweep(run: PlanRun, trials: int, seed: int, sigma: float,

@@ -24,7 +24,7 @@ from blindloc.cli.app import (
     check_initial_sigma,
     map_options,
     open_world,
-    parse_floats,
+    parse_point,
     parse_start,
 )
 from blindloc.cli.link import baud_of, connected, wheel_speed
@@ -197,7 +197,7 @@ def localize(
                "delta": policy.delta, "max_stages": max_stages, "start": start,
                "initial_heading": heading, "initial_heading_sigma": initial_sigma,
                "spin_prior": prior.spin, "speed_prior": prior.speed, "on_lost": on_lost}
-    aim = None if goal is None else w.check_goal(_point(parse_floats(goal, "--goal", 2)))
+    aim = None if goal is None else w.check_goal(parse_point(goal, "--goal"))
     made = None
     with connected(port, baud_of(baud, profile), oi.MODELS[profile.model], SystemClock(),
                    sink=sink) as roomba:
@@ -221,6 +221,3 @@ def localize(
     if made is not None and made.probability < 1 - policy.delta:
         raise typer.Exit(ExitCode.NOT_REACHED)
 
-
-def _point(xy: list[float]) -> tuple[float, float]:
-    return xy[0], xy[1]
