@@ -202,10 +202,10 @@ def test_rooms_are_deterministic() -> None:
     assert np.array_equal(rooms(cells, moves), rooms(cells, moves))
 
 
-@pytest.mark.parametrize("name", ["two-holes", "office"])
-def test_rooms_search_localizes_and_the_simulation_agrees(name: str) -> None:
-    # The office is where greedy pair merging and the gathering beam stall (docs/results.md).
-    cspace, cells, profiles, geo = prepared(name)
+def test_rooms_search_localizes_and_the_simulation_agrees() -> None:
+    # The office, where greedy pair merging and the gathering beam stall (docs/results.md),
+    # is checked the same way by the test of its default plan below.
+    cspace, cells, profiles, geo = prepared("two-holes")
     result = plan(cells, profiles, geo, Settings(search="rooms"))
     assert result.localized and len(result.steps) <= 60
     out = simulate(cspace, [s.heading for s in result.steps], 0.01, result.point, 0.05,
@@ -288,10 +288,15 @@ def test_a_large_map_runs_the_rooms_search_alone_without_the_path_geometry(
 
 
 def test_a_map_of_several_rooms_is_planned_by_the_rooms_search_first() -> None:
-    _, cells, profiles, geo = prepared("office")
+    cspace, cells, profiles, geo = prepared("office")
     phases: list[str] = []
     result = plan(cells, profiles, geo, Settings(delta=0.01), phase=phases.append)
     assert phases[0].startswith("rooms search")
     # The room must hold more than 1 - delta before the corner phase: then 0.99 is reached.
     assert result.localized and result.probability >= 0.99
     assert not any(p.startswith("greedy") or p.startswith("beam") for p in phases)
+    # The rooms search alone made it, and the physics agrees with what it promises.
+    out = simulate(cspace, [s.heading for s in result.steps], 0.01, result.point, 0.05,
+                   trials=20_000, seed=1)
+    assert out.success >= 0.99 - out.half_width
+    assert abs(out.success - result.probability) <= max(0.01, out.half_width)

@@ -252,10 +252,11 @@ def test_the_out_of_the_box_table_runs_what_its_command_runs(tmp_path: Path) -> 
     # runs it, ends as the table's block does.
     from benchmarks.outofbox_table import BLOCK, block
 
-    got = block("lab", 1, 7, None, cache=False)
+    # Seed 1's robot, of the first seeds one of the quickest to localize (16 stages).
+    got = block("lab", 1, 1, None, cache=False)
     text = io.StringIO()
     with redirect_stdout(text):
-        code = main(["simulate", "lab", "--online", "--trials", "1", "--seed", "7", "--bias",
+        code = main(["simulate", "lab", "--online", "--trials", "1", "--seed", "1", "--bias",
                      "-0.15,0.15", "--speed-bias", "-0.1,0.1", "--delta", "0.01",
                      "--max-stages", "30", "--json", "-q", "--cache-dir", str(tmp_path)])
     out = json.loads(text.getvalue())
