@@ -5,6 +5,8 @@ this profile): a failure seen once is seen again, and no run depends on a databa
 an earlier one. matplotlib keeps its font list in a folder of the run's own, shared by the
 workers and the commands the tests start: a list left by another install (one that listed
 fonts of a venv since deleted, say) changes neither the figures nor what stderr says.
+BLAS runs on one thread per worker, as the command line's does (:mod:`blindloc.cli.threads`):
+two workers whose BLAS each used both cores ran every test half as slow again.
 """
 
 import atexit
@@ -13,6 +15,10 @@ import shutil
 import tempfile
 
 from hypothesis import settings
+
+from blindloc.cli.threads import one_blas_thread
+
+one_blas_thread()
 
 settings.register_profile("blindloc", derandomize=True, database=None)
 settings.load_profile("blindloc")

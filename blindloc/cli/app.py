@@ -19,6 +19,7 @@ from blindloc.belief.cell import EntropyKind
 from blindloc.belief.interior import MAX_INITIAL_SIGMA
 from blindloc.belief.interior import check_initial_sigma as interior_sigma
 from blindloc.cli.output import PipeClosed, err, warn
+from blindloc.cli.threads import one_blas_thread
 from blindloc.errors import BlindlocError, InputError
 from blindloc.planning import Model, Search
 from blindloc.world import MapOptions, PlanRun, World, load, load_plan
@@ -267,6 +268,7 @@ def parse_point(text: str, what: str) -> tuple[float, float]:
 def main(argv: list[str] | None = None) -> int:
     """Run the CLI; return the exit code (the console script's entry point)."""
     args = sys.argv[1:] if argv is None else argv
+    one_blas_thread()
     try:
         # Standalone mode: Typer reports its own usage errors (exit 2) and exits.
         try:
