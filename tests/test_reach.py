@@ -5,13 +5,16 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 import shapely
 
 from blindloc.cli import main
-from blindloc.planning import Settings, reach
+from blindloc.errors import InputError
+from blindloc.planning import Settings, quadrature, reach
+from blindloc.planning import onward as onward_mod
 from blindloc.robot import oi
 from blindloc.robot.emulator import Emulator, Pose, PtyServer
 from blindloc.sim.simulate import Simulator, Stopping
@@ -49,10 +52,10 @@ def test_pushes_gather_the_robots_of_a_corners_cells_at_its_vertex(lab: World) -
     p = np.zeros(len(lab.cells))
     p[list(c.cells)] = 0.5
     sd = 0.06
-    robots = reach.draw(sim, lab.cells, p, None, sd, seed=1, n=4000)
+    robots = quadrature.draw(sim, lab.cells, p, None, sd, seed=1, n=4000)
     before = np.hypot(*(robots.q - np.asarray(c.point)).T)
     assert np.median(before) > 0.03   # spread along the two cells
-    places = reach.play(sim, robots, tuple(reach._pushes(c, reach.tilt(sd), 2)), 0.01,
+    places = quadrature.play(sim, robots, tuple(reach._pushes(c, reach.tilt(sd), 2)), 0.01,
                         Stopping(), seed=2)
     after = np.hypot(*(places[-1] - np.asarray(c.point)).T)
     # Each push lands tan(tilt) as far from the vertex; a heading error past the tilt
@@ -81,6 +84,31 @@ def test_a_goal_plans_prediction_is_what_the_physics_gives(lab: World,
         # 0.73 m along the wall from the corner at (2.47, 0.17): the stops' spread alone
         # (the best n, sqrt(2 * 3% * 0.73 m * 1 cm) = 2.1 cm along) allows about 0.94.
         assert v.success >= 0.9
+
+
+def test_a_speed_known_only_to_a_spread_is_in_the_prediction_and_in_the_physics(
+        lab: World) -> None:
+    # A closed loop's learnt speed, 2% uncertain: each robot's stopped drives all go one
+    # factor 1 + b too far, b ~ N(0, 0.02^2). The quadrature and the whole plan simulated
+    # draw it alike, and 0.73 m along the wall it costs the goal several hundredths.
+    made = lab.plan(Settings(goal=(3.2, 0.2), stopping=Stopping(speed_sd=0.02)), verify=20_000)
+    v = made.verified
+    assert v is not None and abs(made.probability - v.success) <= max(0.01, v.ci95[1] - v.ci95[0])
+    assert made.probability < 0.92 and v.success < 0.92
+    with pytest.raises(InputError, match="speed factor's spread"):
+        Stopping(speed_sd=-0.01)
+
+
+def test_the_goal_plan_of_a_closed_loop_carries_its_speed_estimates_spread() -> None:
+    o = onward_mod.Onward(np.ones(4) / 4, 0.3, 0.01, 0.02, -0.05, 0.015)
+    s = onward_mod.onward_settings(o, Settings(goal=(1.0, 1.0)))
+    assert s.stopping.speed_sd == 0.015 and s.stopping.speed_sigma == Stopping().speed_sigma
+    assert (s.initial_heading, s.initial_sigma) == (0.3, 0.01)
+    # Commanded for the estimated speed: 5% slow, so told 1/0.95 as far.
+    plan = SimpleNamespace(steps=[SimpleNamespace(turn=0.5, distance=1.9),
+                                  SimpleNamespace(turn=-1.0, distance=None)])
+    assert onward_mod.commands(plan, o) == [(0.5 / 1.02, pytest.approx(1.9 / 0.95)),  # type: ignore[arg-type]
+                                            (-1.0 / 1.02, None)]
 
 
 def test_executing_a_goal_plan_drives_the_emulator_to_the_goal(

@@ -36,6 +36,9 @@ class Onward:
     spin, speed : float
         The estimated spin-rate and speed biases: a commanded turn turns ``1 + spin`` times
         as far, a drive goes ``1 + speed`` times as fast as the model says.
+    speed_sd : float
+        The speed estimate's std. dev.: the robot's true speed factor is off the estimate by
+        that much, the same in every drive on to the goal.
     """
 
     prior: NDArray[np.float64]
@@ -43,19 +46,27 @@ class Onward:
     heading_sd: float
     spin: float
     speed: float
+    speed_sd: float = 0.0
 
 
 def onward(loc: Localizer) -> Onward:
     """Return what a localized closed loop knows, for its goal's plan."""
     mean, var = loc.rates.heading_error(loc.turned)
-    (spin, _), (speed, _) = loc.estimates()
+    (spin, _), (speed, speed_sd) = loc.estimates()
     p = np.maximum(loc.marginal, 0.0)
-    return Onward(p / p.sum(), loc.facing + mean, math.sqrt(var), spin, speed)
+    return Onward(p / p.sum(), loc.facing + mean, math.sqrt(var), spin, speed, speed_sd)
 
 
 def onward_settings(o: Onward, s: Settings) -> Settings:
-    """Return the goal plan's settings (``s`` with its goal) in the robot's true frame."""
-    return replace(s, initial_heading=o.heading,
+    """Return the goal plan's settings (``s`` with its goal) in the robot's true frame.
+
+    The stopped drives are commanded for the estimated speed (:func:`commands`); what the
+    estimate may be off by goes into the plan's model of them (``Stopping.speed_sd``), so
+    that the endgame prefers legs it hurts least and predicts what it gives: a speed 1.5%
+    off, taken as exact, stops a 2.7 m leg 4 cm short.
+    """
+    stopping = replace(s.stopping, speed_sd=min(o.speed_sd, 0.5))
+    return replace(s, initial_heading=o.heading, stopping=stopping,
                    initial_sigma=min(o.heading_sd, MAX_INITIAL_SIGMA), start="boundary")
 
 

@@ -9,17 +9,13 @@ push lands on the other wall ``tan(tilt)`` times as far from the vertex as it le
 vertex, ``n`` equal stopped drives go to the goal, or, for a goal on a wall, to a point
 :data:`LIFT` off the wall, and a last drive to the bump puts the robot on the wall there. A
 drive's speed error is its own, so n drives of D/n spread sqrt(n) times less than one of D;
-each stage adds its heading error, so n has an optimum (:func:`endgame` tries
+each stage adds its heading error, so n has an optimum (:func:`best_endgame` tries
 :data:`SEGMENTS`).
 
-The prediction is a quadrature on the physics: :data:`QUAD` robots drawn from the belief
-(cells by their mass, stratified; uniform along each cell; heading errors from the joint
-belief's bins, uniform within each), driven through the endgame's stages in the physics' C,
-each stage's heading error and each stop's travel drawn from a fixed seed: the share within
-epsilon of the goal. It is the simulation of the endgame from the model's belief, so it
-holds where the belief does; the pushes make it hold at corners, where the cells model
-worst (issue 30): whatever the robots' places along the corner's cells, the pushes gather
-them at the vertex.
+The prediction is a quadrature on the physics (:mod:`~blindloc.planning.quadrature`): the
+endgame simulated from the model's belief, so it holds where the belief does; the pushes
+make it hold at corners, where the cells model worst (issue 30): whatever the robots' places
+along the corner's cells, the pushes gather them at the vertex.
 """
 
 from __future__ import annotations
@@ -40,11 +36,9 @@ from blindloc.geometry.cspace import CSpace
 from blindloc.geometry.maps import Map
 from blindloc.geometry.physics import boundary_gap
 from blindloc.planning.adjust import wrap
+from blindloc.planning.quadrature import Robots, draw, play, score
 from blindloc.planning.settings import Plan, Settings, Step, Verified
-from blindloc.sim.simulate import SLACK, Simulator, Stopping, drive_stage
-
-#: Robots in the quadrature of an endgame.
-QUAD = 4096
+from blindloc.sim.simulate import Simulator, Stopping
 
 #: Stopped drives per endgame tried (0: the goal is the corner itself).
 SEGMENTS = (0, 1, 2, 3, 4, 6, 8, 12, 16)
@@ -191,59 +185,6 @@ def _approach(c: Corner, goal: tuple[float, float], cells: Cells, polygon: shape
     return aim, last
 
 
-@dataclass(frozen=True)
-class Robots:
-    """The quadrature's robots: where each stands (on the physics' boundary) and its error."""
-
-    q: NDArray[np.float64]
-    edge: NDArray[np.int64]
-    error: NDArray[np.float64]
-
-
-def draw(sim: Simulator, cells: Cells, p: NDArray[np.float64], joint: JointBelief | None,
-         error_sd: float, seed: int, n: int = QUAD) -> Robots:
-    """Draw the quadrature's robots from a belief (the joint one's errors, else N(0, sd^2)).
-
-    Cells (or (cell, error bin) pairs) by their mass, stratified; each robot uniform along
-    its cell (stratified too) and, in the joint model, uniform within its error bin.
-    """
-    rng = np.random.default_rng(seed)
-    w = (joint.mass if joint is not None else p[:, None]).ravel()
-    pick = np.searchsorted(np.cumsum(w) / w.sum(), (rng.random() + np.arange(n)) / n)
-    pick = np.minimum(pick, len(w) - 1)
-    bins = 1 if joint is None else joint.mass.shape[1]
-    cell, b = np.divmod(pick, bins)
-    along = (rng.permutation(n) + rng.random(n)) / n
-    at = cells.start[cell] + along[:, None] * (cells.end[cell] - cells.start[cell])
-    q, edge = sim.place(at)
-    if joint is None:
-        error = rng.standard_normal(n) * error_sd
-    else:
-        error = (joint.first + b - joint.centre + rng.random(n) - 0.5) * joint.width
-    return Robots(q, edge, np.asarray(error, dtype=np.float64))
-
-
-def play(sim: Simulator, robots: Robots, steps: tuple[tuple[float, float | None], ...],
-         sigma: float, stopping: Stopping, seed: int) -> list[NDArray[np.float64]]:
-    """Drive the quadrature's robots through stages; return their places after each."""
-    rng = np.random.default_rng(seed)
-    q, edge, error = robots.q.copy(), robots.edge.copy(), robots.error.copy()
-    out = []
-    for u, distance in steps:
-        error += rng.standard_normal(len(q)) * sigma
-        travel = None if distance is None else stopping.travel(distance, rng, len(q))
-        drive_stage(sim, q, edge, u + error, travel)
-        out.append(q.copy())
-    return out
-
-
-def score(places: list[NDArray[np.float64]], aims: list[tuple[float, float]],
-          epsilon: float) -> tuple[float, ...]:
-    """Per stage, the share of robots within epsilon of the point it aims at."""
-    return tuple(float(np.mean(np.hypot(*(x - np.asarray(a)).T) <= epsilon + SLACK))
-                 for x, a in zip(places, aims, strict=True))
-
-
 def _feet(goal: tuple[float, float], cells: Cells, polygon: shapely.Geometry
           ) -> list[tuple[tuple[float, float], tuple[float, float]]]:
     """Return the walls' points square to the goal, nearest first: (foot, inward normal).
@@ -331,11 +272,16 @@ def _legs(c: Corner, to: tuple[float, float], goal: tuple[float, float], cells: 
 
 def best_endgame(sim: Simulator, robots: Robots, corner: Corner, goal: tuple[float, float],
                  cells: Cells, polygon: shapely.Geometry, sigma: float, error_sd: float,
-                 stopping: Stopping, seed: int) -> Endgame | None:
-    """Return the surest endgame from this corner for these robots (ties: fewer stages)."""
+                 stopping: Stopping, seed: int, spin_sd: float = 0.0,
+                 facing: float | None = None) -> Endgame | None:
+    """Return the surest endgame from this corner for these robots (ties: fewer stages).
+
+    ``spin_sd`` and ``facing`` as for :func:`play`.
+    """
     best: Endgame | None = None
     for steps, aims in endgames(corner, goal, cells, polygon, error_sd):
-        reached = score(play(sim, robots, steps, sigma, stopping, seed), aims, cells.epsilon)
+        places = play(sim, robots, steps, sigma, stopping, seed, spin_sd, facing)
+        reached = score(places, aims, cells.epsilon)
         # The last stage aims at the goal itself.
         success = reached[-1]
         if best is None or (success, -len(steps)) > (best.success, -len(best.steps)):
@@ -401,7 +347,7 @@ def plan_goal(cells: Cells, s: Settings, spaces: tuple[CSpace, CSpace],
         p = np.zeros(len(cells))
         p[list(c.cells)] = 0.5
         e = best_endgame(sim, draw(sim, cells, p, None, sd, 1), c, goal, cells, polygon,
-                         s.sigma, sd, s.stopping, 2)
+                         s.sigma, sd, s.stopping, 2, s.bias_sigma)
         if e is not None:
             ranked.append((e.success, -len(e.steps), -i, c))
     if not ranked:
@@ -416,10 +362,11 @@ def plan_goal(cells: Cells, s: Settings, spaces: tuple[CSpace, CSpace],
     headings = [st.heading for st in loc.steps]
     p, joint = belief(headings)
     sd = error_sd(joint, s.sigma, len(headings))
+    prev = s.initial_heading if not headings else headings[-1]
     e = best_endgame(sim, draw(sim, cells, p, joint, sd, 1), corner, goal, cells, polygon,
-                     s.sigma, sd, s.stopping, 2)
+                     s.sigma, sd, s.stopping, 2, s.bias_sigma, prev)
     assert e is not None
-    steps, prev = list(loc.steps), s.initial_heading if not headings else headings[-1]
+    steps = list(loc.steps)
     for (u, d), peak_j in zip(e.steps, e.reached, strict=True):
         steps.append(Step(heading=u, turn=wrap(u - prev), entropy=loc.entropy, peak=peak_j,
                           cell=loc.cell, distance=d))

@@ -56,11 +56,17 @@ class Stopping:
         ``speed_sigma``).
     spread : float
         Std. dev. of where the stop falls, metres: the latency's std. dev. times the speed.
+    speed_sd : float
+        Std. dev. of the robot's own speed factor, as far as it is known: every stopped drive
+        of a run goes ``1 + b`` times as far, one ``b ~ N(0, speed_sd^2)`` per robot. 0 for
+        a robot that drives at the model's speed (a plan's); the closed loop's estimate of
+        a speed it learnt leaves a spread (:mod:`~blindloc.planning.onward`).
     """
 
     # The nominal robot profile's: speed_sigma, and latency_sigma (0.05 s) x drive_speed.
     speed_sigma: float = 0.03
     spread: float = 0.01
+    speed_sd: float = 0.0
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.speed_sigma) and 0 <= self.speed_sigma <= 0.5):
@@ -68,6 +74,9 @@ class Stopping:
                              f"{self.speed_sigma:g}")
         if not (math.isfinite(self.spread) and 0 <= self.spread <= 1):
             raise InputError(f"the stop's spread must lie in 0..1 m, got {self.spread:g}")
+        if not (math.isfinite(self.speed_sd) and 0 <= self.speed_sd <= 0.5):
+            raise InputError(f"the speed factor's spread must be a fraction in 0..0.5, got "
+                             f"{self.speed_sd:g}")
 
     def travel(self, distance: float, rng: np.random.Generator, n: int
                ) -> NDArray[np.float64]:
@@ -76,6 +85,13 @@ class Stopping:
         # The emulator's floor on the pace: a drive at a fifth of its speed is a stall.
         pace = np.maximum(1 + self.speed_sigma * eta, 0.2)
         return np.asarray(np.maximum(distance + self.spread * z, 0.0) / pace)
+
+    def factors(self, rng: np.random.Generator, n: int) -> NDArray[np.float64]:
+        """Draw ``n`` robots' speed factors ``1 + b`` (all 1, nothing drawn, at speed_sd 0)."""
+        if self.speed_sd == 0:
+            return np.ones(n)
+        # As the pace's floor: a robot at a fifth of the model's speed is stalled.
+        return np.maximum(1 + self.speed_sd * rng.standard_normal(n), 0.2)
 
 
 @dataclass(frozen=True)
@@ -377,6 +393,9 @@ def simulate(cspace: CSpace, headings: Sequence[float], sigma: float, target: tu
     stopping = stopping or Stopping()
     travel = {stage: stopping.travel(d, rng, trials) for stage, d in enumerate(stops)
               if d is not None}
+    if travel:
+        factor = stopping.factors(rng, trials)
+        travel = {stage: t * factor for stage, t in travel.items()}
     keep = min(keep, trials)
     paths = np.empty((keep, k + 1, 2))
     paths[:, 0] = q[:keep]
