@@ -31,6 +31,7 @@ from blindloc.cli.app import (
     parse_point,
     parse_start,
 )
+from blindloc.cli.explain import show_gaps
 from blindloc.cli.online import Closed, simulate_closed
 from blindloc.cli.output import check_output, emit, err, progress_bar, write_bytes
 from blindloc.cli.profile import (
@@ -58,6 +59,7 @@ from blindloc.cli.timing import (
 )
 from blindloc.errors import InputError
 from blindloc.robot.profile import nominal
+from blindloc.sim.explain import explain as explain_gaps
 from blindloc.sim.robustness import summarize
 from blindloc.sim.robustness import sweep as robust_sweep
 from blindloc.sim.simulate import MAX_TRIALS, Outcome, Stopping
@@ -121,6 +123,11 @@ def simulate(
              "assumes, instead of accumulating one error.")] = False,
     as_json: Annotated[bool, typer.Option(
         "--json", help="Print one JSON object on stdout instead of a table.")] = False,
+    explain: Annotated[bool, typer.Option(
+        "--explain", help="Print, per stage, how far the model's belief and the simulated "
+                          "robots part (total variation, 0..1) and the cells where they part "
+                          "most (model mass, robots' share, share at the cell's ends), instead "
+                          "of the success table; with --json, as one object.")] = False,
     plot: Annotated[str | None, typer.Option(
         metavar="FILE", help="Also draw predicted vs observed final distances (PNG or SVG).")
     ] = None,
@@ -191,9 +198,9 @@ def simulate(
         raise InputError(f"--trials must lie in 1..{MAX_TRIALS:,}, got {trials}")
     bias_range = parse_range(bias_text, "--bias")
     if online:
-        if sweep or plot is not None or independent or model is not None:
+        if sweep or plot is not None or independent or model is not None or explain:
             raise InputError("--online chooses its own headings: drop --sweep, --plot, "
-                             "--independent-errors and --model")
+                             "--independent-errors, --model and --explain")
         if initial_sigma is not None:
             check_initial_sigma(initial_sigma)
         closed = Closed(trials, seed, noise_scale, parse_start(start), initial_sigma,
@@ -224,9 +231,12 @@ def simulate(
     bias = bias_range[0]
     if bias_sigma is not None and not (math.isfinite(bias_sigma) and 0 <= bias_sigma <= 0.5):
         raise InputError(f"--bias-sigma must be a fraction in 0..0.5, got {bias_sigma:g}")
-    if sweep and (bias != 0 or noise_scale != 1 or plot is not None or model is not None):
+    if sweep and (bias != 0 or noise_scale != 1 or plot is not None or model is not None
+                  or explain):
         raise InputError("--sweep sets the noise scale and the bias itself: drop --bias, "
-                         "--noise-scale, --plot and --model")
+                         "--noise-scale, --plot, --model and --explain")
+    if explain and plot is not None:
+        raise InputError("--explain prints its own table: drop --plot")
     if plot is not None:
         if Path(plot).suffix.lower() not in (".png", ".svg"):
             raise InputError(f"--plot {plot}: the file name must end in .png or .svg")
@@ -266,7 +276,8 @@ def simulate(
         out = run.world.simulate(run.doc, trials, seed, sigma=noise, start=where,
                                  independent=independent, progress=update,
                                  initial_sigma=initial_sigma, bias=bias,
-                                 bias_sigma=profile.bias_sigma, stopping=stopping)
+                                 bias_sigma=profile.bias_sigma, stopping=stopping,
+                                 keep=trials if explain else 0)
     # The plan's own claim, unless asked to predict for other conditions.
     recompute = chosen is not None or sigma is not None or base != run.sigma or \
         noise_scale != 1.0 or \
@@ -307,6 +318,14 @@ def simulate(
         "distance": {"p50": float(q[0]), "p90": float(q[1]), "p99": float(q[2]),
                      "max": float(out.distance.max()), "mean": float(out.distance.mean())},
     }
+    if explain:
+        beliefs = run.predicted(noise, predictor, start=where if isinstance(where, str) else None,
+                                initial_sigma=initial_sigma)
+        show_gaps(report, explain_gaps(run.world.cells, beliefs, out.paths),
+                  run.world.map.name, as_json)
+        if not passed:
+            raise typer.Exit(ExitCode.NOT_REACHED)
+        return
     if plot is not None and belief is not None:
         from blindloc.render import distance_plot
 

@@ -1,0 +1,149 @@
+"""Where the model and the physics part: per stage, the belief against the simulated robots.
+
+A plan's prediction is the model's belief over the cells; its verification is robots driven
+in the physics. When the two disagree, :func:`explain` says where: each stage's simulated
+robots are put on the model cell nearest each (robots farther than epsilon from every cell
+stand in the open: after a drive the clock stopped, or started anywhere), and the share on
+each cell is set beside the model's mass there. The total variation distance (half the sum
+of the differences, 0 when they agree, 1 when they share nothing) says how far they part;
+the cells of largest difference say where, and their robots' places along the cell say why
+when they stand at its ends: a corner's vertex gathers robots that the model spreads evenly
+over the cell (issue 30).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import shapely
+from numpy.typing import NDArray
+
+from blindloc.errors import InputError
+from blindloc.geometry.cells import Cells
+
+#: A robot this close to a cell's end (metres) stands at the vertex there.
+AT_END = 0.002
+
+#: Cells named per stage.
+TOP = 5
+
+
+@dataclass(frozen=True)
+class CellGap:
+    """One cell where the model and the physics disagree.
+
+    Attributes
+    ----------
+    cell : int
+        Its index.
+    point : tuple of float
+        Its midpoint, metres.
+    model, physics : float
+        The model's mass on it, and the share of the simulated robots on it.
+    at_ends : float
+        Of its robots, the share within :data:`AT_END` of either end (robots spread evenly
+        along it would give ``2 * AT_END / length``); 0 when it holds none.
+    """
+
+    cell: int
+    point: tuple[float, float]
+    model: float
+    physics: float
+    at_ends: float
+
+
+@dataclass(frozen=True)
+class StageGap:
+    """How the model and the physics part after one stage (0: before the first drive).
+
+    Attributes
+    ----------
+    stage : int
+        Stages driven.
+    parted : float
+        Total variation distance between the model's belief and the robots' shares per
+        cell, the robots in the open counted as a place of their own: 0..1.
+    chance : float
+        The parting that as many robots drawn from the model's belief itself would show on
+        average (``0.5 * sum sqrt(2 p (1 - p) / (pi n))``, for many robots): below it, the
+        two agree as far as this many robots can tell.
+    off_walls : float
+        The share of robots farther than epsilon from every cell.
+    cells : tuple of CellGap
+        The cells of largest difference, largest first (at most :data:`TOP`).
+    """
+
+    stage: int
+    parted: float
+    chance: float
+    off_walls: float
+    cells: tuple[CellGap, ...]
+
+
+def on_cells(cells: Cells, points: NDArray[np.float64]
+             ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64]]:
+    """Put points on their nearest cells: ``(point, cell, weight)`` for each within epsilon.
+
+    A point equally near several cells (a vertex they share) counts on each by an equal
+    share, so that each point's weights sum to 1; a point farther than epsilon from every
+    cell is on none.
+    """
+    lines = shapely.linestrings(np.stack([cells.start, cells.end], axis=1))
+    tree = shapely.STRtree(lines)
+    (which, nearest), gap = tree.query_nearest(shapely.points(points), return_distance=True,
+                                               all_matches=True)
+    near = gap <= cells.epsilon
+    which, nearest = which[near], nearest[near]
+    ties = np.bincount(which, minlength=len(points))
+    return which, nearest, 1.0 / ties[which]
+
+
+def explain(cells: Cells, beliefs: list[NDArray[np.float64]], places: NDArray[np.float64],
+            top: int = TOP) -> list[StageGap]:
+    """Compare the model's belief with the simulated robots, stage by stage.
+
+    Parameters
+    ----------
+    cells : Cells
+        The model's cells.
+    beliefs : list of ndarray of shape (m,)
+        The model's belief before the first stage and after each (``k + 1`` of them).
+    places : ndarray of shape (n, k + 1, 2)
+        The simulated robots' places at the same moments, metres.
+    top : int
+        Cells named per stage.
+
+    Returns
+    -------
+    list of StageGap
+        One per moment, in order.
+    """
+    n, moments, _ = places.shape
+    if len(beliefs) != moments or n == 0:
+        raise InputError(f"need one belief per moment and robots: {len(beliefs)} beliefs, "
+                         f"{moments} moments, {n} robots")
+    m = len(cells.mid)
+    out = []
+    for k, belief in enumerate(beliefs):
+        at = places[:, k]
+        which, on, weight = on_cells(cells, at)
+        share = np.bincount(on, weight, minlength=m) / n
+        off = max(1.0 - float(weight.sum()) / n, 0.0)
+        ends = np.minimum(np.hypot(*(at[which] - cells.start[on]).T),
+                          np.hypot(*(at[which] - cells.end[on]).T)) <= AT_END
+        at_ends = np.bincount(on, weight * ends, minlength=m) / n
+        p = np.asarray(belief, dtype=np.float64)
+        diff = np.abs(p - share)
+        parted = 0.5 * (float(diff.sum()) + off)
+        named = []
+        for c in np.argsort(-diff, kind="stable")[:top]:
+            if diff[c] <= 0:
+                break
+            named.append(CellGap(int(c), (float(cells.mid[c, 0]), float(cells.mid[c, 1])),
+                                 float(p[c]), float(share[c]),
+                                 float(at_ends[c] / share[c]) if share[c] > 0 else 0.0))
+        q = np.clip(p, 0.0, 1.0)
+        chance = 0.5 * float(np.sqrt(2 * q * (1 - q) / (np.pi * n)).sum())
+        out.append(StageGap(k, parted, chance, off, tuple(named)))
+    return out
