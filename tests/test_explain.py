@@ -69,6 +69,8 @@ def test_robots_on_another_cell_part_wholly_and_are_named_with_their_vertex(
     named = {c.cell: c for c in gap.cells}
     assert named[a].model == 1.0 and named[a].physics == 0.0
     assert named[b].physics == pytest.approx(1.0) and named[b].at_ends == pytest.approx(0.75)
+    half = 0.5 * AT_END / cells.length[b]
+    assert named[b].along == pytest.approx(0.75 * half + 0.25 * 0.5)
     assert cells.length[b] > 4 * AT_END
     # On the vertex itself, a robot stands on both cells that meet there: half on each.
     (gap,) = explain(cells, [belief], np.tile(cells.start[b], (10, 1, 1)))

@@ -26,10 +26,11 @@ def show_gaps(report: dict[str, Any], gaps: list[StageGap], name: str, as_json: 
     table.add_column("by chance", justify="right")
     table.add_column("in the open", justify="right")
     table.add_column(f"cells where they part most: model / robots (robots within "
-                     f"{1000 * AT_END:g} mm of an end)")
+                     f"{1000 * AT_END:g} mm of an end; their mean place along, 0..1)")
     for g in gaps:
         where = "; ".join(f"{c.cell} ({c.point[0]:.2f}, {c.point[1]:.2f}): {c.model:.3f} / "
-                          f"{c.physics:.3f} ({100 * c.at_ends:.0f}%)" for c in g.cells[:3])
+                          f"{c.physics:.3f} ({100 * c.at_ends:.0f}%; {c.along:.2f})"
+                          for c in g.cells[:3])
         table.add_row(str(g.stage), f"{g.parted:.3f}", f"{g.chance:.3f}", f"{g.off_walls:.3f}",
                       where)
     emit(table)

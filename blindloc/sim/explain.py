@@ -7,8 +7,9 @@ stand in the open: after a drive the clock stopped, or started anywhere), and th
 each cell is set beside the model's mass there. The total variation distance (half the sum
 of the differences, 0 when they agree, 1 when they share nothing) says how far they part;
 the cells of largest difference say where, and their robots' places along the cell say why
-when they stand at its ends: a corner's vertex gathers robots that the model spreads evenly
-over the cell (issue 30).
+when they stand at its ends or to one side: a corner's vertex gathers robots that the model
+spreads evenly over the cell (issue 30), and a drive that meets a wall at a grazing angle
+spreads a cell's robots over several cells.
 """
 
 from __future__ import annotations
@@ -44,6 +45,9 @@ class CellGap:
     at_ends : float
         Of its robots, the share within :data:`AT_END` of either end (robots spread evenly
         along it would give ``2 * AT_END / length``); 0 when it holds none.
+    along : float
+        Its robots' mean place along it, 0 at its start and 1 at its end (the model takes
+        them as spread evenly: 0.5); 0.5 when it holds none.
     """
 
     cell: int
@@ -51,6 +55,7 @@ class CellGap:
     model: float
     physics: float
     at_ends: float
+    along: float
 
 
 @dataclass(frozen=True)
@@ -130,9 +135,11 @@ def explain(cells: Cells, beliefs: list[NDArray[np.float64]], places: NDArray[np
         which, on, weight = on_cells(cells, at)
         share = np.bincount(on, weight, minlength=m) / n
         off = max(1.0 - float(weight.sum()) / n, 0.0)
-        ends = np.minimum(np.hypot(*(at[which] - cells.start[on]).T),
-                          np.hypot(*(at[which] - cells.end[on]).T)) <= AT_END
+        from_start = np.hypot(*(at[which] - cells.start[on]).T)
+        ends = np.minimum(from_start, np.hypot(*(at[which] - cells.end[on]).T)) <= AT_END
         at_ends = np.bincount(on, weight * ends, minlength=m) / n
+        place = np.bincount(on, weight * np.clip(from_start / cells.length[on], 0, 1),
+                            minlength=m) / n
         p = np.asarray(belief, dtype=np.float64)
         diff = np.abs(p - share)
         parted = 0.5 * (float(diff.sum()) + off)
@@ -142,7 +149,8 @@ def explain(cells: Cells, beliefs: list[NDArray[np.float64]], places: NDArray[np
                 break
             named.append(CellGap(int(c), (float(cells.mid[c, 0]), float(cells.mid[c, 1])),
                                  float(p[c]), float(share[c]),
-                                 float(at_ends[c] / share[c]) if share[c] > 0 else 0.0))
+                                 float(at_ends[c] / share[c]) if share[c] > 0 else 0.0,
+                                 float(place[c] / share[c]) if share[c] > 0 else 0.5))
         q = np.clip(p, 0.0, 1.0)
         chance = 0.5 * float(np.sqrt(2 * q * (1 - q) / (np.pi * n)).sum())
         out.append(StageGap(k, parted, chance, off, tuple(named)))
