@@ -72,8 +72,9 @@ def test_robots_on_another_cell_part_wholly_and_are_named_with_their_vertex(
     half = 0.5 * AT_END / cells.length[b]
     assert named[b].along == pytest.approx(0.75 * half + 0.25 * 0.5)
     assert cells.length[b] > 4 * AT_END
-    # On the vertex itself, a robot stands on both cells that meet there: half on each.
-    (gap,) = explain(cells, [belief], np.tile(cells.start[b], (10, 1, 1)))
+    # On the vertex itself, to rounding, a robot stands on both cells that meet there: half
+    # on each.
+    (gap,) = explain(cells, [belief], np.tile(cells.start[b] + 1e-12 * along, (10, 1, 1)))
     shared = {c.cell: c.physics for c in gap.cells if c.physics > 0}
     assert sorted(shared.values()) == [0.5, 0.5] and b in shared
 
@@ -93,6 +94,11 @@ def test_robots_drawn_from_the_model_itself_part_only_by_chance(lab: World) -> N
     assert first.parted <= 1.3 * first.chance + 0.003
     assert second.off_walls == pytest.approx(100 / n)
     assert second.parted >= 0.5 * 100 / n
+    # A model that holds some of its mass in the open (a belief short of 1 on the walls)
+    # agrees with robots there: nothing parts but the walls' sampling.
+    held = 1 - 100 / n
+    (third,) = explain(cells, [belief * held], places[:, 1:])
+    assert third.parted <= 1.3 * first.chance + 0.003
 
 
 def test_simulate_explain_names_the_stages_and_exits_as_simulate_does(
@@ -110,6 +116,17 @@ def test_simulate_explain_names_the_stages_and_exits_as_simulate_does(
     # Before the first drive the robots stand evenly along the walls, as the model has it.
     first = doc["explain"][0]
     assert first["parted"] <= 1.3 * first["chance"] + 0.005 and first["off_walls"] == 0
-    for other in ("--sweep", "--online", "--plot=x.png"):
+    # A goal plan: the stopped drives' stages are left out, and said to be.
+    goal = tmp_path / "goal.json"
+    assert main(["plan", str(MAPS / "lab.yaml"), "--goal", "3.2,0.2", "-o", str(goal), "-q",
+                 "--no-cache"]) in (0, 3)
+    steps = json.loads(goal.read_text())["steps"]
+    walls = next(k for k, st in enumerate(steps) if st.get("distance") is not None)
+    text = io.StringIO()
+    with redirect_stdout(text):
+        main(["simulate", str(goal), "--map", str(MAPS / "lab.yaml"), "--explain", "--json",
+              "--trials", "2000", "--no-cache", "-q"])
+    assert len(json.loads(text.getvalue())["explain"]) == walls + 1
+    for other in ("--sweep", "--online", "--plot=x.png", "--start=1,1", "--trials=300000"):
         assert main(["simulate", str(plan), "--map", str(MAPS / "lab.yaml"), "--explain",
                      other]) == 1

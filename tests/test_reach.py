@@ -91,9 +91,10 @@ def test_a_speed_known_only_to_a_spread_is_in_the_prediction_and_in_the_physics(
     # A closed loop's learnt speed, 2% uncertain: each robot's stopped drives all go one
     # factor 1 + b too far, b ~ N(0, 0.02^2). The quadrature and the whole plan simulated
     # draw it alike, and 0.73 m along the wall it costs the goal several hundredths.
+    # The quadrature's 4,096 robots have a std. dev. of their own (0.005 at 0.88).
     made = lab.plan(Settings(goal=(3.2, 0.2), stopping=Stopping(speed_sd=0.02)), verify=20_000)
     v = made.verified
-    assert v is not None and abs(made.probability - v.success) <= max(0.01, v.ci95[1] - v.ci95[0])
+    assert v is not None and abs(made.probability - v.success) <= 0.015
     assert made.probability < 0.92 and v.success < 0.92
     with pytest.raises(InputError, match="speed factor's spread"):
         Stopping(speed_sd=-0.01)

@@ -36,7 +36,8 @@ def test_blas_runs_on_one_thread_here_and_in_the_processes_started_later() -> No
     assert got["env"] == dict.fromkeys(THREAD_VARIABLES, "1")
 
 
-@pytest.mark.skipif((os.cpu_count() or 1) < 2, reason="a second thread needs a second core")
+@pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2,
+                    reason="OpenBLAS starts no more threads than the cores it may use")
 def test_a_thread_count_the_user_set_is_left_as_it_is() -> None:
     got = probe(OPENBLAS_NUM_THREADS="2")
     assert set(got["blas"]) == {2}                          # type: ignore[arg-type]

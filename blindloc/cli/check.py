@@ -67,6 +67,9 @@ from blindloc.sim.simulate import SLACK as SUCCESS_SLACK
 from blindloc.world import PlanRun
 from blindloc.world.terms import plan_bias_sigma
 
+#: Robots ``simulate --explain`` may keep the paths of (16 bytes a robot a stage).
+MAX_EXPLAIN = 200_000
+
 
 @app.command(epilog="Example: blindloc simulate lab-plan.json --map maps/lab.yaml --json | "
                     "jq .success")
@@ -235,8 +238,15 @@ def simulate(
                   or explain):
         raise InputError("--sweep sets the noise scale and the bias itself: drop --bias, "
                          "--noise-scale, --plot, --model and --explain")
-    if explain and plot is not None:
-        raise InputError("--explain prints its own table: drop --plot")
+    if explain:
+        if plot is not None:
+            raise InputError("--explain prints its own table: drop --plot")
+        if start is not None and "," in start:
+            raise InputError("--explain sets the model's belief beside the robots: the model "
+                             "starts as the plan does, so drop --start X,Y")
+        if trials > MAX_EXPLAIN:
+            raise InputError(f"--explain keeps every robot's path: --trials must be at most "
+                             f"{MAX_EXPLAIN:,}, got {trials:,}")
     if plot is not None:
         if Path(plot).suffix.lower() not in (".png", ".svg"):
             raise InputError(f"--plot {plot}: the file name must end in .png or .svg")
@@ -319,9 +329,19 @@ def simulate(
                      "max": float(out.distance.max()), "mean": float(out.distance.mean())},
     }
     if explain:
+        # The model's belief ends where a drive the clock stops takes the robot off the walls.
+        k = run.on_walls + 1
+        if (bias != 0 or profile.bias_sigma > 0 or independent) and not quiet:
+            err.print("the model's belief has no spin-rate bias and accumulated errors: what "
+                      "--bias, --bias-sigma or --independent-errors change parts the robots "
+                      "from it")
+        if k < len(run.headings) + 1 and not quiet:
+            err.print(f"the plan's last {len(run.headings) - run.on_walls} drives are stopped "
+                      f"by the clock: the model's belief ends before them, so --explain "
+                      f"compares stages 0..{run.on_walls}")
         beliefs = run.predicted(noise, predictor, start=where if isinstance(where, str) else None,
-                                initial_sigma=initial_sigma)
-        show_gaps(report, explain_gaps(run.world.cells, beliefs, out.paths),
+                                initial_sigma=initial_sigma)[:k]
+        show_gaps(report, explain_gaps(run.world.cells, beliefs, out.paths[:, :k]),
                   run.world.map.name, as_json)
         if not passed:
             raise typer.Exit(ExitCode.NOT_REACHED)

@@ -14,20 +14,23 @@ import os
 
 from threadpoolctl import threadpool_limits
 
-#: The variables by which a user sets the thread count of OpenBLAS, OpenMP or MKL themselves.
+#: The variables that set the thread count of OpenBLAS (the first two: OpenBLAS reads
+#: OpenMP's too) and of MKL.
 THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
 
 def one_blas_thread() -> None:
     """Run BLAS on one thread in this process and in the processes it starts.
 
-    A thread count the user set in the environment (any of :data:`THREAD_VARIABLES`) is
-    left as it is. Calling it again does nothing more.
+    A thread count the user chose for OpenBLAS (a non-empty ``OPENBLAS_NUM_THREADS`` or
+    ``OMP_NUM_THREADS``) is left as it is. The choice is made in this process's environment,
+    which the command line owns; calling it again does nothing more.
     """
-    if any(name in os.environ for name in THREAD_VARIABLES):
+    if any(os.environ.get(name) for name in THREAD_VARIABLES[:2]):
         return
     # Libraries loaded later, here or in a process started afresh, read the environment;
     # those this process has loaded already are told at once.
     for name in THREAD_VARIABLES:
-        os.environ[name] = "1"
+        if not os.environ.get(name):
+            os.environ[name] = "1"
     threadpool_limits(1, user_api="blas")

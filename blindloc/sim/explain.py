@@ -29,6 +29,9 @@ AT_END = 0.002
 #: Cells named per stage.
 TOP = 5
 
+#: A point this close to a vertex (metres) stands on it: on every cell that ends there.
+TIE = 1e-9
+
 
 @dataclass(frozen=True)
 class CellGap:
@@ -68,10 +71,12 @@ class StageGap:
         Stages driven.
     parted : float
         Total variation distance between the model's belief and the robots' shares per
-        cell, the robots in the open counted as a place of their own: 0..1.
+        cell, the open counted as a place of its own (the model's mass there: what its
+        belief does not hold on the cells): 0..1.
     chance : float
         The parting that as many robots drawn from the model's belief itself would show on
-        average (``0.5 * sum sqrt(2 p (1 - p) / (pi n))``, for many robots): below it, the
+        average (``0.5 * sum sqrt(2 p (1 - p) / (pi n))`` over the cells and the open, for
+        cells that hold many robots; more than that for cells that hold few): below it, the
         two agree as far as this many robots can tell.
     off_walls : float
         The share of robots farther than epsilon from every cell.
@@ -90,16 +95,29 @@ def on_cells(cells: Cells, points: NDArray[np.float64]
              ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64]]:
     """Put points on their nearest cells: ``(point, cell, weight)`` for each within epsilon.
 
-    A point equally near several cells (a vertex they share) counts on each by an equal
+    A point on a vertex that cells share (within :data:`TIE`: the physics computes its
+    robots' places to rounding, not on the model's vertices) counts on each by an equal
     share, so that each point's weights sum to 1; a point farther than epsilon from every
     cell is on none.
     """
     lines = shapely.linestrings(np.stack([cells.start, cells.end], axis=1))
     tree = shapely.STRtree(lines)
     (which, nearest), gap = tree.query_nearest(shapely.points(points), return_distance=True,
-                                               all_matches=True)
+                                               all_matches=False)
     near = gap <= cells.epsilon
     which, nearest = which[near], nearest[near]
+    ends = np.vstack([cells.start, cells.end])
+    # Points at an end of their cell: every cell with an end there shares them.
+    at_end = np.minimum(np.hypot(*(points[which] - cells.start[nearest]).T),
+                        np.hypot(*(points[which] - cells.end[nearest]).T)) <= TIE
+    rows, cols = [which[~at_end]], [nearest[~at_end]]
+    for i in which[at_end]:
+        shared = np.unique(np.flatnonzero(np.hypot(*(ends - points[i]).T) <= TIE) % len(cells.mid))
+        rows.append(np.full(len(shared), i))
+        cols.append(shared)
+    which, nearest = np.concatenate(rows), np.concatenate(cols).astype(np.int64)
+    order = np.argsort(which, kind="stable")
+    which, nearest = which[order], nearest[order]
     ties = np.bincount(which, minlength=len(points))
     return which, nearest, 1.0 / ties[which]
 
@@ -135,14 +153,17 @@ def explain(cells: Cells, beliefs: list[NDArray[np.float64]], places: NDArray[np
         which, on, weight = on_cells(cells, at)
         share = np.bincount(on, weight, minlength=m) / n
         off = max(1.0 - float(weight.sum()) / n, 0.0)
-        from_start = np.hypot(*(at[which] - cells.start[on]).T)
-        ends = np.minimum(from_start, np.hypot(*(at[which] - cells.end[on]).T)) <= AT_END
+        rel, d = at[which] - cells.start[on], cells.end[on] - cells.start[on]
+        ends = np.minimum(np.hypot(*rel.T), np.hypot(*(at[which] - cells.end[on]).T)) <= AT_END
         at_ends = np.bincount(on, weight * ends, minlength=m) / n
-        place = np.bincount(on, weight * np.clip(from_start / cells.length[on], 0, 1),
-                            minlength=m) / n
+        along = np.clip(np.einsum("ij,ij->i", rel, d) / cells.length[on] ** 2, 0.0, 1.0)
+        place = np.bincount(on, weight * along, minlength=m) / n
         p = np.asarray(belief, dtype=np.float64)
         diff = np.abs(p - share)
-        parted = 0.5 * (float(diff.sum()) + off)
+        # What the model does not hold on the walls is in the open (from anywhere, before
+        # the first drive: all of it).
+        opened = max(1.0 - float(p.sum()), 0.0)
+        parted = 0.5 * (float(diff.sum()) + abs(opened - off))
         named = []
         for c in np.argsort(-diff, kind="stable")[:top]:
             if diff[c] <= 0:
@@ -151,7 +172,7 @@ def explain(cells: Cells, beliefs: list[NDArray[np.float64]], places: NDArray[np
                                  float(p[c]), float(share[c]),
                                  float(at_ends[c] / share[c]) if share[c] > 0 else 0.0,
                                  float(place[c] / share[c]) if share[c] > 0 else 0.5))
-        q = np.clip(p, 0.0, 1.0)
+        q = np.clip(np.append(p, opened), 0.0, 1.0)
         chance = 0.5 * float(np.sqrt(2 * q * (1 - q) / (np.pi * n)).sum())
         out.append(StageGap(k, parted, chance, off, tuple(named)))
     return out
