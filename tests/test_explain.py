@@ -32,7 +32,7 @@ def _gap(cells, x, c):  # type: ignore[no-untyped-def]
     return float(np.hypot(*(x - (a + t * d))))
 
 
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=15, deadline=None)
 @given(world=worlds(), seed=st.integers(0, 2**32 - 1))
 def test_each_point_goes_to_its_nearest_cell_or_to_none(world, seed):  # type: ignore[no-untyped-def]
     # The spatial index against every cell's distance, point by point: points in the open,

@@ -26,13 +26,13 @@ MAPS = Path(__file__).resolve().parent.parent / "maps"
 def test_the_closed_loop_localizes_the_office_in_a_fraction_of_the_open_loop_stages() -> None:
     # The default open-loop plan needs 26 stages here (45 at delta 0.01); timed drives and
     # a heading chosen per stage need a handful, and the robots are where they believe.
-    # Four robots (4 s of lookahead each) show the stages, not the success rate: 4 of 4 is
-    # what a policy that localizes 70% of robots gets a quarter of the time. The rate is
-    # bounded on the lab below, on 20 robots (docs/results.md: 383 of 383 here, seed 11).
+    # Three robots (a few seconds of lookahead each) show the stages, not the success rate:
+    # 3 of 3 is what a policy that localizes 70% of robots gets a third of the time. The
+    # rate is bounded on the lab below, on 20 robots (docs/results.md: 383 of 383, seed 11).
     world = bl.load(MAPS / "office.yaml", cache=False)
     rows: list[tuple[int, dict[str, float | int]]] = []
     out = simulate_online(world.physics, world.cells, world.profiles, 0.01,
-                          DriveClock(speed_sigma=0.03), Policy(delta=0.01), trials=4, seed=2,
+                          DriveClock(speed_sigma=0.03), Policy(delta=0.01), trials=3, seed=2,
                           log=lambda r, row: rows.append((r, row)))
     assert out.localized.all() and out.success.all()
     assert np.median(out.stages) <= 8

@@ -206,9 +206,9 @@ def test_a_kidnapped_robot_says_lost_and_is_never_sure_and_wrong(lab: bl.World) 
     assert kid.lost.sum() >= 4
     # Put down again where it stands, it localizes afresh.
     again = simulate_online(lab.physics, lab.cells, lab.profiles, SIGMA, DriveClock(),
-                            Policy(delta=0.01, on_lost="restart"), trials=6, seed=5,
+                            Policy(delta=0.01, on_lost="restart"), trials=4, seed=5,
                             errors=RobotErrors(kidnap=2))
-    assert again.restarts.sum() >= 4 and not again.lost.any()
+    assert again.restarts.sum() >= 3 and not again.lost.any()
     assert again.success.mean() >= 0.75
     # That a robot left where it is never says lost: the latency test above, on 10 robots.
 

@@ -70,15 +70,13 @@ def test_an_installed_wheel_runs_outside_the_checkout(wheel: Path, tmp_path: Pat
                                        "willow-garage"} <= set(maps)
     assert all(Path(m["path"]).is_relative_to(venv) for m in maps.values())
     assert maps["lab"]["width"] == pytest.approx(5.0) and maps["lab"]["bytes"] > 0
-    # A ROS map by name: its image is found beside its yaml inside the package.
-    cells = run(bin_dir / "blindloc", "discretize", "turtlebot3-world", "--json",
-                cwd=tmp_path, env=env)
-    assert cells.returncode == 0 and json.loads(cells.stdout)["cells"] > 100, cells.stderr
-    # A shipped robot profile by name, its radius in place of the map's.
+    # A ROS map by name (its image is found beside its yaml inside the package), and a
+    # shipped robot profile by name, its radius overridden.
     small = run(bin_dir / "blindloc", "discretize", "turtlebot3-world", "--json", "--robot",
                 "roomba500", "-r", "0.3", cwd=tmp_path, env=env)
     assert small.returncode == 0, small.stderr
     assert json.loads(small.stdout)["robot_radius"] == 0.3
+    assert json.loads(small.stdout)["cells"] > 100
 
     shown = run(bin_dir / "blindloc", "demo", "--trials", "2000", cwd=tmp_path, env=env)
     assert shown.returncode == 0, shown.stderr
