@@ -19,6 +19,7 @@ import numpy as np
 import scipy
 import shapely
 
+from benchmarks.bench_online import bench_online
 from benchmarks.bench_plan import bench_plan_phases, bench_plan_scaling
 from benchmarks.bench_sim import bench_drive
 from benchmarks.bench_vis import bench_visibility_scale
@@ -337,6 +338,7 @@ def main() -> None:
     bench_visibility_scale(lines)
     bench_plan_phases(lines)
     bench_plan_scaling(lines)
+    bench_online(lines)
     lines.append(f"Total benchmark time: {time.perf_counter() - started:.0f} s.")
     text = "\n".join(lines) + "\n"
     print(text)

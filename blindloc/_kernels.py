@@ -273,37 +273,3 @@ def wall_failure(d: float, errors: NDArray[np.float64], weights: NDArray[np.floa
         total += weights[b] * (_phi((-math.pi / 2.0 - x) * inv, _CDF, _PDF)
                                + _phi((x - math.pi / 2.0) * inv, _CDF, _PDF))
     return total
-
-
-@njit(cache=True, nogil=True)
-def timed_beliefs(target: NDArray[np.int64], weight: NDArray[np.float64],
-                  mean: NDArray[np.float64], var: NDArray[np.float64],
-                  seconds: NDArray[np.float64], outlier: float, horizon: float,
-                  cells: int, cut: float) -> NDArray[np.float64]:
-    """Beliefs after each measured duration: column k sums weight * normal(seconds[k]).
-
-    Row g adds ``weight[g] * ((1 - outlier) N(seconds; mean[g], var[g]) + outlier /
-    horizon)`` to cell ``target[g]``; each column is then normalized. The normal is left
-    out below exp(-cut) of its top (40 leaves out what lies far below an outlier floor).
-    """
-    post = np.zeros((cells, len(seconds)))
-    floor = np.zeros(cells)
-    for g in range(len(target)):
-        c = target[g]
-        scale = weight[g] * (1.0 - outlier) / math.sqrt(2.0 * math.pi * var[g])
-        half = 0.5 / var[g]
-        floor[c] += weight[g] * outlier / horizon
-        for k in range(len(seconds)):
-            t = seconds[k] - mean[g]
-            z = t * t * half
-            if z < cut:
-                post[c, k] += scale * math.exp(-z)
-    for k in range(len(seconds)):
-        total = 0.0
-        for c in range(cells):
-            post[c, k] += floor[c]
-            total += post[c, k]
-        if total > 0.0:
-            for c in range(cells):
-                post[c, k] /= total
-    return post

@@ -274,3 +274,161 @@ def disk_contact(q: NDArray[np.float64], heading: float, walls: NDArray[np.float
     if ok.any():
         best = min(best, float(t[ok].min()))
     return best
+
+
+def shifted_sum(mass: NDArray[np.float64], first: int, lo: int, hi: int, bins: int,
+                circular: bool, kernel: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Diffusion as the sum of the mass's copies shifted by every tap of ``kernel``.
+
+    Grid bins ``lo .. hi`` (all of them, wrapping, when ``circular``); a copy shifted past
+    an end of a grid that does not wrap leaves its mass in the end bin.
+    """
+    reach = (len(kernel) - 1) // 2
+    out = np.zeros((mass.shape[0], bins if circular else hi - lo + 1))
+    for tap, k in enumerate(kernel):
+        for j in range(mass.shape[1]):
+            t = first + j + tap - reach
+            t = t % bins if circular else min(max(t, lo), hi) - lo
+            out[:, t] += k * mass[:, j]
+    return out
+
+
+def mixture_density(measured: float, distance: float, within: float, speed: float,
+                    speed_sigma: float, latency: float, latency_sigma: float,
+                    resolution: float) -> float:
+    """The drive-time density by numerical convolution of its three parts.
+
+    N(d / v + latency, s^2) with s^2 = (d / v speed_sigma)^2 + latency_sigma^2, plus
+    Uniform(0, resolution), plus Uniform(-within / v, within / v): the normal's CDF
+    averaged over the two uniforms on a fine midpoint grid.
+    """
+    tau = distance / speed
+    s = math.sqrt((tau * speed_sigma) ** 2 + latency_sigma**2 + 1e-8)
+    a = within / speed
+    n = 400
+    u = (np.arange(n) + 0.5) / n
+    # Both uniforms' offsets, every pair: the density of the sum at t is the mean of the
+    # normal's density at t less the offsets.
+    offsets = (resolution * u)[:, None] + (a * (2 * u - 1))[None, :]
+    z = (measured - tau - latency - offsets) / s
+    return float(np.mean(np.exp(-0.5 * z * z)) / (s * math.sqrt(2 * math.pi)))
+
+
+def literal_rays(mass: NDArray[np.float64], offsets: NDArray[np.float64], width: float,
+                 profiles: Profiles, cells: Cells, spill: bool
+                 ) -> list[tuple[int, int, int, float, float, float]]:
+    """Every ray of mass[i, b], written out: (source, target, bin, weight, length, within).
+
+    For each (cell, bin) and each of the cell's profile intervals, the part of the bin's
+    headings ``offsets[b] +- width / 2`` (modulo 2 pi) the interval covers is traced at
+    three Gauss-Legendre headings from the cell's midpoint to the target cell's line: the
+    length, clipped to the target segment's nearest and farthest points; how much it
+    changes as the start slides along the source cell (at most 20 half-lengths); and with
+    ``spill`` the share of robots from along the source cell that land past either end
+    of the target, which goes to the neighbour on that side. The rest of the bin stays.
+    """
+    nodes = [(-math.sqrt(0.6) / 2, 5 / 18), (0.0, 8 / 18), (math.sqrt(0.6) / 2, 5 / 18)]
+    ring = cells.ring
+    out = []
+
+    def neighbour(c: int, step: int) -> int:
+        same = np.flatnonzero(ring == ring[c])
+        return int(same[(int(np.flatnonzero(same == c)[0]) + step) % len(same)])
+
+    for i, b in zip(*np.nonzero(mass), strict=True):
+        w = float(mass[i, b])
+        a0, a1 = offsets[b] - width / 2, offsets[b] + width / 2
+        left = 1.0
+        m = cells.mid[i]
+        half = (cells.end[i] - cells.start[i]) / 2
+        for lo, hi, tgt in zip(*profiles.intervals(int(i)), strict=True):
+            for turn in (-4 * math.pi, -2 * math.pi, 0.0, 2 * math.pi, 4 * math.pi):
+                p0, p1 = max(a0, lo + turn), min(a1, hi + turn)
+                if p1 <= p0:
+                    continue
+                share = (p1 - p0) / width
+                left -= share
+                s0, s1 = cells.start[tgt], cells.end[tgt]
+                e = s1 - s0
+                for x, q in nodes:
+                    h = (p0 + p1) / 2 + x * (p1 - p0)
+                    d = np.array([math.cos(h), math.sin(h)])
+                    cross = d[0] * e[1] - d[1] * e[0]
+                    ws = s0 - m
+                    along = min(max(-float(ws @ e) / max(float(e @ e), 1e-300), 0.0), 1.0)
+                    near = float(np.hypot(*(ws + along * e)))
+                    far = max(float(np.hypot(*ws)), float(np.hypot(*(s1 - m))))
+                    if abs(cross) > 1e-12:
+                        length = (ws[0] * e[1] - ws[1] * e[0]) / cross
+                        slide = min(abs((half[0] * e[1] - half[1] * e[0]) / cross),
+                                    20 * float(np.hypot(*half)))
+                    else:
+                        length, slide = float(np.hypot(*ws)), 0.0
+                    length = max(min(max(length, near), far), 0.0)
+                    carried = w * share * q
+                    if spill:
+                        hit = m + length * d
+                        tau = min(max(float((hit - s0) @ e) / max(float(e @ e), 1e-300), 0.0),
+                                  1.0)
+                        hn = abs(half[0] * d[1] - half[1] * d[0])
+                        hd = abs(e[0] * d[1] - e[1] * d[0])
+                        r = (min(hn / hd, 1.0) if hd > 1e-12 else 1.0) if hn > 0 else 0.0
+                        kept = carried
+                        for share_out, step in ((max(r - tau, 0.0), -1),
+                                                (max(tau + r - 1, 0.0), 1)):
+                            if r > 0 and share_out > 0:
+                                part = carried * share_out / (2 * r)
+                                out.append((int(i), neighbour(int(tgt), step), int(b), part,
+                                            length, slide))
+                                kept -= part
+                        carried = kept
+                    out.append((int(i), int(tgt), int(b), carried, length, slide))
+        out.append((int(i), int(i), int(b), w * max(left, 0.0), 0.0, 0.0))
+    return out
+
+
+def plain_scores(spread: NDArray[np.float64], errors: NDArray[np.float64], width: float,
+                 headings: int, samples: int, delta: float, profiles: Profiles, cells: Cells,
+                 clock: object, rng: np.random.Generator, identify: bool = False
+                 ) -> list[float | None]:
+    """The closed loop's ``reach`` score of each candidate heading, by the dense formula.
+
+    Per candidate: the drives' rays (blindloc's own tracing, which ``literal_rays`` judges),
+    ``samples`` durations drawn from their predictive law as the lookahead draws them, the
+    rays to one cell within a millimetre merged with ``np.unique``, every cell's posterior
+    at every duration written out as a dense array and normalized, then its peak: the
+    share of durations whose peak reaches ``1 - delta``, plus the mean peak, times
+    ``samples``. None where no mass moves.
+    """
+    from blindloc.belief.rays import pieces
+
+    out: list[float | None] = []
+    for c in range(headings):
+        u = 2 * math.pi * c / headings - math.pi
+        p = pieces(spread, u + errors, width, profiles, cells)
+        total = p.weight.sum()
+        if not total > 0:
+            out.append(None)
+            continue
+        pick = rng.choice(len(p.weight), size=samples, p=p.weight / total)
+        length = p.distance[pick] + p.within[pick] * (2 * rng.random(samples) - 1)
+        seconds = clock.sample(length, rng)  # type: ignore[attr-defined]
+        key = (p.source if identify else p.target) * 100_000 + \
+            np.round(p.distance * 1000).astype(np.int64)
+        groups, inverse = np.unique(key, return_inverse=True)
+        weight = np.bincount(inverse, weights=p.weight)
+        dist = np.bincount(inverse, weights=p.weight * p.distance) / np.maximum(weight, 1e-300)
+        within = np.bincount(inverse, weights=p.weight * p.within) / np.maximum(weight, 1e-300)
+        mean, var = clock.rough(dist, within)  # type: ignore[attr-defined]
+        outlier, horizon = clock.outlier, clock.horizon  # type: ignore[attr-defined]
+        z = (seconds[None, :] - mean[:, None]) ** 2 / (2 * var[:, None])
+        normal = np.where(z < (40.0 if outlier > 0 else np.inf), np.exp(-z), 0.0) / \
+            np.sqrt(2 * math.pi * var[:, None])
+        post = np.zeros((len(cells), samples))
+        np.add.at(post, groups // 100_000,
+                  weight[:, None] * ((1 - outlier) * normal + outlier / horizon))
+        total_k = post.sum(axis=0)
+        post = np.where(total_k > 0, post / np.where(total_k > 0, total_k, 1.0), 0.0)
+        top = post.max(axis=0)
+        out.append(float((top >= 1 - delta).sum() + top.sum()))
+    return out

@@ -12,7 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import blindloc as bl
-from blindloc._kernels import timed_beliefs
+from blindloc._clock_kernels import timed_beliefs
 from blindloc.belief.clock import DriveClock
 from blindloc.belief.joint import joint_prior
 from blindloc.belief.rays import _ring_neighbours, ray_targets

@@ -27,6 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.special import ndtr
 
+from blindloc._clock_kernels import diffuse_rows, duration_density
 from blindloc.belief.cell import WINDOW
 from blindloc.belief.joint import PRUNE, JointBelief, _kernel
 from blindloc.belief.rays import pieces
@@ -105,30 +106,12 @@ class DriveClock:
         ``within`` (metres, optional): each drive's length is uniform over ``distance +-
         within`` instead (the robot stands anywhere along its cell).
         """
-        d = np.asarray(distance, dtype=np.float64)
-        mu = d / self.speed + self.latency
-        s = self.spread(d)
-        a = np.zeros_like(d) if within is None else np.asarray(within, dtype=np.float64)
-        a = a / self.speed
-        t = measured - mu
-        r = np.full_like(d, self.resolution)
-        # N(0, s^2) + Uniform(0, r) + Uniform(-a, a) in closed form, through the first and
-        # second antiderivatives of the normal density. A uniform far narrower than s is
-        # taken at its limit: the closed form would cancel to rounding noise.
-        wide_a, wide_r = a > 1e-3 * s, r > 1e-3 * s
-        out = np.empty_like(d)
-        n = ~wide_a & ~wide_r
-        z = t[n] / s[n]
-        out[n] = np.exp(-0.5 * z * z) / (s[n] * math.sqrt(2 * math.pi))
-        n = ~wide_a & wide_r
-        out[n] = (ndtr(t[n] / s[n]) - ndtr((t[n] - r[n]) / s[n])) / r[n]
-        n = wide_a & ~wide_r
-        out[n] = (ndtr((t[n] + a[n]) / s[n]) - ndtr((t[n] - a[n]) / s[n])) / (2 * a[n])
-        n = wide_a & wide_r
-        sn, an, tn, rn = s[n], a[n], t[n], r[n]
-        out[n] = sn / (2 * an * rn) * (_psi((tn + an) / sn) - _psi((tn - an) / sn)
-                                       - _psi((tn + an - rn) / sn) + _psi((tn - an - rn) / sn))
-        return np.maximum(out, 0.0)
+        d = np.ascontiguousarray(distance, dtype=np.float64)
+        a = np.zeros_like(d) if within is None else np.ascontiguousarray(within,
+                                                                         dtype=np.float64)
+        return duration_density(float(measured), d.ravel(), a.ravel(), self.speed,
+                                self.speed_sigma, self.latency, self.latency_sigma,
+                                self.resolution).reshape(d.shape)
 
     def sample(self, distance: NDArray[np.float64], rng: np.random.Generator
                ) -> NDArray[np.float64]:
@@ -143,10 +126,6 @@ class DriveClock:
         return np.asarray(out)
 
 
-def _psi(z: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Return an antiderivative of Phi: d/dz [z Phi(z) + phi(z)] = Phi(z)."""
-    return np.asarray(z * ndtr(z) + np.exp(-0.5 * z * z) / math.sqrt(2 * math.pi))
-
 
 def _drive_timed(mass: NDArray[np.float64], offsets: NDArray[np.float64], width: float,
                  profiles: Profiles, cells: Cells, measured: float, clock: DriveClock,
@@ -156,47 +135,38 @@ def _drive_timed(mass: NDArray[np.float64], offsets: NDArray[np.float64], width:
     Returns the mass after the drive, normalized, and the evidence: the density of the
     measured duration under the model, outliers left out (0: it could not have happened).
     """
-    out = np.zeros_like(mass)
     if not mass.any():
-        return out, 0.0
+        return np.zeros_like(mass), 0.0
     p = pieces(mass, offsets, width, profiles, cells, spill)
     f = clock.density(measured, p.distance, p.within)
-    np.add.at(out, (p.target, p.column),
-              p.weight * ((1 - clock.outlier) * f + clock.outlier / clock.horizon))
+    out = _scatter(mass.shape, p.target, p.column,
+                   p.weight * ((1 - clock.outlier) * f + clock.outlier / clock.horizon))
     total = float(out.sum())
     return (out / total if total > 0 else out), float(np.dot(p.weight, f))
+
+
+def _scatter(shape: tuple[int, ...], rows: NDArray[np.int64], cols: NDArray[np.int64],
+             values: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Return zeros of ``shape`` with each value added at its (row, column), in order."""
+    flat = np.bincount(rows * shape[1] + cols, weights=values, minlength=shape[0] * shape[1])
+    return np.asarray(flat.reshape(shape), dtype=np.float64)
 
 
 def diffuse(belief: JointBelief, sigma: float) -> tuple[NDArray[np.float64], int]:
     """Add N(0, sigma^2) to every robot's heading error: the mass, and its first grid bin."""
     kernel = _kernel(sigma, belief.width, belief.exact_zero)
     reach = (len(kernel) - 1) // 2
+    nb = belief.mass.shape[1]
     if belief.circular:
-        full = np.zeros((belief.mass.shape[0], belief.bins))
-        full[:, belief.first:belief.first + belief.mass.shape[1]] = belief.mass
-        spread = np.zeros_like(full)
-        for d, k in zip(range(-reach, reach + 1), kernel, strict=True):
-            spread += k * np.roll(full, d, axis=1)
-        first = 0
+        lo, hi = 0, belief.bins - 1
     else:
-        m, nb = belief.mass.shape
+        # Mass pushed past the grid's ends stays in its end bins (the grid clamps).
         lo = max(belief.first - reach, 0)
         hi = min(belief.first + nb - 1 + reach, belief.bins - 1)
-        spread = np.zeros((m, hi - lo + 1))
-        for d, k in zip(range(-reach, reach + 1), kernel, strict=True):
-            # Mass pushed past the grid's ends stays in its end bins (the grid clamps).
-            dest = np.clip(belief.first + np.arange(nb) + d, lo, hi) - lo
-            # Columns that land alone are one slice; only the clamped ones share a bin.
-            inside = np.flatnonzero((dest > 0) & (dest < hi - lo))
-            if len(inside):
-                a, z = int(inside[0]), int(inside[-1]) + 1
-                spread[:, dest[a]:dest[a] + z - a] += k * belief.mass[:, a:z]
-            ends = np.flatnonzero((dest == 0) | (dest == hi - lo))
-            if len(ends):
-                np.add.at(spread.T, dest[ends], k * belief.mass[:, ends].T)
-        first = lo
+    spread = diffuse_rows(np.ascontiguousarray(belief.mass, dtype=np.float64), belief.first,
+                          lo, hi, belief.bins, belief.circular, kernel)
     spread[spread < PRUNE] = 0.0
-    return spread, first
+    return spread, lo
 
 
 def _stepped(belief: JointBelief, mass: NDArray[np.float64], first: int) -> JointBelief:
@@ -270,9 +240,8 @@ def timed_steps(beliefs: list[JointBelief], profiles: Profiles, cells: Cells, he
         if not evidence > 0:
             out.append((belief, 0.0))
             continue
-        moved = np.zeros_like(m)
-        np.add.at(moved, (p.target[k], col[k]),
-                  weight * ((1 - clock.outlier) * f + clock.outlier / clock.horizon))
+        moved = _scatter(m.shape, p.target[k], col[k],
+                         weight * ((1 - clock.outlier) * f + clock.outlier / clock.horizon))
         moved /= moved.sum()
         out.append((_stepped(belief, moved, first), evidence))
     return out

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from blindloc._clock_kernels import trace
 from blindloc.geometry.cells import Cells
 from blindloc.geometry.visibility import Profiles
 
@@ -23,6 +24,7 @@ from blindloc.geometry.visibility import Profiles
 #: [-1/2, 1/2]), and the weights.
 SUBHEADINGS = (-0.3872983346207417, 0.0, 0.3872983346207417)
 WEIGHTS = (5 / 18, 8 / 18, 5 / 18)
+_SUB, _QUAD = np.array(SUBHEADINGS), np.array(WEIGHTS)
 
 
 def _keys(profiles: Profiles) -> NDArray[np.float64]:
@@ -200,12 +202,36 @@ def _ring_neighbours(cells: Cells) -> tuple[NDArray[np.int64], NDArray[np.int64]
     return found
 
 
-def pieces(mass: NDArray[np.float64], offsets: NDArray[np.float64], width: float,
+@dataclass(frozen=True)
+class Entries:
+    """A belief's nonzero (cell, heading bin) masses, in row-major order.
+
+    Attributes
+    ----------
+    rows, cols : ndarray of int
+        Each mass's cell and heading bin.
+    weight : ndarray of float
+        The masses.
+    """
+
+    rows: NDArray[np.int64]
+    cols: NDArray[np.int64]
+    weight: NDArray[np.float64]
+
+
+def entries(mass: NDArray[np.float64]) -> Entries:
+    """Return the nonzero entries of a (cell, heading bin) mass."""
+    rows, cols = np.nonzero(mass)
+    return Entries(rows.astype(np.int64), cols.astype(np.int64), mass[rows, cols])
+
+
+def pieces(mass: NDArray[np.float64] | Entries, offsets: NDArray[np.float64], width: float,
            profiles: Profiles, cells: Cells, spill: bool = True) -> Pieces:
     """Trace the drives of mass[i, b] at headings uniform over bin b.
 
-    Bin b spans ``offsets[b] +- width / 2``. Each bin is cut where the source's profile
-    intervals start and end, as the joint model cuts it; each piece goes to its interval's
+    ``mass`` is dense, or its :class:`Entries`. Bin b spans ``offsets[b] +- width / 2``.
+    Each bin is cut where the source's profile intervals start and end, as the joint model
+    cuts it; each piece goes to its interval's
     target with its share of the bin, traced at three headings of the piece (the ray's
     length varies along it). The rest of the bin (headings into the source's own wall)
     stays. With ``spill`` the robots that start away from the source's midpoint and so
@@ -213,8 +239,8 @@ def pieces(mass: NDArray[np.float64], offsets: NDArray[np.float64], width: float
     once the clock pins a drive's length to millimetres, which cell it ends on is decided
     there, not at the midpoint.
     """
-    rows, cols = np.nonzero(mass)
-    w = mass[rows, cols]
+    e = mass if isinstance(mass, Entries) else entries(mass)
+    rows, cols, w = e.rows, e.cols, e.weight
     phi = profiles.normal_angle[rows]
     # The bin in the source's frame: headings relative to its normal, plus pi.
     centre = np.remainder(offsets[cols] - phi + math.pi, 2 * math.pi)
@@ -232,25 +258,13 @@ def pieces(mass: NDArray[np.float64], offsets: NDArray[np.float64], width: float
     hi = np.minimum(profiles.hi[k], base + right[pair])
     share = np.maximum(hi - lo, 0.0) / width
     src, tgt = rows[pair], profiles.target[k].astype(np.int64)
-    parts = []
     prev, nxt = _ring_neighbours(cells)
-    pairs = _Pairs.of(cells, src, tgt)
-    for x, q in zip(SUBHEADINGS, WEIGHTS, strict=True):
-        ray = _unit((lo + hi) / 2 + x * (hi - lo))
-        dist, within = pairs.length(ray)
-        carried = w[pair] * share * q
-        if spill:
-            before, after = pairs.spill(ray, dist)
-            for share_out, dest in ((before, prev[tgt]), (after, nxt[tgt])):
-                k = np.flatnonzero(share_out > 0)
-                parts.append((src[k], dest[k], cols[pair][k], carried[k] * share_out[k],
-                              dist[k], within[k]))
-            carried = carried * (1 - before - after)
-        parts.append((src, tgt, cols[pair], carried, dist, within))
+    traced = trace(src, tgt, cols[pair], w[pair] * share, lo, hi, cells.start, cells.end,
+                   cells.mid, prev, nxt, spill, _SUB, _QUAD)
     stays = np.maximum(1.0 - np.bincount(pair, weights=share, minlength=len(rows)), 0.0)
     zero = np.zeros(len(rows))
-    parts.append((rows, rows, cols, w * stays, zero, zero))
-    joined = [np.concatenate([p[f] for p in parts]) for f in range(6)]
-    ints = [j.astype(np.int64, copy=False) for j in joined[:3]]
-    reals = [j.astype(np.float64, copy=False) for j in joined[3:]]
-    return Pieces(ints[0], ints[1], ints[2], reals[0], reals[1], reals[2])
+    return Pieces(np.concatenate([traced[0], rows]).astype(np.int64, copy=False),
+                  np.concatenate([traced[1], rows]).astype(np.int64, copy=False),
+                  np.concatenate([traced[2], cols]).astype(np.int64, copy=False),
+                  np.concatenate([traced[3], w * stays]), np.concatenate([traced[4], zero]),
+                  np.concatenate([traced[5], zero]))

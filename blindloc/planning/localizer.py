@@ -189,7 +189,7 @@ class Localizer:
             return choose_telling(lambda u: mix.by_spin(self.turned + self.turn(u)),
                                   mix.width, self.profiles, self.cells, mix.clock,
                                   self.policy, self.rng)
-        return choose_from(lambda u: mix.at(self.turned + self.turn(u)), mix.width,
+        return choose_from(lambda u: mix.entries(self.turned + self.turn(u)), mix.width,
                            self.profiles, self.cells, mix.clock, self.policy, self.rng,
                            identify=stalled)
 

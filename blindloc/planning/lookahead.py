@@ -16,10 +16,10 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from blindloc._kernels import timed_beliefs
+from blindloc._clock_kernels import merge_rays, outcome_scores, timed_beliefs
 from blindloc.belief.clock import DriveClock, diffuse
 from blindloc.belief.joint import JointBelief
-from blindloc.belief.rays import Pieces, pieces
+from blindloc.belief.rays import Entries, Pieces, entries, pieces
 from blindloc.errors import InputError
 from blindloc.geometry.cells import Cells
 from blindloc.geometry.visibility import Profiles
@@ -106,23 +106,39 @@ def outcomes(spread: NDArray[np.float64], errors: NDArray[np.float64], width: fl
 def _outcomes(p: Pieces, cells: Cells, clock: DriveClock, samples: int,
               rng: np.random.Generator, identify: bool) -> NDArray[np.float64] | None:
     """:func:`outcomes` of the traced drives ``p``."""
+    drawn = _drawn(p, cells, clock, samples, rng, identify)
+    if drawn is None:
+        return None
+    target, weight, mean, var, seconds = drawn
+    return timed_beliefs(target, weight, mean, var, seconds, clock.outlier, clock.horizon,
+                         len(cells), _cut(clock))
+
+
+def _drawn(p: Pieces, cells: Cells, clock: DriveClock, samples: int,
+           rng: np.random.Generator, identify: bool
+           ) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64],
+                      NDArray[np.float64], NDArray[np.float64]] | None:
+    """Return the drive's sampled durations and its merged rays: cell, weight, normal.
+
+    ``samples`` durations are drawn from the drive's predictive law. Rays to the same cell
+    (from it, with ``identify``) at lengths within a millimetre say the same: merged.
+    """
     total = p.weight.sum()
     if not total > 0:
         return None
     pick = rng.choice(len(p.weight), size=samples, p=p.weight / total)
     length = p.distance[pick] + p.within[pick] * (2 * rng.random(samples) - 1)
     seconds = clock.sample(length, rng)
-    # Rays to the same cell at lengths within a millimetre say the same: merged.
-    key = (p.source if identify else p.target) * 100_000 + \
-        np.round(p.distance * 1000).astype(np.int64)
-    groups, inverse = np.unique(key, return_inverse=True)
-    weight = np.bincount(inverse, weights=p.weight).astype(np.float64)
-    dist = np.bincount(inverse, weights=p.weight * p.distance) / np.maximum(weight, 1e-300)
-    within = np.bincount(inverse, weights=p.weight * p.within) / np.maximum(weight, 1e-300)
+    mm = np.round(p.distance * 1000).astype(np.int64)
+    target, weight, dist, within = merge_rays(p.source if identify else p.target, mm,
+                                              p.weight, p.distance, p.within, len(cells))
     mean, var = clock.rough(dist, within)
+    return target, weight, mean, var, seconds
+
+
+def _cut(clock: DriveClock) -> float:
     # Without outliers no floor hides a far tail, and a far tail may be all there is.
-    return timed_beliefs(groups // 100_000, weight, mean, var, seconds, clock.outlier,
-                         clock.horizon, len(cells), 40.0 if clock.outlier > 0 else math.inf)
+    return 40.0 if clock.outlier > 0 else math.inf
 
 
 def lookahead(belief: JointBelief, sigma: float, floor: float = LOOKAHEAD_FLOOR
@@ -154,11 +170,13 @@ def choose(belief: JointBelief, profiles: Profiles, cells: Cells, sigma: float,
     robots pushed into the corner stand, such a drive does not leave.
     """
     spread, errors = lookahead(belief, sigma)
-    return choose_from(lambda u: (spread, errors), belief.width, profiles, cells, clock,
+    held = entries(spread)
+    return choose_from(lambda u: (held, errors), belief.width, profiles, cells, clock,
                        policy, rng, identify)
 
 
-def choose_from(spread_of: Callable[[float], tuple[NDArray[np.float64], NDArray[np.float64]]],
+def choose_from(spread_of: Callable[[float], tuple[NDArray[np.float64] | Entries,
+                                                    NDArray[np.float64]]],
                 width: float, profiles: Profiles, cells: Cells, clock: DriveClock,
                 policy: Policy, rng: np.random.Generator, identify: bool = False) -> float:
     """:func:`choose` from the mass each candidate heading would drive.
@@ -174,12 +192,13 @@ def choose_from(spread_of: Callable[[float], tuple[NDArray[np.float64], NDArray[
         u = 2 * math.pi * c / policy.headings - math.pi
         spread, errors = spread_of(u)
         p = pieces(spread, np.asarray(u + errors, dtype=np.float64), width, profiles, cells)
-        post = _outcomes(p, cells, clock, policy.samples, rng, identify)
-        if post is None:
+        drawn = _drawn(p, cells, clock, policy.samples, rng, identify)
+        if drawn is None:
             continue
         unsure = (p.distance >= SHORT) & _ends_at_once(p)
         steadfast = float(p.weight[unsure].sum()) <= SHORT_SHARE * float(p.weight.sum())
-        top = post.max(axis=0)
+        top, h = outcome_scores(*drawn, clock.outlier, clock.horizon, cells.length,
+                                _cut(clock), policy.score == "entropy")
         if policy.score == "peak":
             score = float(top.sum())
         elif policy.score == "reach":
@@ -187,8 +206,6 @@ def choose_from(spread_of: Callable[[float], tuple[NDArray[np.float64], NDArray[
             # the policy from gambling on one lucky duration.
             score = float((top >= 1 - policy.delta).sum() + top.sum())
         else:
-            with np.errstate(divide="ignore", invalid="ignore"):
-                h = np.where(post > 0, post * np.log(post / cells.length[:, None]), 0.0)
             score = float(h.sum())
         if score > anything[0] + 1e-12:
             anything = (score, u)

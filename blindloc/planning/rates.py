@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
-from functools import cached_property
 from typing import Literal
 
 import numpy as np
@@ -36,6 +35,7 @@ from blindloc.belief.joint import JointBelief, joint_prior
 from blindloc.errors import InputError
 from blindloc.geometry.cells import Cells
 from blindloc.geometry.visibility import Profiles
+from blindloc.planning.mixture import Mixture
 
 #: Nodes whose weight falls below this are dropped until the nodes are placed anew.
 PRUNE = 1e-9
@@ -358,75 +358,6 @@ class Rates:
         clock = replace(self._clock(ms), speed_sigma=min(math.hypot(self.clock.speed_sigma,
                                                                      ds), 0.5))
         return Mixture(parts, ref.width, ref.centre, len(self.cells), clock)
-
-
-@dataclass(frozen=True)
-class Mixture:
-    """The nodes' diffused masses, to add up for a candidate drive's turns.
-
-    Attributes
-    ----------
-    parts : list of (weight, mass, first bin, spin bias)
-        Each node's weighted mass over (cell, heading-error bin from ``first``).
-    width : float
-        The bins' width, radians.
-    centre : int
-        The bin of error 0.
-    cells : int
-        How many cells.
-    clock : DriveClock
-        The clock at the speed's posterior mean, its error widened by the speed's spread.
-    """
-
-    parts: list[tuple[float, NDArray[np.float64], int, float]]
-    width: float
-    centre: int
-    cells: int
-    clock: DriveClock
-
-    def at(self, turned: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Return the mass for a drive after ``turned`` turns in all, and its bins' errors.
-
-        Each node's mass is shifted by its spin bias times the turns (to the nearest bin).
-        """
-        mass, lo = _stack([(m, f + int(round(b * turned / self.width)))
-                           for _, m, f, b in self.parts], self.cells)
-        errors = (lo + np.arange(mass.shape[1]) - self.centre) * self.width
-        return mass, np.asarray(errors, dtype=np.float64)
-
-    @cached_property
-    def _spins(self) -> list[tuple[float, float, NDArray[np.float64], int]]:
-        """Per spin node: its weight, its bias, its speed nodes' masses added, their first bin."""
-        groups: dict[float, list[tuple[float, NDArray[np.float64], int]]] = {}
-        for w, m, f, b in self.parts:
-            groups.setdefault(b, []).append((w, m, f))
-        return [(sum(w for w, _, _ in rows), b,
-                 *_stack([(m, f) for _, m, f in rows], self.cells))
-                for b, rows in groups.items()]
-
-    def by_spin(self, turned: float) -> list[tuple[float, float, NDArray[np.float64],
-                                                   NDArray[np.float64]]]:
-        """Return each spin node's mass for a drive after ``turned`` turns, and its bins' errors.
-
-        A list of (weight, spin bias, mass, errors), the speed nodes of one spin node added.
-        """
-        out = []
-        for w, b, mass, lo in self._spins:
-            shift = int(round(b * turned / self.width))
-            errors = (lo + shift + np.arange(mass.shape[1]) - self.centre) * self.width
-            out.append((w, b, mass, np.asarray(errors, dtype=np.float64)))
-        return out
-
-
-def _stack(rows: list[tuple[NDArray[np.float64], int]], cells: int
-           ) -> tuple[NDArray[np.float64], int]:
-    """Add masses whose first heading bins are given; return the sum and its first bin."""
-    lo = min(f for _, f in rows)
-    hi = max(f + m.shape[1] for m, f in rows)
-    mass = np.zeros((cells, hi - lo))
-    for m, f in rows:
-        mass[:, f - lo:f - lo + m.shape[1]] += m
-    return mass, lo
 
 
 def _rule(n: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
