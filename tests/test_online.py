@@ -18,7 +18,15 @@ from blindloc.belief.joint import joint_prior
 from blindloc.belief.rays import _ring_neighbours, ray_targets
 from blindloc.cli import main
 from blindloc.errors import InputError
-from blindloc.planning.online import Policy, choose, lookahead, outcomes, simulate_online
+from blindloc.planning.online import (
+    Policy,
+    RatePrior,
+    RobotErrors,
+    choose,
+    lookahead,
+    outcomes,
+    simulate_online,
+)
 
 MAPS = Path(__file__).resolve().parent.parent / "maps"
 
@@ -291,3 +299,29 @@ def test_a_drive_that_tells_apart_leaves_a_corner_even_from_its_vertex(
     assert max(stranded(*e) for e in ends) <= la.SHORT_SHARE
     monkeypatch.setattr(la, "SHORT_SHARE", 1.0)
     assert sum(stranded(*e) > 0.3 for e in ends) >= 3
+
+
+def test_the_robots_numbers_do_not_depend_on_how_many_processes_run_them() -> None:
+    # Each robot draws from streams of its own: two processes, or one, give every robot
+    # the same run (errors drawn per robot, its spin rate learned, a start anywhere).
+    w = bl.load(MAPS / "lab.yaml")
+    w.visibility()
+    errors = RobotErrors(start="anywhere", bias=(-0.05, 0.05), speed_bias=(-0.05, 0.05))
+    runs = [simulate_online(w.physics, w.cells, w.profiles, 0.01, DriveClock(),
+                            Policy(delta=0.05, max_stages=12), 3, 5, errors=errors,
+                            rates=RatePrior(spin=0.05, speed=0.05), jobs=jobs)
+            for jobs in (1, 2)]
+    one, two = runs
+    for name in ("stages", "localized", "success", "final", "spin", "speed", "lost"):
+        np.testing.assert_array_equal(getattr(one, name), getattr(two, name), err_msg=name)
+    # The robots are not copies of one another.
+    assert len({tuple(f) for f in one.final}) == 3
+
+
+def test_jobs_is_for_the_closed_loop(capsys: pytest.CaptureFixture[str], lab_plan: Path
+                                     ) -> None:
+    for args, message in ((["--jobs", "2"], "--jobs only with --online"),
+                          (["--online", "--jobs", "-1"], "--jobs must be >= 0")):
+        code = main(["simulate", str(lab_plan), "--map", str(MAPS / "lab.yaml"), *args])
+        err = capsys.readouterr()[1]
+        assert code == 1 and message in err and "Traceback" not in err

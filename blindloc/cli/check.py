@@ -47,6 +47,7 @@ from blindloc.cli.timing import (
     CalibrationOpt,
     LookaheadOpt,
     LoopDeltaOpt,
+    LoopJobsOpt,
     MaxStagesOpt,
     OnLostOpt,
     RestartsOpt,
@@ -149,6 +150,7 @@ def simulate(
     delta: LoopDeltaOpt = None,
     initial_heading: StartHeadingOpt = None,
     max_stages: MaxStagesOpt = 40,
+    jobs: LoopJobsOpt = 0,
     on_lost: OnLostOpt = "stop",
     restarts: RestartsOpt = 3,
     calibration_stages: CalibrationOpt = 6,
@@ -201,6 +203,8 @@ def simulate(
         raise InputError(f"--trials must lie in 1..{MAX_TRIALS:,}, got {trials}")
     bias_range = parse_range(bias_text, "--bias")
     if online:
+        if jobs < 0:
+            raise InputError(f"--jobs must be >= 0 (0: the machine's cores), got {jobs}")
         if sweep or plot is not None or independent or model is not None or explain:
             raise InputError("--online chooses its own headings: drop --sweep, --plot, "
                              "--independent-errors, --model and --explain")
@@ -212,7 +216,7 @@ def simulate(
                         kidnap, delta, max_stages, score, on_lost_choice(on_lost, restarts),
                         restarts, spin_prior, speed_prior, epsilon, as_json, quiet,
                         calibration_stages,
-                        None if goal is None else parse_point(goal, "--goal"))
+                        None if goal is None else parse_point(goal, "--goal"), jobs)
         simulate_closed(plan_file, map_file, robot, {
             "sigma": sigma, "bias_sigma": bias_sigma, "drive_speed": drive_speed,
             "speed_sigma": speed_sigma, "latency": latency, "latency_sigma": latency_sigma,
@@ -226,7 +230,8 @@ def simulate(
                                    ("--initial-heading", initial_heading is not None),
                                    ("--kidnap", kidnap is not None),
                                    ("--epsilon", epsilon is not None),
-                                   ("--robot-radius", robot_radius is not None)) if v]
+                                   ("--robot-radius", robot_radius is not None),
+                                   ("--jobs", jobs != 0)) if v]
     if unused or bias_range[0] != bias_range[1]:
         raise InputError(f"{', '.join(unused) or '--bias LO,HI'} only with --online")
     if map_file is None:

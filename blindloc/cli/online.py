@@ -53,6 +53,8 @@ class Closed:
     calibration: int = 6
     #: Drive on to this point once localized (None: stop there).
     goal: tuple[float, float] | None = None
+    #: Processes that run the robots (0: one per core).
+    jobs: int = 0
 
 
 def simulate_closed(source: str, map_file: str | None, robot: str | None,
@@ -116,7 +118,8 @@ def simulate_closed(source: str, map_file: str | None, robot: str | None,
         goal = (point, onward_plan)
     with progress_bar("closed loop", ask.quiet) as update:
         out = simulate_online(w.physics, w.cells, w.profiles, sigma, clock, policy, ask.trials,
-                              ask.seed, progress=update, errors=e, rates=prior, goal=goal)
+                              ask.seed, progress=update, errors=e, rates=prior, goal=goal,
+                              jobs=ask.jobs)
     p50, p95 = (float(v) for v in np.percentile(out.stages, [50, 95]))
     lo, hi = out.ci95
     right = out.right_ci95

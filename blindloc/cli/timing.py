@@ -102,6 +102,11 @@ MaxStagesOpt = Annotated[int, typer.Option(
 LoopDeltaOpt = Annotated[float | None, typer.Option(
     "--delta", metavar="P", show_default="the plan's; 0.01 without a plan",
     help="The closed loop stops once one cell holds at least 1 - P of the mass.")]
+LoopJobsOpt = Annotated[int, typer.Option(
+    "--jobs", "-j", metavar="J", show_default="0",
+    help="With --online: worker processes that run the simulated robots (0: one per core). "
+         "Every robot has random streams of its own, so the numbers do not depend on J; "
+         "with --goal the robots run in one process.")]
 StartHeadingOpt = Annotated[float | None, typer.Option(
     "--initial-heading", metavar="RAD", show_default="the plan's; 0 without a plan",
     help="The heading the robot faces at the start, radians.")]

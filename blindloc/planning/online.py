@@ -14,7 +14,9 @@ speed off by a bias, a kidnapping.
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field, replace
 from typing import Literal
 
@@ -177,8 +179,8 @@ def simulate_online(physics: CSpace, cells: Cells, profiles: Profiles, sigma: fl
                     log: Callable[[int, dict[str, float | int]], None] | None = None,
                     errors: RobotErrors | None = None,
                     rates: RatePrior | None = None,
-                    goal: tuple[tuple[float, float], Callable[[Onward], Plan]] | None = None
-                    ) -> OnlineOutcome:
+                    goal: tuple[tuple[float, float], Callable[[Onward], Plan]] | None = None,
+                    jobs: int = 1) -> OnlineOutcome:
     """Localize simulated robots with the closed-loop policy.
 
     Each robot starts uniformly along the boundary of ``physics`` (or as ``errors`` says)
@@ -187,11 +189,15 @@ def simulate_online(physics: CSpace, cells: Cells, profiles: Profiles, sigma: fl
     and its drive is timed by ``clock`` at 1 + S times the model's speed. Its belief is a
     joint belief over ``cells`` updated with the duration.
 
+    Every robot draws from random streams of its own (seeded by ``seed`` and its index),
+    and the robots' starts from ``seed``: a robot's outcome depends on neither how many
+    processes run them nor in which order.
+
     Parameters
     ----------
     log : callable, optional
         ``log(robot, row)`` after each stage: the heading, the duration, the peak and
-        its cell.
+        its cell; robot by robot, in their order.
     errors : RobotErrors, optional
         The robots' errors beyond the heading noise (default: none).
     rates : RatePrior, optional
@@ -202,9 +208,14 @@ def simulate_online(physics: CSpace, cells: Cells, profiles: Profiles, sigma: fl
         its goal's plan (:mod:`~blindloc.planning.onward`), commanded as
         :func:`~blindloc.planning.onward.commands` says, each stopped drive timed for the
         model's speed and latency and run at the robot's own.
+    jobs : int
+        Processes that run the robots (0: one per core). The map's arrays go to each
+        process once; with a goal the robots run here, as its planner is not shipped.
     """
     if trials < 1 or seed < 0:
         raise InputError(f"needs trials >= 1 and a seed >= 0, got {trials} and {seed}")
+    if jobs < 0:
+        raise InputError(f"jobs must be >= 0 (0: the machine's cores), got {jobs}")
     e = errors or RobotErrors()
     rng = np.random.default_rng(seed)
     sim = Simulator(physics)
@@ -218,74 +229,158 @@ def simulate_online(physics: CSpace, cells: Cells, profiles: Profiles, sigma: fl
     else:
         starts, edges = sim.uniform_starts(trials, rng)
         begin = "boundary"
-
-    def localizer(r: int | None, first: float | None = None) -> Localizer:
-        return Localizer(cells, profiles, sigma, clock, policy,
-                         np.random.default_rng(seed if r is None else [seed, r]), first,
-                         start=begin, initial_sigma=e.initial_sigma,
-                         initial_heading=e.initial_heading, rates=rates)
-
+    run = _Run(physics, cells, profiles, sigma, clock, policy, seed, e, rates, begin,
+               starts, edges)
     # Every robot's first choice is made from the same prior: once.
-    first = localizer(None).next_heading()
-    out = {"stages": np.zeros(trials, np.int64), "localized": np.zeros(trials, bool),
-           "success": np.zeros(trials, bool), "final": np.zeros((trials, 2)),
-           "lost": np.zeros(trials, bool), "restarts": np.zeros(trials, np.int64),
-           "spin": np.zeros((trials, 3)), "speed": np.zeros((trials, 3)),
-           "kidnapped": np.zeros(trials, bool), "reached": np.zeros(trials, bool),
-           "onward": np.zeros(trials, np.int64)}
-    for r in range(trials):
-        # A stream of its own, so that drawing them leaves the robots' other draws as they
-        # were without them.
-        own = np.random.default_rng([seed, r, 1])
+    run = replace(run, first=run.localizer(None).next_heading())
+    jobs = min(jobs or (os.cpu_count() or 1), trials) if goal is None else 1
+    done: list[_Robot] = []
+    if jobs > 1:
+        with ProcessPoolExecutor(jobs, initializer=_init_worker, initargs=(run,)) as pool:
+            # Robots in chunks, so that a slow one does not hold its neighbours back;
+            # results are taken in the robots' order.
+            for robot in pool.map(_worker_robot, range(trials), chunksize=1):
+                done.append(robot)
+                _report(robot, len(done), trials, progress, log)
+    else:
+        for r in range(trials):
+            done.append(run.robot(r, goal))
+            _report(done[-1], r + 1, trials, progress, log)
+    return OnlineOutcome(np.array([d.stages for d in done], np.int64),
+                         np.array([d.localized for d in done], bool),
+                         np.array([d.success for d in done], bool), trials, seed,
+                         np.array([d.final for d in done], np.float64).reshape(trials, 2),
+                         np.array([d.lost for d in done], bool),
+                         np.array([d.restarts for d in done], np.int64),
+                         np.array([d.spin for d in done], np.float64).reshape(trials, 3),
+                         np.array([d.speed for d in done], np.float64).reshape(trials, 3),
+                         np.array([d.kidnapped for d in done], bool),
+                         np.array([d.reached for d in done], bool),
+                         np.array([d.onward for d in done], np.int64))
+
+
+@dataclass(frozen=True)
+class _Robot:
+    """One simulated robot's outcome, and its log's rows."""
+
+    index: int
+    stages: int
+    localized: bool
+    success: bool
+    final: tuple[float, float]
+    lost: bool
+    restarts: int
+    spin: tuple[float, float, float]
+    speed: tuple[float, float, float]
+    kidnapped: bool
+    reached: bool
+    onward: int
+    rows: list[dict[str, float | int]]
+
+
+def _report(robot: _Robot, done: int, trials: int,
+            progress: Callable[[int, int], None] | None,
+            log: Callable[[int, dict[str, float | int]], None] | None) -> None:
+    if log is not None:
+        for row in robot.rows:
+            log(robot.index, row)
+    if progress is not None:
+        progress(done, trials)
+
+
+@dataclass(frozen=True)
+class _Run:
+    """What every robot of one simulation shares: the map, the model, the starts."""
+
+    physics: CSpace
+    cells: Cells
+    profiles: Profiles
+    sigma: float
+    clock: DriveClock
+    policy: Policy
+    seed: int
+    errors: RobotErrors
+    rates: RatePrior | None
+    begin: Literal["boundary", "anywhere"]
+    starts: NDArray[np.float64]
+    edges: NDArray[np.int64]
+    first: float | None = None
+
+    def localizer(self, r: int | None) -> Localizer:
+        e = self.errors
+        return Localizer(self.cells, self.profiles, self.sigma, self.clock, self.policy,
+                         np.random.default_rng(self.seed if r is None else [self.seed, r]),
+                         self.first, start=self.begin, initial_sigma=e.initial_sigma,
+                         initial_heading=e.initial_heading, rates=self.rates)
+
+    def robot(self, r: int, goal: tuple[tuple[float, float], Callable[[Onward], Plan]]
+              | None = None) -> _Robot:
+        """Simulate robot ``r`` from its start, with its own random streams."""
+        e, clock, sigma, cells = self.errors, self.clock, self.sigma, self.cells
+        sim = Simulator(self.physics)
+        # Streams of its own: its biases, its heading noise and durations, its goal's
+        # drives; drawing one leaves the others as they were without it.
+        own = np.random.default_rng([self.seed, r, 1])
+        noise = np.random.default_rng([self.seed, r, 3])
         b, s = (float(own.uniform(*rng_range)) for rng_range in (e.bias, e.speed_bias))
         timer = replace(clock, speed=clock.speed * (1 + s)) if s else clock
         if e.latency is not None:
             timer = replace(timer, latency=float(own.uniform(*e.latency)))
-        q, edge = starts[r:r + 1].copy(), edges[r:r + 1].copy()
-        robot = localizer(r, first)
-        facing = e.initial_heading
-        theta = facing + (e.initial_sigma * float(own.standard_normal())
-                          if e.initial_sigma else 0.0)
+        q, edge = self.starts[r:r + 1].copy(), self.edges[r:r + 1].copy()
+        robot = self.localizer(r)
+        theta = e.initial_heading + (e.initial_sigma * float(own.standard_normal())
+                                     if e.initial_sigma else 0.0)
+        rows: list[dict[str, float | int]] = []
+        kidnapped = reached = False
+        made = 0
         while not robot.done:
             u = robot.next_heading()
-            theta += (1 + b) * robot.turn(u) + sigma * float(rng.standard_normal())
-            facing = u
+            theta += (1 + b) * robot.turn(u) + sigma * float(noise.standard_normal())
             before = q.copy()
             sim.drive(q, edge, np.array([theta]))
             seconds = float(timer.sample(np.array([float(np.hypot(*(q - before)[0]))]),
-                                         rng)[0])
+                                         noise)[0])
             robot.update(u, seconds)
             # Carried away between two stages: one that has just ended its loop stays.
             if e.kidnap is not None and robot.stage == e.kidnap and not robot.done:
                 q, edge = _carried(sim, q, e.kidnap_m, own)
-                out["kidnapped"][r] = True
+                kidnapped = True
             cell, mass = robot.peak
-            if log is not None:
-                log(r, {"stage": robot.stage, "heading": u, "duration": seconds,
-                        "peak": mass, "cell": cell})
-        out["stages"][r], out["final"][r] = robot.stage, q[0]
-        out["lost"][r], out["restarts"][r] = not robot.consistent, robot.restarts
+            rows.append({"stage": robot.stage, "heading": u, "duration": seconds,
+                         "peak": mass, "cell": cell})
+        final = q[0].copy()
         (m1, d1), (m2, d2) = robot.estimates()
-        out["spin"][r], out["speed"][r] = (b, m1, d1), (s, m2, d2)
+        success = False
         if robot.localized:
-            cell = robot.peak[0]
-            out["localized"][r] = True
-            out["success"][r] = float(np.hypot(*(q[0] - cells.mid[cell]))) <= \
+            success = float(np.hypot(*(q[0] - cells.mid[robot.peak[0]]))) <= \
                 cells.epsilon + 1e-9
             if goal is not None:
                 point, planner = goal
                 o = onward(robot)
-                made = planner(o)
-                _drive_on(sim, q, edge, theta, commands(made, o), b, s, sigma, clock, timer,
-                          np.random.default_rng([seed, r, 2]))
-                out["final"][r], out["onward"][r] = q[0], len(made.steps)
-                out["reached"][r] = float(np.hypot(*(q[0] - np.asarray(point)))) <= \
+                plan = planner(o)
+                _drive_on(sim, q, edge, theta, commands(plan, o), b, s, sigma, clock, timer,
+                          np.random.default_rng([self.seed, r, 2]))
+                final, made = q[0].copy(), len(plan.steps)
+                reached = float(np.hypot(*(q[0] - np.asarray(point)))) <= \
                     cells.epsilon + 1e-9
-        if progress is not None:
-            progress(r + 1, trials)
-    return OnlineOutcome(out["stages"], out["localized"], out["success"], trials, seed,
-                         out["final"], out["lost"], out["restarts"], out["spin"],
-                         out["speed"], out["kidnapped"], out["reached"], out["onward"])
+        return _Robot(r, robot.stage, robot.localized, success,
+                      (float(final[0]), float(final[1])), not robot.consistent,
+                      robot.restarts, (b, m1, d1), (s, m2, d2), kidnapped, reached, made,
+                      rows)
+
+
+#: This worker process's simulation (set by :func:`_init_worker`).
+_WORKER: _Run | None = None
+
+
+def _init_worker(run: _Run) -> None:
+    global _WORKER
+    _WORKER = run
+
+
+def _worker_robot(r: int) -> _Robot:
+    assert _WORKER is not None
+    return _WORKER.robot(r)
 
 
 def _drive_on(sim: Simulator, q: NDArray[np.float64], edge: NDArray[np.int64], theta: float,
