@@ -22,12 +22,11 @@ def _add_normal(out: NDArray[np.float64], ranked: NDArray[np.float64], mass: flo
     # of its top: found by bisection, so a row costs the durations its normal reaches.
     scale = mass / math.sqrt(2.0 * math.pi * var)
     half = 0.5 / var
+    a, b = 0, len(ranked)
     if cut < math.inf:
         reach = math.sqrt(cut / half)
-        a = np.searchsorted(ranked, mean - reach)
-        b = np.searchsorted(ranked, mean + reach, "right")
-    else:
-        a, b = 0, len(ranked)
+        a = int(np.searchsorted(ranked, mean - reach))
+        b = int(np.searchsorted(ranked, mean + reach, "right"))
     for j in range(a, b):
         t = ranked[j] - mean
         z = t * t * half
@@ -109,14 +108,17 @@ def trace(src: NDArray[np.int64], tgt: NDArray[np.int64], col: NDArray[np.int64]
           carried: NDArray[np.float64], lo: NDArray[np.float64], hi: NDArray[np.float64],
           start: NDArray[np.float64], end: NDArray[np.float64], mid: NDArray[np.float64],
           prev: NDArray[np.int64], nxt: NDArray[np.int64], spill: bool,
-          subheadings: NDArray[np.float64], weights: NDArray[np.float64]
+          subheadings: NDArray[np.float64], weights: NDArray[np.float64],
+          stay_cell: NDArray[np.int64], stay_col: NDArray[np.int64],
+          stay_weight: NDArray[np.float64]
           ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64],
                      NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """Trace the rays of blindloc.belief.rays.pieces: each piece at its sub-headings, spilled.
 
     Piece p goes from cell ``src[p]`` to the line of cell ``tgt[p]`` at headings ``lo[p] ..
     hi[p]`` with mass ``carried[p]`` (column ``col[p]``). Rows come in pieces' order:
-    per sub-heading, the spill before each target, the spill after, then the rays.
+    per sub-heading, the spill before each target, the spill after, then the rays; last,
+    the mass ``stay_weight`` that stays on cell ``stay_cell`` (column ``stay_col``).
     """
     n = len(src)
     s = len(subheadings)
@@ -168,7 +170,7 @@ def trace(src: NDArray[np.int64], tgt: NDArray[np.int64], col: NDArray[np.int64]
                 before[x, p] = max(half - tau, 0.0) / safe
                 after[x, p] = max(tau + half - 1.0, 0.0) / safe
                 spilled += (before[x, p] > 0) + (after[x, p] > 0)
-    total = s * n + spilled
+    total = s * n + spilled + len(stay_cell)
     o_src = np.empty(total, dtype=np.int64)
     o_tgt = np.empty(total, dtype=np.int64)
     o_col = np.empty(total, dtype=np.int64)
@@ -192,7 +194,60 @@ def trace(src: NDArray[np.int64], tgt: NDArray[np.int64], col: NDArray[np.int64]
             o_w[r] = carried[p] * weights[x] * (1 - before[x, p] - after[x, p])
             o_d[r], o_in[r] = dist[x, p], within[x, p]
             r += 1
+    for i in range(len(stay_cell)):
+        o_src[r], o_tgt[r], o_col[r] = stay_cell[i], stay_cell[i], stay_col[i]
+        o_w[r], o_d[r], o_in[r] = stay_weight[i], 0.0, 0.0
+        r += 1
     return o_src, o_tgt, o_col, o_w, o_d, o_in
+
+
+@njit(cache=True, nogil=True)
+def cut_bins(rows: NDArray[np.int64], cols: NDArray[np.int64], w: NDArray[np.float64],
+             offsets: NDArray[np.float64], width: float, keys: NDArray[np.float64],
+             starts: NDArray[np.int64], lows: NDArray[np.float64], highs: NDArray[np.float64],
+             targets: NDArray[np.int32], normal: NDArray[np.float64]
+             ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64],
+                        NDArray[np.float64], NDArray[np.float64], NDArray[np.float64],
+                        NDArray[np.float64]]:
+    """Cut each (cell, bin) mass where its cell's profile intervals start and end.
+
+    Bin b spans ``offsets[b] +- width / 2``; ``keys`` sort the intervals by source, then by
+    start relative to the source's normal (blindloc.belief.rays). Returns the pieces in
+    entry order, then interval order: source, target, column, the mass each carries, its
+    headings' bounds; and per entry the mass that stays (headings into its own wall).
+    """
+    n = len(rows)
+    first = np.empty(n, dtype=np.int64)
+    last = np.empty(n, dtype=np.int64)
+    left, right = np.empty(n), np.empty(n)
+    count = 0
+    for i in range(n):
+        c = rows[i]
+        centre = (offsets[cols[i]] - normal[c] + math.pi) % (2 * math.pi)
+        left[i], right[i] = centre - width / 2, centre + width / 2
+        a = np.searchsorted(keys, c * 8.0 + left[i], "right") - 1
+        b = np.searchsorted(keys, c * 8.0 + right[i], "right") - 1
+        first[i] = max(a, starts[c])
+        last[i] = min(b, starts[c + 1] - 1)
+        count += max(last[i] - first[i] + 1, 0)
+    src = np.empty(count, dtype=np.int64)
+    tgt = np.empty(count, dtype=np.int64)
+    col = np.empty(count, dtype=np.int64)
+    carried, lo, hi = np.empty(count), np.empty(count), np.empty(count)
+    stays = np.empty(n)
+    p = 0
+    for i in range(n):
+        base = normal[rows[i]] - math.pi
+        moved = 0.0
+        for k in range(first[i], last[i] + 1):
+            a, b = max(lows[k], base + left[i]), min(highs[k], base + right[i])
+            share = max(b - a, 0.0) / width
+            moved += share
+            src[p], tgt[p], col[p] = rows[i], targets[k], cols[i]
+            carried[p], lo[p], hi[p] = w[i] * share, a, b
+            p += 1
+        stays[i] = w[i] * max(1.0 - moved, 0.0)
+    return src, tgt, col, carried, lo, hi, stays
 
 
 @njit(cache=True, inline="always")
@@ -224,6 +279,11 @@ def duration_density(measured: float, distance: NDArray[np.float64],
         s = math.sqrt((tau * speed_sigma) ** 2 + latency_sigma ** 2 + 1e-8)
         t = measured - (tau + latency)
         a = within[i] / speed
+        # Beyond 12 std. devs. of every start and poll the density is below 1e-31 of its
+        # top, far under any outlier floor: zero, without the closed form's cancellation.
+        if t - a - r > 12.0 * s or t + a < -12.0 * s:
+            out[i] = 0.0
+            continue
         wide_a, wide_r = a > 1e-3 * s, r > 1e-3 * s
         if not wide_a and not wide_r:
             z = t / s

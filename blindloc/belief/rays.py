@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from blindloc._clock_kernels import trace
+from blindloc._clock_kernels import cut_bins, trace
 from blindloc.geometry.cells import Cells
 from blindloc.geometry.visibility import Profiles
 
@@ -240,31 +240,10 @@ def pieces(mass: NDArray[np.float64] | Entries, offsets: NDArray[np.float64], wi
     there, not at the midpoint.
     """
     e = mass if isinstance(mass, Entries) else entries(mass)
-    rows, cols, w = e.rows, e.cols, e.weight
-    phi = profiles.normal_angle[rows]
-    # The bin in the source's frame: headings relative to its normal, plus pi.
-    centre = np.remainder(offsets[cols] - phi + math.pi, 2 * math.pi)
-    left, right = centre - width / 2, centre + width / 2
-    keys = _keys(profiles)
-    start = profiles.offsets[rows]
-    stop = profiles.offsets[rows + 1]
-    first = np.maximum(np.searchsorted(keys, rows * 8.0 + left, side="right") - 1, start)
-    last = np.minimum(np.searchsorted(keys, rows * 8.0 + right, side="right") - 1, stop - 1)
-    count = np.maximum(last - first + 1, 0)
-    pair = np.repeat(np.arange(len(rows)), count)
-    k = first[pair] + np.arange(len(pair)) - np.repeat(np.cumsum(count) - count, count)
-    base = (phi - math.pi)[pair]
-    lo = np.maximum(profiles.lo[k], base + left[pair])
-    hi = np.minimum(profiles.hi[k], base + right[pair])
-    share = np.maximum(hi - lo, 0.0) / width
-    src, tgt = rows[pair], profiles.target[k].astype(np.int64)
+    src, tgt, col, carried, lo, hi, stays = cut_bins(
+        e.rows, e.cols, np.asarray(e.weight, dtype=np.float64),
+        np.asarray(offsets, dtype=np.float64), float(width), _keys(profiles),
+        profiles.offsets, profiles.lo, profiles.hi, profiles.target, profiles.normal_angle)
     prev, nxt = _ring_neighbours(cells)
-    traced = trace(src, tgt, cols[pair], w[pair] * share, lo, hi, cells.start, cells.end,
-                   cells.mid, prev, nxt, spill, _SUB, _QUAD)
-    stays = np.maximum(1.0 - np.bincount(pair, weights=share, minlength=len(rows)), 0.0)
-    zero = np.zeros(len(rows))
-    return Pieces(np.concatenate([traced[0], rows]).astype(np.int64, copy=False),
-                  np.concatenate([traced[1], rows]).astype(np.int64, copy=False),
-                  np.concatenate([traced[2], cols]).astype(np.int64, copy=False),
-                  np.concatenate([traced[3], w * stays]), np.concatenate([traced[4], zero]),
-                  np.concatenate([traced[5], zero]))
+    return Pieces(*trace(src, tgt, col, carried, lo, hi, cells.start, cells.end, cells.mid,
+                         prev, nxt, spill, _SUB, _QUAD, e.rows, e.cols, stays))
