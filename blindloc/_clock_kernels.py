@@ -273,30 +273,65 @@ def duration_density(measured: float, distance: NDArray[np.float64],
     limit, where the closed form would cancel to rounding noise.
     """
     out = np.empty(len(distance))
-    r = resolution
     for i in range(len(distance)):
-        tau = distance[i] / speed
-        s = math.sqrt((tau * speed_sigma) ** 2 + latency_sigma ** 2 + 1e-8)
-        t = measured - (tau + latency)
-        a = within[i] / speed
-        # Beyond 12 std. devs. of every start and poll the density is below 1e-31 of its
-        # top, far under any outlier floor: zero, without the closed form's cancellation.
-        if t - a - r > 12.0 * s or t + a < -12.0 * s:
-            out[i] = 0.0
-            continue
-        wide_a, wide_r = a > 1e-3 * s, r > 1e-3 * s
-        if not wide_a and not wide_r:
-            z = t / s
-            f = math.exp(-0.5 * z * z) / (s * math.sqrt(2 * math.pi))
-        elif not wide_a:
-            f = (_ndtr(t / s) - _ndtr((t - r) / s)) / r
-        elif not wide_r:
-            f = (_ndtr((t + a) / s) - _ndtr((t - a) / s)) / (2 * a)
-        else:
-            f = s / (2 * a * r) * (_psi((t + a) / s) - _psi((t - a) / s)
-                                   - _psi((t + a - r) / s) + _psi((t - a - r) / s))
-        out[i] = max(f, 0.0)
+        out[i] = _density(measured, distance[i], within[i], speed, speed_sigma, latency,
+                          latency_sigma, resolution)
     return out
+
+
+@njit(cache=True, inline="always")
+def _density(measured: float, distance: float, within: float, speed: float,
+             speed_sigma: float, latency: float, latency_sigma: float, r: float) -> float:
+    tau = distance / speed
+    s = math.sqrt((tau * speed_sigma) ** 2 + latency_sigma ** 2 + 1e-8)
+    t = measured - (tau + latency)
+    a = within / speed
+    # Beyond 12 std. devs. of every start and poll the density is below 1e-31 of its top,
+    # far under any outlier floor: zero, without the closed form's cancellation.
+    if t - a - r > 12.0 * s or t + a < -12.0 * s:
+        return 0.0
+    wide_a, wide_r = a > 1e-3 * s, r > 1e-3 * s
+    if not wide_a and not wide_r:
+        z = t / s
+        f = math.exp(-0.5 * z * z) / (s * math.sqrt(2 * math.pi))
+    elif not wide_a:
+        f = (_ndtr(t / s) - _ndtr((t - r) / s)) / r
+    elif not wide_r:
+        f = (_ndtr((t + a) / s) - _ndtr((t - a) / s)) / (2 * a)
+    else:
+        f = s / (2 * a * r) * (_psi((t + a) / s) - _psi((t - a) / s)
+                               - _psi((t + a - r) / s) + _psi((t - a - r) / s))
+    return max(f, 0.0)
+
+
+@njit(cache=True, nogil=True)
+def weigh_rays(source: NDArray[np.int64], target: NDArray[np.int64],
+               column: NDArray[np.int64], weight: NDArray[np.float64],
+               distance: NDArray[np.float64], within: NDArray[np.float64],
+               mass: NDArray[np.float64], shift: int, measured: float, speed: float,
+               speed_sigma: float, latency: float, latency_sigma: float, resolution: float,
+               outlier: float, horizon: float) -> tuple[NDArray[np.float64], float]:
+    """One robot's drive along rays traced once for several (blindloc.belief.clock).
+
+    Ray i carries ``weight[i]`` times the robot's mass at (``source[i]``, ``column[i] -
+    shift``) to (``target[i]``, the same column), times the measured duration's density at
+    its length, the outlier floor added. Returns the robot's mass after the drive (not
+    normalized) and the evidence: the density of the duration under its mass.
+    """
+    moved = np.zeros(mass.shape)
+    evidence = 0.0
+    for i in range(len(source)):
+        c = column[i] - shift
+        if c < 0 or c >= mass.shape[1]:
+            continue
+        w = weight[i] * mass[source[i], c]
+        if not w > 0:
+            continue
+        f = _density(measured, distance[i], within[i], speed, speed_sigma, latency,
+                     latency_sigma, resolution)
+        evidence += w * f
+        moved[target[i], c] += w * ((1 - outlier) * f + outlier / horizon)
+    return moved, evidence
 
 
 @njit(cache=True, nogil=True)

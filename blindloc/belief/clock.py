@@ -27,7 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.special import ndtr
 
-from blindloc._clock_kernels import diffuse_rows, duration_density
+from blindloc._clock_kernels import diffuse_rows, duration_density, weigh_rays
 from blindloc.belief.cell import WINDOW
 from blindloc.belief.joint import PRUNE, JointBelief, _kernel
 from blindloc.belief.rays import pieces
@@ -231,17 +231,13 @@ def timed_steps(beliefs: list[JointBelief], profiles: Profiles, cells: Cells, he
                ref.width, profiles, cells, spill)
     out = []
     for (m, first), belief, clock in zip(spreads, beliefs, clocks, strict=True):
-        col = p.column - (first - lo)
-        k = np.flatnonzero((col >= 0) & (col < m.shape[1]))
-        weight = p.weight[k] * m[p.source[k], col[k]]
-        k, weight = k[weight > 0], weight[weight > 0]
-        f = clock.density(measured, p.distance[k], p.within[k])
-        evidence = float(np.dot(weight, f))
+        moved, evidence = weigh_rays(p.source, p.target, p.column, p.weight, p.distance,
+                                     p.within, m, first - lo, float(measured), clock.speed,
+                                     clock.speed_sigma, clock.latency, clock.latency_sigma,
+                                     clock.resolution, clock.outlier, clock.horizon)
         if not evidence > 0:
             out.append((belief, 0.0))
             continue
-        moved = _scatter(m.shape, p.target[k], col[k],
-                         weight * ((1 - clock.outlier) * f + clock.outlier / clock.horizon))
         moved /= moved.sum()
         out.append((_stepped(belief, moved, first), evidence))
     return out
