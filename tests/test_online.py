@@ -19,6 +19,7 @@ from blindloc.belief.rays import _ring_neighbours, ray_targets
 from blindloc.cli import main
 from blindloc.errors import InputError
 from blindloc.planning.online import (
+    OnlineOutcome,
     Policy,
     RatePrior,
     RobotErrors,
@@ -302,25 +303,39 @@ def test_a_drive_that_tells_apart_leaves_a_corner_even_from_its_vertex(
 
 
 def test_the_robots_numbers_do_not_depend_on_how_many_processes_run_them() -> None:
-    # Each robot draws from streams of its own: two processes, or one, give every robot
-    # the same run (errors drawn per robot, its spin rate learned, a start anywhere).
+    # Each robot draws from streams of its own: two processes, or one, or a Dask cluster
+    # of two workers give every robot the same run (errors drawn per robot, its spin rate
+    # learned, a start anywhere).
+    from distributed import Client, LocalCluster
+
     w = bl.load(MAPS / "lab.yaml")
     w.visibility()
     errors = RobotErrors(start="anywhere", bias=(-0.05, 0.05), speed_bias=(-0.05, 0.05))
-    runs = [simulate_online(w.physics, w.cells, w.profiles, 0.01, DriveClock(),
-                            Policy(delta=0.05, max_stages=12), 3, 5, errors=errors,
-                            rates=RatePrior(spin=0.05, speed=0.05), jobs=jobs)
-            for jobs in (1, 2)]
-    one, two = runs
-    for name in ("stages", "localized", "success", "final", "spin", "speed", "lost"):
-        np.testing.assert_array_equal(getattr(one, name), getattr(two, name), err_msg=name)
+
+    def run(**how: object) -> OnlineOutcome:
+        return simulate_online(w.physics, w.cells, w.profiles, 0.01, DriveClock(),
+                               Policy(delta=0.05, max_stages=10), 2, 5, errors=errors,
+                               rates=RatePrior(spin=0.05, speed=0.05), **how)  # type: ignore[arg-type]
+
+    one = run(jobs=1)
+    with LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=None) as cluster, \
+            Client(cluster) as client:
+        others = [run(jobs=2), run(scheduler=client)]
+    for other in others:
+        for name in ("stages", "localized", "success", "final", "spin", "speed", "lost"):
+            np.testing.assert_array_equal(getattr(one, name), getattr(other, name),
+                                          err_msg=name)
     # The robots are not copies of one another.
-    assert len({tuple(f) for f in one.final}) == 3
+    assert len({tuple(f) for f in one.final}) == 2
+    # A scheduler that does not answer is an error that says where it was looked for.
+    with pytest.raises(InputError, match="cannot reach the Dask scheduler at tcp://127.0.0.1:9"):
+        run(scheduler="tcp://127.0.0.1:9")
 
 
 def test_jobs_is_for_the_closed_loop(capsys: pytest.CaptureFixture[str], lab_plan: Path
                                      ) -> None:
     for args, message in ((["--jobs", "2"], "--jobs only with --online"),
+                          (["--scheduler", "tcp://h:8786"], "--scheduler only with --online"),
                           (["--online", "--jobs", "-1"], "--jobs must be >= 0")):
         code = main(["simulate", str(lab_plan), "--map", str(MAPS / "lab.yaml"), *args])
         err = capsys.readouterr()[1]

@@ -51,6 +51,7 @@ from blindloc.cli.timing import (
     MaxStagesOpt,
     OnLostOpt,
     RestartsOpt,
+    SchedulerOpt,
     SpeedPriorOpt,
     SpinPriorOpt,
     StartHeadingOpt,
@@ -151,6 +152,7 @@ def simulate(
     initial_heading: StartHeadingOpt = None,
     max_stages: MaxStagesOpt = 40,
     jobs: LoopJobsOpt = 0,
+    scheduler: SchedulerOpt = None,
     on_lost: OnLostOpt = "stop",
     restarts: RestartsOpt = 3,
     calibration_stages: CalibrationOpt = 6,
@@ -216,7 +218,8 @@ def simulate(
                         kidnap, delta, max_stages, score, on_lost_choice(on_lost, restarts),
                         restarts, spin_prior, speed_prior, epsilon, as_json, quiet,
                         calibration_stages,
-                        None if goal is None else parse_point(goal, "--goal"), jobs)
+                        None if goal is None else parse_point(goal, "--goal"), jobs,
+                        scheduler)
         simulate_closed(plan_file, map_file, robot, {
             "sigma": sigma, "bias_sigma": bias_sigma, "drive_speed": drive_speed,
             "speed_sigma": speed_sigma, "latency": latency, "latency_sigma": latency_sigma,
@@ -231,7 +234,8 @@ def simulate(
                                    ("--kidnap", kidnap is not None),
                                    ("--epsilon", epsilon is not None),
                                    ("--robot-radius", robot_radius is not None),
-                                   ("--jobs", jobs != 0)) if v]
+                                   ("--jobs", jobs != 0),
+                                   ("--scheduler", scheduler is not None)) if v]
     if unused or bias_range[0] != bias_range[1]:
         raise InputError(f"{', '.join(unused) or '--bias LO,HI'} only with --online")
     if map_file is None:

@@ -55,6 +55,8 @@ class Closed:
     goal: tuple[float, float] | None = None
     #: Processes that run the robots (0: one per core).
     jobs: int = 0
+    #: A Dask scheduler's address that runs them instead (None: here).
+    scheduler: str | None = None
 
 
 def simulate_closed(source: str, map_file: str | None, robot: str | None,
@@ -119,7 +121,7 @@ def simulate_closed(source: str, map_file: str | None, robot: str | None,
     with progress_bar("closed loop", ask.quiet) as update:
         out = simulate_online(w.physics, w.cells, w.profiles, sigma, clock, policy, ask.trials,
                               ask.seed, progress=update, errors=e, rates=prior, goal=goal,
-                              jobs=ask.jobs)
+                              jobs=ask.jobs, scheduler=ask.scheduler)
     p50, p95 = (float(v) for v in np.percentile(out.stages, [50, 95]))
     lo, hi = out.ci95
     right = out.right_ci95

@@ -107,6 +107,11 @@ LoopJobsOpt = Annotated[int, typer.Option(
     help="With --online: worker processes that run the simulated robots (0: one per core). "
          "Every robot has random streams of its own, so the numbers do not depend on J; "
          "with --goal the robots run in one process.")]
+SchedulerOpt = Annotated[str | None, typer.Option(
+    "--scheduler", metavar="ADDRESS",
+    help="With --online: run the simulated robots on the Dask cluster whose scheduler is at "
+         "ADDRESS (tcp://host:8786) instead of --jobs processes here; the numbers are the "
+         "same. Needs pip install 'blindloc[cluster]' (docs/cli.md, Robots on a cluster).")]
 StartHeadingOpt = Annotated[float | None, typer.Option(
     "--initial-heading", metavar="RAD", show_default="the plan's; 0 without a plan",
     help="The heading the robot faces at the start, radians.")]

@@ -18,7 +18,7 @@ import os
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field, replace
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -180,7 +180,7 @@ def simulate_online(physics: CSpace, cells: Cells, profiles: Profiles, sigma: fl
                     errors: RobotErrors | None = None,
                     rates: RatePrior | None = None,
                     goal: tuple[tuple[float, float], Callable[[Onward], Plan]] | None = None,
-                    jobs: int = 1) -> OnlineOutcome:
+                    jobs: int = 1, scheduler: str | Any | None = None) -> OnlineOutcome:
     """Localize simulated robots with the closed-loop policy.
 
     Each robot starts uniformly along the boundary of ``physics`` (or as ``errors`` says)
@@ -211,6 +211,9 @@ def simulate_online(physics: CSpace, cells: Cells, profiles: Profiles, sigma: fl
     jobs : int
         Processes that run the robots (0: one per core). The map's arrays go to each
         process once; with a goal the robots run here, as its planner is not shipped.
+    scheduler : str or distributed.Client, optional
+        Run the robots on this Dask cluster instead (:mod:`~blindloc.planning.cluster`);
+        not with a goal.
     """
     if trials < 1 or seed < 0:
         raise InputError(f"needs trials >= 1 and a seed >= 0, got {trials} and {seed}")
@@ -235,7 +238,18 @@ def simulate_online(physics: CSpace, cells: Cells, profiles: Profiles, sigma: fl
     run = replace(run, first=run.localizer(None).next_heading())
     jobs = min(jobs or (os.cpu_count() or 1), trials) if goal is None else 1
     done: list[_Robot] = []
-    if jobs > 1:
+    if scheduler is not None:
+        if goal is not None:
+            raise InputError("robots that drive on to a goal run in one process, not on a "
+                             "cluster: its planner is not shipped")
+        from blindloc.planning.cluster import on_cluster
+
+        def take(robot: _Robot) -> None:
+            done.append(robot)
+            _report(robot, len(done), trials, progress, log)
+
+        on_cluster(run, trials, scheduler, take)
+    elif jobs > 1:
         with ProcessPoolExecutor(jobs, initializer=_init_worker, initargs=(run,)) as pool:
             # Robots in chunks, so that a slow one does not hold its neighbours back;
             # results are taken in the robots' order.
