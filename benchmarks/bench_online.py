@@ -76,13 +76,16 @@ def run(path: Path, robots: int, rates: RatePrior | None) -> tuple[dict[str, lis
     w = load(path)
     w.visibility()
     policy = Policy(delta=0.01)
-    # Compiles the kernels and fills the map's caches outside the timing.
-    simulate_online(w.physics, w.cells, w.profiles, 0.01, DriveClock(), Policy(max_stages=1),
-                    trials=1, seed=SEED, rates=rates)
+    # Loads the compiled kernels and fills the map's caches outside the timing (with the
+    # rates known: the first heading of a loop that learns them is not cheap).
+    simulate_online(w.physics, w.cells, w.profiles, 0.01, DriveClock(), Policy(max_stages=2),
+                    trials=1, seed=SEED)
     t0 = time.perf_counter()
     with timed(PHASES) as found:
         out = simulate_online(w.physics, w.cells, w.profiles, 0.01, DriveClock(), policy,
                               trials=robots, seed=SEED, rates=rates)
+    # The first lookahead is the heading every robot starts with, chosen once before any.
+    found["first heading"], found["decision"] = found["decision"][:1], found["decision"][1:]
     return dict(found), time.perf_counter() - t0, [int(s) for s in out.stages]
 
 
@@ -99,8 +102,10 @@ def bench_online(lines: list[str], robots: dict[str, int] | None = None) -> None
                 t = found.get(label, [])
                 cells.append(f"{statistics.median(t):.3f} / {np.percentile(t, 90):.3f}"
                              if t else "-")
+            first = found["first heading"][0]
             rows.append(f"| {name} | {setting} | {robots[name]} | {sum(stages)} | "
-                        + " | ".join(cells) + f" | {seconds / robots[name]:.1f} |")
+                        + " | ".join(cells) + f" | {first:.1f} | "
+                        f"{(seconds - first) / robots[name]:.1f} |")
     lines += [
         "## The closed loop's thinking, per decision and per phase", "",
         f"`simulate_online` at delta 0.01, a 3% speed error, seed {SEED}, one process (BLAS "
@@ -108,12 +113,14 @@ def bench_online(lines: list[str], robots: dict[str, int] | None = None) -> None
         "robots made: the *decision* is the lookahead that picks the next heading (the "
         "robot waits on it before each drive); the *belief update* takes the drive's "
         "duration (the rate nodes' update, with the replays of nodes placed anew, and the "
-        "drives of the alternatives that watch for a lost robot, are its parts). Issue 29 "
+        "drives of the alternatives that watch for a lost robot, are its parts). The first "
+        "heading, the same for every robot, is chosen once before any starts: its seconds "
+        "are apart, and not in the seconds per robot. Issue 29 "
         "asks for a median decision of at most 1.0 s on Willow Garage and 0.1 s on the "
         "office.", "",
         "| map | rates | robots | stages | decision | belief update | of which rates "
-        "| of which alternatives | s / robot |",
-        "|---|---|---:|---:|---:|---:|---:|---:|---:|", *rows, ""]
+        "| of which alternatives | first heading, once (s) | s / robot |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|", *rows, ""]
 
 
 def main() -> None:
