@@ -103,6 +103,56 @@ def diffuse_rows(mass: NDArray[np.float64], first: int, lo: int, hi: int, bins: 
     return out
 
 
+@njit(cache=True, inline="always")
+def _pair(a: int, b: int, start: NDArray[np.float64], end: NDArray[np.float64],
+          mid: NDArray[np.float64]) -> tuple[float, ...]:
+    # What every heading of a drive from cell a's midpoint to cell b's line shares: a's
+    # midpoint, b's start and edge, a's half edge, |edge|^2, then the length's terms.
+    mx, my = mid[a, 0], mid[a, 1]
+    sx, sy = start[b, 0], start[b, 1]
+    ex, ey = end[b, 0] - sx, end[b, 1] - sy
+    wx, wy = sx - mx, sy - my
+    tx, ty = (end[a, 0] - start[a, 0]) / 2, (end[a, 1] - start[a, 1]) / 2
+    gap = math.hypot(wx, wy)
+    edge2 = ex * ex + ey * ey
+    # The ray meets the target cell itself, so its length lies between the cell's nearest
+    # and farthest points (a ray nearly along the cell's line would otherwise meet the line
+    # far beyond its ends).
+    along = min(max(-(wx * ex + wy * ey) / max(edge2, 1e-300), 0.0), 1.0)
+    near = math.hypot(wx + along * ex, wy + along * ey)
+    far = max(gap, math.hypot(wx + ex, wy + ey))
+    return (mx, my, sx, sy, ex, ey, tx, ty, edge2, wx * ey - wy * ex, tx * ey - ty * ex,
+            near, far, gap, 20 * math.hypot(tx, ty))
+
+
+@njit(cache=True, inline="always")
+def _ray_length(dx: float, dy: float, g: tuple[float, ...]) -> tuple[float, float]:
+    # The length along the unit vector (dx, dy) from the pair ``g`` (:func:`_pair`), and
+    # how much it changes (+-) as the start slides along its source cell.
+    ex, ey, num, slide, near, far, gap, cap = g[4], g[5], g[9], g[10], g[11], g[12], g[13], \
+        g[14]
+    den = dx * ey - dy * ex
+    if abs(den) > 1e-12:
+        # Grazing a wall, the length varies by more than the cell's own length: capped.
+        return max(min(max(num / den, near), far), 0.0), min(abs(slide / den), cap)
+    return max(min(max(gap, near), far), 0.0), 0.0
+
+
+@njit(cache=True, nogil=True)
+def ray_lengths(src: NDArray[np.int64], tgt: NDArray[np.int64], heading: NDArray[np.float64],
+                start: NDArray[np.float64], end: NDArray[np.float64], mid: NDArray[np.float64]
+                ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Return the lengths of drives from the sources' midpoints to the targets' lines.
+
+    With them, how much each length changes (+-) as the start moves along its source cell.
+    """
+    dist, within = np.empty(len(src)), np.empty(len(src))
+    for p in range(len(src)):
+        dist[p], within[p] = _ray_length(math.cos(heading[p]), math.sin(heading[p]),
+                                         _pair(src[p], tgt[p], start, end, mid))
+    return dist, within
+
+
 @njit(cache=True, nogil=True)
 def trace(src: NDArray[np.int64], tgt: NDArray[np.int64], col: NDArray[np.int64],
           carried: NDArray[np.float64], lo: NDArray[np.float64], hi: NDArray[np.float64],
@@ -128,33 +178,13 @@ def trace(src: NDArray[np.int64], tgt: NDArray[np.int64], col: NDArray[np.int64]
     after = np.zeros((s, n))
     spilled = 0
     for p in range(n):
-        a, b = src[p], tgt[p]
-        mx, my = mid[a, 0], mid[a, 1]
-        sx, sy = start[b, 0], start[b, 1]
-        ex, ey = end[b, 0] - sx, end[b, 1] - sy
-        wx, wy = sx - mx, sy - my
-        tx, ty = (end[a, 0] - start[a, 0]) / 2, (end[a, 1] - start[a, 1]) / 2
-        gap = math.hypot(wx, wy)
-        edge2 = ex * ex + ey * ey
-        # The ray meets the target cell itself, so its length lies between the cell's
-        # nearest and farthest points.
-        along = min(max(-(wx * ex + wy * ey) / max(edge2, 1e-300), 0.0), 1.0)
-        num = wx * ey - wy * ex
-        slide = tx * ey - ty * ex
-        near = math.hypot(wx + along * ex, wy + along * ey)
-        far = max(gap, math.hypot(wx + ex, wy + ey))
-        cap = 20 * math.hypot(tx, ty)
+        g = _pair(src[p], tgt[p], start, end, mid)
+        mx, my, sx, sy, ex, ey, tx, ty, edge2 = g[0], g[1], g[2], g[3], g[4], g[5], g[6], \
+            g[7], g[8]
         for x in range(s):
             h = (lo[p] + hi[p]) / 2 + subheadings[x] * (hi[p] - lo[p])
             dx, dy = math.cos(h), math.sin(h)
-            den = dx * ey - dy * ex
-            if abs(den) > 1e-12:
-                d = min(max(num / den, near), far)
-                spread = min(abs(slide / den), cap)
-            else:
-                d = min(max(gap, near), far)
-                spread = 0.0
-            d = max(d, 0.0)
+            d, spread = _ray_length(dx, dy, g)
             dist[x, p], within[x, p] = d, spread
             if not spill:
                 continue

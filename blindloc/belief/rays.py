@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from blindloc._clock_kernels import cut_bins, trace
+from blindloc._clock_kernels import cut_bins, ray_lengths, trace
 from blindloc.geometry.cells import Cells
 from blindloc.geometry.visibility import Profiles
 
@@ -42,96 +42,14 @@ def _keys(profiles: Profiles) -> NDArray[np.float64]:
     return keys
 
 
-@dataclass(frozen=True)
-class _Pairs:
-    """Rays from source cells' midpoints to target cells' lines, less their headings.
-
-    What every heading of a (source, target) pair shares is gathered once: a bin's mass is
-    traced at three headings, so :func:`pieces` would otherwise gather it thrice.
-    """
-
-    mid: NDArray[np.float64]
-    start: NDArray[np.float64]
-    edge: NDArray[np.float64]
-    half: NDArray[np.float64]
-    num: NDArray[np.float64]
-    slide: NDArray[np.float64]
-    near: NDArray[np.float64]
-    far: NDArray[np.float64]
-    gap: NDArray[np.float64]
-    cap: NDArray[np.float64]
-    edge2: NDArray[np.float64]
-
-    @classmethod
-    def of(cls, cells: Cells, source: NDArray[np.int64], target: NDArray[np.int64]) -> _Pairs:
-        m = cells.mid[source]
-        st = cells.start[target]
-        e = cells.end[target] - st
-        w = st - m
-        t = (cells.end[source] - cells.start[source]) / 2
-        gap = np.hypot(*w.T)
-        edge2 = np.einsum("ij,ij->i", e, e)
-        # The ray meets the target cell itself, so its length lies between the cell's
-        # nearest and farthest points (a ray nearly along the cell's line would otherwise
-        # meet the line far beyond its ends).
-        along = np.clip(-np.einsum("ij,ij->i", w, e) / np.maximum(edge2, 1e-300), 0, 1)
-        return cls(mid=m, start=st, edge=e, half=t,
-                   num=w[:, 0] * e[:, 1] - w[:, 1] * e[:, 0],
-                   slide=t[:, 0] * e[:, 1] - t[:, 1] * e[:, 0],
-                   near=np.hypot(*(w + along[:, None] * e).T),
-                   far=np.maximum(gap, np.hypot(*(w + e).T)), gap=gap,
-                   cap=20 * np.hypot(*t.T), edge2=edge2)
-
-    def length(self, ray: NDArray[np.float64]
-               ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Return the rays' lengths along unit vectors ``ray`` (one row per pair).
-
-        With them, how much each length changes (+-) as the start moves along its source
-        cell, metres.
-        """
-        e = self.edge
-        den = ray[:, 0] * e[:, 1] - ray[:, 1] * e[:, 0]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            ok = np.abs(den) > 1e-12
-            dist = np.clip(np.where(ok, self.num / den, self.gap), self.near, self.far)
-            # Grazing a wall, the length varies by more than the cell's own length: capped.
-            spread = np.where(ok, np.minimum(np.abs(self.slide / den), self.cap), 0.0)
-        return np.asarray(np.maximum(dist, 0.0)), np.asarray(spread)
-
-    def spill(self, ray: NDArray[np.float64], distance: NDArray[np.float64]
-              ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Return the share of each ray's robots that land past the target cell's ends.
-
-        A robot anywhere along its source cell lands along the target's line within a
-        range about the midpoint's ray; the parts of that (uniform) range beyond the target
-        cell's ends go to the cells before and after it along the ring.
-        """
-        d, e, t = ray, self.edge, self.half
-        hit = self.mid + distance[:, None] * d
-        tau = np.clip(np.einsum("ij,ij->i", hit - self.start, e) / np.maximum(self.edge2, 1e-300),
-                      0.0, 1.0)
-        num = np.abs(t[:, 0] * d[:, 1] - t[:, 1] * d[:, 0])
-        den = np.abs(e[:, 0] * d[:, 1] - e[:, 1] * d[:, 0])
-        with np.errstate(divide="ignore", invalid="ignore"):
-            half = np.where(den > 1e-12, np.minimum(num / den, 1.0), 1.0)
-        half = np.where(num > 0, half, 0.0)
-        safe = np.maximum(2 * half, 1e-300)
-        before = np.where(half > 0, np.maximum(half - tau, 0.0) / safe, 0.0)
-        after = np.where(half > 0, np.maximum(tau + half - 1.0, 0.0) / safe, 0.0)
-        return before, after
-
-
-def _unit(heading: NDArray[np.float64]) -> NDArray[np.float64]:
-    return np.column_stack([np.cos(heading), np.sin(heading)])
-
-
 def _length(cells: Cells, source: NDArray[np.int64], target: NDArray[np.int64],
             heading: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Return the rays' lengths from the sources' midpoints to the targets' lines.
 
     With them, how much each length changes (+-) as the start moves along its source cell.
     """
-    return _Pairs.of(cells, source, target).length(_unit(heading))
+    return ray_lengths(np.asarray(source, dtype=np.int64), np.asarray(target, dtype=np.int64),
+                       np.asarray(heading, dtype=np.float64), cells.start, cells.end, cells.mid)
 
 
 def ray_targets(profiles: Profiles, cells: Cells, source: NDArray[np.int64],
@@ -231,13 +149,14 @@ def pieces(mass: NDArray[np.float64] | Entries, offsets: NDArray[np.float64], wi
 
     ``mass`` is dense, or its :class:`Entries`. Bin b spans ``offsets[b] +- width / 2``.
     Each bin is cut where the source's profile intervals start and end, as the joint model
-    cuts it; each piece goes to its interval's
-    target with its share of the bin, traced at three headings of the piece (the ray's
-    length varies along it). The rest of the bin (headings into the source's own wall)
-    stays. With ``spill`` the robots that start away from the source's midpoint and so
-    land past the target cell's ends go to the cells beside it (:meth:`_Pairs.spill`):
-    once the clock pins a drive's length to millimetres, which cell it ends on is decided
-    there, not at the midpoint.
+    cuts it; each piece goes to its interval's target with its share of the bin, traced at
+    three headings of the piece (the ray's length varies along it). The rest of the bin
+    (headings into the source's own wall) stays. With ``spill`` the robots that start away
+    from the source's midpoint and so land past the target cell's ends go to the cells
+    beside it (their landings are uniform over a range about the midpoint's ray, cut at the
+    target's ends): once the clock pins a drive's length to millimetres, which cell it ends
+    on is decided there, not at the midpoint. The compiled loops are
+    :func:`~blindloc._clock_kernels.cut_bins` and :func:`~blindloc._clock_kernels.trace`.
     """
     e = mass if isinstance(mass, Entries) else entries(mass)
     src, tgt, col, carried, lo, hi, stays = cut_bins(

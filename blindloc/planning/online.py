@@ -42,7 +42,8 @@ from blindloc.planning.settings import Plan
 from blindloc.sim.simulate import Simulator, Stopping, drive_stage, wilson
 
 __all__ = ["LOOKAHEAD_FLOOR", "Localizer", "OnlineOutcome", "Policy", "RatePrior",
-           "RobotErrors", "choose", "lookahead", "outcomes", "simulate_online"]
+           "RobotErrors", "choose", "first_heading", "lookahead", "outcomes",
+           "simulate_online"]
 
 @dataclass(frozen=True)
 class RobotErrors:
@@ -180,7 +181,8 @@ def simulate_online(physics: CSpace, cells: Cells, profiles: Profiles, sigma: fl
                     errors: RobotErrors | None = None,
                     rates: RatePrior | None = None,
                     goal: tuple[tuple[float, float], Callable[[Onward], Plan]] | None = None,
-                    jobs: int = 1, scheduler: str | Any | None = None) -> OnlineOutcome:
+                    jobs: int = 1, scheduler: str | Any | None = None,
+                    first: float | None = None) -> OnlineOutcome:
     """Localize simulated robots with the closed-loop policy.
 
     Each robot starts uniformly along the boundary of ``physics`` (or as ``errors`` says)
@@ -214,6 +216,9 @@ def simulate_online(physics: CSpace, cells: Cells, profiles: Profiles, sigma: fl
     scheduler : str or distributed.Client, optional
         Run the robots on this Dask cluster instead (:mod:`~blindloc.planning.cluster`);
         not with a goal.
+    first : float, optional
+        The heading every robot starts with, as :func:`first_heading` gives it for these
+        arguments (default: computed here).
     """
     if trials < 1 or seed < 0:
         raise InputError(f"needs trials >= 1 and a seed >= 0, got {trials} and {seed}")
@@ -235,7 +240,10 @@ def simulate_online(physics: CSpace, cells: Cells, profiles: Profiles, sigma: fl
     run = _Run(physics, cells, profiles, sigma, clock, policy, seed, e, rates, begin,
                starts, edges)
     # Every robot's first choice is made from the same prior: once.
-    run = replace(run, first=run.localizer(None).next_heading())
+    if first is None:
+        first = first_heading(cells, profiles, sigma, clock, policy, seed, begin,
+                              e.initial_sigma, e.initial_heading, rates)
+    run = replace(run, first=first)
     jobs = min(jobs or (os.cpu_count() or 1), trials) if goal is None else 1
     done: list[_Robot] = []
     if scheduler is not None:
@@ -271,6 +279,21 @@ def simulate_online(physics: CSpace, cells: Cells, profiles: Profiles, sigma: fl
                          np.array([d.kidnapped for d in done], bool),
                          np.array([d.reached for d in done], bool),
                          np.array([d.onward for d in done], np.int64))
+
+
+def first_heading(cells: Cells, profiles: Profiles, sigma: float, clock: DriveClock,
+                  policy: Policy, seed: int, start: Literal["boundary", "anywhere"],
+                  initial_sigma: float = 0.0, initial_heading: float = 0.0,
+                  rates: RatePrior | None = None) -> float:
+    """Return the heading the closed loop's first drive takes, before anything is measured.
+
+    The lookahead from the prior (along the walls, or anywhere), its draws seeded by
+    ``seed``: what :func:`simulate_online` gives every robot of a run with that seed, and
+    what a robot's loop (``localize``) takes with seed 1.
+    """
+    return Localizer(cells, profiles, sigma, clock, policy, np.random.default_rng(seed),
+                     None, start=start, initial_sigma=initial_sigma,
+                     initial_heading=initial_heading, rates=rates).next_heading()
 
 
 @dataclass(frozen=True)
@@ -320,12 +343,12 @@ class _Run:
     edges: NDArray[np.int64]
     first: float | None = None
 
-    def localizer(self, r: int | None) -> Localizer:
+    def localizer(self, r: int) -> Localizer:
         e = self.errors
         return Localizer(self.cells, self.profiles, self.sigma, self.clock, self.policy,
-                         np.random.default_rng(self.seed if r is None else [self.seed, r]),
-                         self.first, start=self.begin, initial_sigma=e.initial_sigma,
-                         initial_heading=e.initial_heading, rates=self.rates)
+                         np.random.default_rng([self.seed, r]), self.first, start=self.begin,
+                         initial_sigma=e.initial_sigma, initial_heading=e.initial_heading,
+                         rates=self.rates)
 
     def robot(self, r: int, goal: tuple[tuple[float, float], Callable[[Onward], Plan]]
               | None = None) -> _Robot:
