@@ -65,8 +65,7 @@ class Mixture:
         errors = np.asarray((lo + np.arange(span) - self.centre) * self.width, dtype=np.float64)
         held = sum(len(e.weight) for e in self._entries)
         if held * 8 > self.cells * span:
-            mass, _ = _stack([(m, f) for (_, m, _, _), f in zip(self.parts, shifts,
-                                                                strict=True)], self.cells)
+            mass, errors = self.at(turned)
             return entries(mass), errors
         keys = np.concatenate([e.rows * span + e.cols + (f - lo)
                                for e, f in zip(self._entries, shifts, strict=True)])
