@@ -721,9 +721,12 @@ def test_plan_that_stops_short_exits_3(capsys: pytest.CaptureFixture[str],
     (["--goal", "2"], "--goal: expected 2 numbers"),
     (["--goal", "5,5"], "lies inside an obstacle or outside the map"),
     (["--goal", "nan,2"], "--goal: expected finite numbers"),
+    (["--time-limit", "-1"], "--time-limit must be >= 0"),
+    (["--time-limit", "nan"], "--time-limit must be >= 0"),
 ], ids=["alpha-high", "alpha-zero", "epsilon", "sigma", "entropy", "alphas", "jobs", "search",
         "initial-sigma-negative", "initial-sigma-nan", "initial-sigma-large", "start",
-        "goal-one-number", "goal-outside", "goal-not-a-number"])
+        "goal-one-number", "goal-outside", "goal-not-a-number", "time-limit-negative",
+        "time-limit-nan"])
 def test_plan_bad_values_are_one_line_exit_1(capsys: pytest.CaptureFixture[str],
                                              tmp_path: Path, args: list[str],
                                              says: str) -> None:

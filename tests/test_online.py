@@ -302,7 +302,8 @@ def test_a_drive_that_tells_apart_leaves_a_corner_even_from_its_vertex(
     assert sum(stranded(*e) > 0.3 for e in ends) >= 3
 
 
-def test_the_robots_numbers_do_not_depend_on_how_many_processes_run_them() -> None:
+def test_the_robots_numbers_do_not_depend_on_how_many_processes_run_them(
+        monkeypatch: pytest.MonkeyPatch) -> None:
     # Each robot draws from streams of its own: two processes, or one, or a Dask cluster
     # of two workers give every robot the same run (errors drawn per robot, its spin rate
     # learned, a start anywhere).
@@ -328,6 +329,9 @@ def test_the_robots_numbers_do_not_depend_on_how_many_processes_run_them() -> No
     # The robots are not copies of one another.
     assert len({tuple(f) for f in one.final}) == 2
     # A scheduler that does not answer is an error that says where it was looked for.
+    import blindloc.planning.cluster as cluster_module
+
+    monkeypatch.setattr(cluster_module, "CONNECT_SECONDS", 1)
     with pytest.raises(InputError, match="cannot reach the Dask scheduler at tcp://127.0.0.1:9"):
         run(scheduler="tcp://127.0.0.1:9")
 

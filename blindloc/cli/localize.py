@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -298,6 +299,12 @@ def plan(
     ] = 20_000,
     verify_seed: Annotated[int, typer.Option(
         metavar="S", help="Random seed of that simulation.")] = 1,
+    time_limit: Annotated[float, typer.Option(
+        metavar="S", help="Seconds the whole command may take (map, visibility, search, "
+                          "verification): the searches stop in time and the best plan found "
+                          "by then is written, verified, with \"out_of_time\" in its result "
+                          "and exit 3 if it does not localize. Such a plan depends on the "
+                          "machine's speed. 0: no limit.")] = 120.0,
     region: RegionOpt = None,
     unknown_free: UnknownFreeOpt = False,
     simplify: SimplifyOpt = None,
@@ -329,6 +336,8 @@ def plan(
         raise InputError(f"--verify must lie in 0..{MAX_TRIALS:,} simulated robots, got {verify}")
     if verify_seed < 0:
         raise InputError(f"--verify-seed must be >= 0, got {verify_seed}")
+    if not (math.isfinite(time_limit) and time_limit >= 0):
+        raise InputError(f"--time-limit must be >= 0 seconds (0: no limit), got {time_limit}")
     settings = Settings(sigma=sigma, alpha=alpha, candidates=candidates, delta=delta,
                         max_steps=max_steps, initial_heading=initial_heading, entropy=kind,
                         alphas=extra, widen=widen, directions=directions, rate=rate,
@@ -360,8 +369,10 @@ def plan(
         def update_plan(stages: int, h: float, mass: float) -> None:
             show(f"planning, {now[0]}: stage {stages}, entropy {h:.3f}, peak {mass:.4f}")
 
+        left = None if time_limit == 0 else \
+            max(time_limit - (time.perf_counter() - t0), 1e-3)
         result = w.plan(settings, jobs=jobs, progress=update_plan, phase=update_phase,
-                        verify=verify, verify_seed=verify_seed)
+                        verify=verify, verify_seed=verify_seed, time_limit=left)
     # Only a plan made for a given robot records one: default plans stay as they were.
     put_text(output, w.plan_json(result, None if robot is None else
                                  profile.override(radius=w.map.robot_radius)))
@@ -379,6 +390,9 @@ def plan(
                   f"{'localized' if result.localized else 'NOT localized'}, "
                   f"{time.perf_counter() - t0:.1f} s"
                   + ("" if output == "-" else f"; wrote {output}"))
+        if result.out_of_time:
+            err.print(f"the time limit ({time_limit:g} s) stopped the search: this is the best "
+                      "plan it found (--time-limit 0: no limit)", highlight=False)
         r = result.robustness
         if r is not None:
             noise = "not even half the noise" if r.noise_scale is None else \

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import copy
 import os
+import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 from dataclasses import replace
@@ -38,6 +39,12 @@ GOAL_REACH = 0.5
 
 #: A plan from anywhere tries this many first drives (by :meth:`_Planner.first_headings`).
 FIRST_TRIES = 4
+
+#: Under a time limit the searches stop this many verifications' time before it: the best
+#: plan's own, and the robustness report's eight simulations after it, with room to spare.
+RESERVE_VERIFICATIONS = 10
+#: Before the first verification is timed, they stop this share of the limit before it.
+RESERVE_SHARE = 0.1
 
 #: The extra alphas the last resort of ``--search auto`` tries for every candidate pair.
 WIDER_ALPHAS = (0.02, 0.05, 0.2, 0.3, 0.5)
@@ -70,7 +77,8 @@ def plan(cells: Cells, profiles: Profiles, geometry: Geometry | Callable[[], Geo
          progress: Callable[[int, float, float], None] | None = None,
          store: Store | None = None, phase: Callable[[str], None] | None = None,
          verify: Callable[..., Verified] | None = None,
-         endgame: tuple[CSpace, CSpace] | None = None) -> Plan:
+         endgame: tuple[CSpace, CSpace] | None = None,
+         deadline: float | None = None) -> Plan:
     """Plan the headings that gather the belief into one cell (Algorithm 4, or a beam search).
 
     Parameters
@@ -109,6 +117,11 @@ def plan(cells: Cells, profiles: Profiles, geometry: Geometry | Callable[[], Geo
         (:func:`blindloc.planning.reach.plan_goal`: corner pushes and drives the clock
         stops); without, the plan ends on the goal's nearest cell, which must lie within
         :data:`GOAL_REACH` of it.
+    deadline : float, optional
+        When to be done (a ``time.monotonic()`` value). The searches stop early enough for
+        the best plan's verification and robustness report (:data:`RESERVE_VERIFICATIONS`)
+        and return the best plan found by then, marked ``out_of_time`` if it does not
+        localize. Such a plan depends on the machine's speed, not only on the settings.
 
     Returns
     -------
@@ -123,6 +136,8 @@ def plan(cells: Cells, profiles: Profiles, geometry: Geometry | Callable[[], Geo
     planner = _Planner(cells, profiles, geometry,
                        replace(s, max_steps=s.max_steps - (s.start == "anywhere")),
                        store=store, phase=phase)
+    if deadline is not None:
+        planner.deadline = deadline - RESERVE_SHARE * max(deadline - time.monotonic(), 0.0)
     if jobs < 0:
         raise InputError(f"jobs must be >= 0 (0: the machine's cores), got {jobs}")
     if jobs == 0:
@@ -150,7 +165,7 @@ def plan(cells: Cells, profiles: Profiles, geometry: Geometry | Callable[[], Geo
     if s.goal is not None and endgame is not None:
         def localize(aimed: Settings) -> Plan:
             return plan(cells, profiles, geometry, aimed, prior=p0, jobs=jobs, progress=progress,
-                        store=store, phase=phase)
+                        store=store, phase=phase, deadline=deadline)
 
         def belief(headings: list[float]) -> tuple[NDArray[np.float64], JointBelief | None]:
             b = planner.start(p0) if not planner.k0 else None
@@ -174,7 +189,11 @@ def plan(cells: Cells, profiles: Profiles, geometry: Geometry | Callable[[], Geo
         out = _outcome(planner, p0, headings, s)
         if verify is None or not out.localized:
             return out
+        t0 = time.monotonic()
         checked = verify(headings, out.point)
+        if deadline is not None and planner.deadline is not None:
+            spent = time.monotonic() - t0
+            planner.deadline = min(planner.deadline, deadline - RESERVE_VERIFICATIONS * spent)
         return replace(out, verified=checked, localized=holds(checked, s.delta))
 
     searches = auto_searches(planner) if s.search == "auto" else \
@@ -191,7 +210,7 @@ def plan(cells: Cells, profiles: Profiles, geometry: Geometry | Callable[[], Geo
     margin, retried = 0.0, False
     try:
         # Cheapest first (auto); each next search only if the best plan so far falls short.
-        while queue:
+        while queue and (best is None or not planner.late()):
             who, search, first = queue.pop(0)
             prefix: list[float] = []
             if planner.k0:
@@ -225,6 +244,8 @@ def plan(cells: Cells, profiles: Profiles, geometry: Geometry | Callable[[], Geo
             planner.threads.shutdown()
             planner.threads = None
     assert best is not None
+    if not best.localized and planner.late():
+        best = replace(best, out_of_time=True)
     if verify is not None and best.verified is None:
         # Not localized: the user still learns what the physics makes of it.
         best = replace(best, verified=verify([st.heading for st in best.steps], best.point))

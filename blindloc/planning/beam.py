@@ -157,7 +157,7 @@ def _beam(planner: _Planner, p0: _Belief, pool: ProcessPoolExecutor | None,
         return [_expand(planner, *a) for a in args]
 
     for k in range(len(start) + 1, len(start) + stages + 1):
-        if best_pick >= goal:
+        if best_pick >= goal or planner.late():
             break
         expanded = run([(b[2], k, None, key) for b in beams])
         if s.model == "joint":

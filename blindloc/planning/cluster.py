@@ -16,6 +16,9 @@ from typing import Any, Protocol
 
 from blindloc.errors import InputError
 
+#: How long a scheduler named by its address may take to answer, seconds.
+CONNECT_SECONDS = 10
+
 
 class Robots(Protocol):
     """What the cluster runs: robot ``r``'s simulation, from the run every robot shares."""
@@ -40,7 +43,7 @@ def on_cluster(run: Robots, trials: int, address: str | Any,
     client: Any = address
     if own:
         try:
-            client = Client(address, timeout="10s")  # type: ignore[no-untyped-call]
+            client = Client(address, timeout=f"{CONNECT_SECONDS}s")  # type: ignore[no-untyped-call]
         except (OSError, TimeoutError, ValueError) as exc:
             raise InputError(f"cannot reach the Dask scheduler at {address}: {exc}") from exc
     try:

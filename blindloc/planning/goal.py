@@ -44,7 +44,7 @@ def to_goal(planner: _Planner, start: Sequence[float], b: _Belief,
     kinds = ("stay", "any") if planner.large else ("stay", "any", "gather")
     for width in (f * s.beam_width for f in (1, 2, 3)):
         for kind in kinds:
-            if best[0] >= 1 - s.delta / 2:
+            if best[0] >= 1 - s.delta / 2 or planner.late():
                 break
             key = place_score(planner, kind, f"{kind}:goal", "goal",
                               partial(data.goal_stages, kind, target))

@@ -112,7 +112,7 @@ def _greedy(planner: _Planner, p: _Belief, pool: ProcessPoolExecutor | None,
     headings: list[float] = []
     h = planner.entropy(p.p)
     alphas = tuple(dict.fromkeys((s.alpha, *s.alphas)))
-    while len(headings) < s.max_steps and peak(p.p)[1] < 1 - s.delta:
+    while len(headings) < s.max_steps and peak(p.p)[1] < 1 - s.delta and not planner.late():
         k = len(headings)
         budget = s.max_steps - k
         best = None

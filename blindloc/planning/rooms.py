@@ -380,7 +380,7 @@ def rooms_search(planner: _Planner, p0: _Belief,
     first: dict[tuple[int, float], tuple[tuple[float, ...], _Belief]] = {}
     done: set[tuple[int, float, str]] = set()
     finishing = False
-    while tries:
+    while tries and not (best is not None and planner.late()):
         width, fill, kind = tries.pop(0)
         done.add((width, fill, kind))
         if (width, fill) not in first:
@@ -391,6 +391,11 @@ def rooms_search(planner: _Planner, p0: _Belief,
                                            width=width, stages=ROOM_STAGES, pick=room_mass,
                                            goal=fill, patience=ROOM_PATIENCE)
         start, b = first[width, fill]
+        if planner.late():
+            # Out of time: what the room phase gathered is the plan, not a corner's values.
+            if best is None:
+                best = (_peak(b.p), -len(start), list(start))
+            break
         room = int(np.argmax(np.bincount(label, b.p, minlength=count))) if aim is None else aim
         if kind == "gather":
             planner.say("rooms search: gathering the mass (shortest paths)")

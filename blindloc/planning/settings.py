@@ -234,6 +234,9 @@ class Plan:
     robustness : Robustness, optional
         How much more heading noise and spin-rate bias the plan survives (a verified,
         localized plan).
+    out_of_time : bool
+        Whether the time limit stopped the searches before one localized: the plan is the
+        best found by then.
     """
 
     settings: Settings
@@ -248,3 +251,4 @@ class Plan:
     goal: tuple[float, float] | None = None
     verified: Verified | None = None
     robustness: Robustness | None = None
+    out_of_time: bool = False

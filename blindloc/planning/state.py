@@ -8,6 +8,7 @@ process holds its own copy in :data:`_WORKER`, set once when the pool starts.
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -99,6 +100,12 @@ class _Planner:
         #: The spin-rate biases the belief is predicted over, with their weights (none: 0).
         self.biases = [(z * settings.bias_sigma, w) for z, w in BIAS_NODES] \
             if settings.bias_sigma > 0 else []
+        #: When the searches must stop (``time.monotonic()``), or None: no limit.
+        self.deadline: float | None = None
+
+    def late(self) -> bool:
+        """Whether the searches are out of time: each stops and returns its best so far."""
+        return self.deadline is not None and time.monotonic() >= self.deadline
 
     @property
     def geometry(self) -> Geometry:

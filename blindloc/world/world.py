@@ -11,6 +11,7 @@ Examples
 from __future__ import annotations
 
 import math
+import time
 import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
@@ -270,7 +271,8 @@ class World:
     def plan(self, settings: Settings | None = None, *, prior: NDArray[np.float64] | None = None,
              jobs: int = 0, progress: Callable[[int, float, float], None] | None = None,
              phase: Callable[[str], None] | None = None, verify: int = VERIFY_TRIALS,
-             verify_seed: int = 1, **overrides: Any) -> Plan:
+             verify_seed: int = 1, time_limit: float | None = None,
+             **overrides: Any) -> Plan:
         """Plan the headings that gather the belief into one cell (active localization).
 
         Parameters
@@ -291,6 +293,10 @@ class World:
             plan counts as localized only if their success reaches 1 - delta too.
         verify_seed : int
             Their random seed.
+        time_limit : float, optional
+            Seconds from now by which the plan, verified, is returned: the searches stop in
+            time and the best plan found by then is returned (``out_of_time`` if it does not
+            localize). None: no limit.
         **overrides
             Settings fields by name, e.g. ``delta=0.01, search="rooms"``.
 
@@ -311,11 +317,15 @@ class World:
             raise InputError(f"verification needs trials >= 0 and a seed >= 0, got {verify} "
                              f"and {verify_seed}")
 
+        if time_limit is not None and not (math.isfinite(time_limit) and time_limit > 0):
+            raise InputError(f"the time limit must be a positive number of seconds, got "
+                             f"{time_limit}")
+        deadline = None if time_limit is None else time.monotonic() + time_limit
         check = verifier(self.physics, self.epsilon, self.snap, s, verify, verify_seed, phase)
         made = make_plan(self.cells, self.profiles, lambda: self.geometry, s, prior=prior,
                          jobs=jobs, progress=progress, store=self, phase=phase,
                          verify=check if verify else None,
-                         endgame=(self.cspace, self.physics))
+                         endgame=(self.cspace, self.physics), deadline=deadline)
         if not (verify and made.localized):
             return made
         if phase is not None:
