@@ -336,10 +336,9 @@ def test_the_robots_numbers_do_not_depend_on_how_many_processes_run_them(
         run(scheduler="tcp://127.0.0.1:9")
 
 
-def test_jobs_is_for_the_closed_loop(capsys: pytest.CaptureFixture[str], lab_plan: Path
-                                     ) -> None:
-    for args, message in ((["--jobs", "2"], "--jobs only with --online"),
-                          (["--scheduler", "tcp://h:8786"], "--scheduler only with --online"),
+def test_a_scheduler_is_for_the_closed_loop(capsys: pytest.CaptureFixture[str],
+                                            lab_plan: Path) -> None:
+    for args, message in ((["--scheduler", "tcp://h:8786"], "--scheduler only with --online"),
                           (["--online", "--jobs", "-1"], "--jobs must be >= 0")):
         code = main(["simulate", str(lab_plan), "--map", str(MAPS / "lab.yaml"), *args])
         err = capsys.readouterr()[1]

@@ -455,3 +455,32 @@ def test_bias_and_sweep_mistakes_are_one_line(capsys: pytest.CaptureFixture[str]
                                                says: str) -> None:
     code, _, err = run(capsys, "simulate", lab_plan, "--map", MAPS / "lab.yaml", *args)
     assert code == 1 and says in err and "Traceback" not in err
+
+
+def test_blocks_of_robots_give_the_same_numbers_on_any_number_of_processes(
+        capsys: pytest.CaptureFixture[str], lab_plan: Path) -> None:
+    w = load(MAPS / "lab.yaml")
+    doc = json.loads(lab_plan.read_text())
+    trials = 2 * simmod.BLOCK + 5_000
+    one = w.simulate(doc, trials, seed=3, bias_sigma=0.01, jobs=1)
+    two = w.simulate(doc, trials, seed=3, bias_sigma=0.01, jobs=2)
+    for name in ("final", "distance", "stuck"):
+        np.testing.assert_array_equal(getattr(one, name), getattr(two, name), err_msg=name)
+    assert one.success == two.success and one.trials == trials
+    # Block 0 is the run of up to BLOCK robots, as it always was; the next blocks draw anew.
+    first = w.simulate(doc, simmod.BLOCK, seed=3, bias_sigma=0.01)
+    np.testing.assert_array_equal(one.final[:simmod.BLOCK], first.final)
+    assert not np.array_equal(one.final[simmod.BLOCK:2 * simmod.BLOCK], first.final)
+    # The stuck shares are those of every robot: the blocks' weighted by their sizes.
+    assert np.all((0 <= one.stuck) & (one.stuck <= 1))
+    assert abs(one.success - first.success) < 4 * first.half_width
+    # On the command line: --jobs changes nothing of what is printed.
+    outs = []
+    for jobs in (1, 2):
+        code, out, _ = run(capsys, "simulate", lab_plan, "--map", MAPS / "lab.yaml",
+                           "--trials", trials, "--json", "--jobs", jobs)
+        outs.append(out)
+    assert outs[0] == outs[1] and json.loads(outs[0])["trials"] == trials
+    code, out, err = run(capsys, "simulate", lab_plan, "--map", MAPS / "lab.yaml",
+                         "--jobs", -1)
+    assert code == 1 and "--jobs must be >= 0" in err

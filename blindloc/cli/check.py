@@ -62,6 +62,7 @@ from blindloc.cli.timing import (
 from blindloc.errors import InputError
 from blindloc.robot.profile import nominal
 from blindloc.sim.explain import explain as explain_gaps
+from blindloc.sim.pool import processes
 from blindloc.sim.robustness import summarize
 from blindloc.sim.robustness import sweep as robust_sweep
 from blindloc.sim.simulate import MAX_TRIALS, Outcome, Stopping
@@ -204,9 +205,8 @@ def simulate(
     if not 1 <= trials <= MAX_TRIALS:
         raise InputError(f"--trials must lie in 1..{MAX_TRIALS:,}, got {trials}")
     bias_range = parse_range(bias_text, "--bias")
+    processes(jobs)  # refuses a negative --jobs
     if online:
-        if jobs < 0:
-            raise InputError(f"--jobs must be >= 0 (0: the machine's cores), got {jobs}")
         if sweep or plot is not None or independent or model is not None or explain:
             raise InputError("--online chooses its own headings: drop --sweep, --plot, "
                              "--independent-errors, --model and --explain")
@@ -217,9 +217,8 @@ def simulate(
                                                                  "--speed-bias"),
                         kidnap, delta, max_stages, score, on_lost_choice(on_lost, restarts),
                         restarts, spin_prior, speed_prior, epsilon, as_json, quiet,
-                        calibration_stages,
-                        None if goal is None else parse_point(goal, "--goal"), jobs,
-                        scheduler)
+                        calibration_stages, None if goal is None else
+                        parse_point(goal, "--goal"), jobs, scheduler)
         simulate_closed(plan_file, map_file, robot, {
             "sigma": sigma, "bias_sigma": bias_sigma, "drive_speed": drive_speed,
             "speed_sigma": speed_sigma, "latency": latency, "latency_sigma": latency_sigma,
@@ -234,7 +233,6 @@ def simulate(
                                    ("--kidnap", kidnap is not None),
                                    ("--epsilon", epsilon is not None),
                                    ("--robot-radius", robot_radius is not None),
-                                   ("--jobs", jobs != 0),
                                    ("--scheduler", scheduler is not None)) if v]
     if unused or bias_range[0] != bias_range[1]:
         raise InputError(f"{', '.join(unused) or '--bias LO,HI'} only with --online")
@@ -284,7 +282,8 @@ def simulate(
         check_initial_sigma(initial_sigma)
     target = run.target
     if sweep:
-        _sweep(run, trials, seed, base, where, independent, initial_sigma, as_json, quiet)
+        _sweep(run, trials, seed, base, where, independent, initial_sigma, as_json, quiet,
+               jobs)
         return
     # A drive the clock stops goes as far as the robot simulated does: its speed error and
     # latency, when given, else the plan's.
@@ -296,7 +295,7 @@ def simulate(
                                  independent=independent, progress=update,
                                  initial_sigma=initial_sigma, bias=bias,
                                  bias_sigma=profile.bias_sigma, stopping=stopping,
-                                 keep=trials if explain else 0)
+                                 keep=trials if explain else 0, jobs=jobs)
     # The plan's own claim, unless asked to predict for other conditions.
     recompute = chosen is not None or sigma is not None or base != run.sigma or \
         noise_scale != 1.0 or \
@@ -377,7 +376,8 @@ def simulate(
 
 def _sweep(run: PlanRun, trials: int, seed: int, sigma: float,
            where: tuple[float, float] | Literal["anywhere", "boundary"] | None,
-           independent: bool, initial_sigma: float | None, as_json: bool, quiet: bool) -> None:
+           independent: bool, initial_sigma: float | None, as_json: bool, quiet: bool,
+           jobs: int) -> None:
     # A table or one JSON object; exit 3 when short of 1 - delta at the plan's conditions.
     delta = float(run.doc["planner"]["delta"])
 
@@ -388,7 +388,7 @@ def _sweep(run: PlanRun, trials: int, seed: int, sigma: float,
                                   bias_sigma=0.0)
 
     with progress_bar("sweeping", quiet) as update:
-        grid = robust_sweep(trial, trials, seed, progress=update)
+        grid = robust_sweep(trial, trials, seed, progress=update, jobs=jobs)
     own = grid.success[grid.noise_scales.index(1.0)][grid.biases.index(0.0)]
     summary = summarize(grid, delta)
     if as_json:

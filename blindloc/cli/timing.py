@@ -104,9 +104,10 @@ LoopDeltaOpt = Annotated[float | None, typer.Option(
     help="The closed loop stops once one cell holds at least 1 - P of the mass.")]
 LoopJobsOpt = Annotated[int, typer.Option(
     "--jobs", "-j", metavar="J", show_default="0",
-    help="With --online: worker processes that run the simulated robots (0: one per core). "
-         "Every robot has random streams of its own, so the numbers do not depend on J; "
-         "with --goal the robots run in one process.")]
+    help="Worker processes (0: one per core) for the simulated robots: with --online each "
+         "robot, else blocks of 20,000 robots and the points of --sweep. Every robot or "
+         "block has random streams of its own, so the numbers do not depend on J; with "
+         "--online --goal the robots run in one process.")]
 SchedulerOpt = Annotated[str | None, typer.Option(
     "--scheduler", metavar="ADDRESS",
     help="With --online: run the simulated robots on the Dask cluster whose scheduler is at "

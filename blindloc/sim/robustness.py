@@ -13,6 +13,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 from blindloc.errors import InputError
+from blindloc.sim.pool import ordered
 from blindloc.sim.simulate import Outcome
 
 #: The sweep's multiples of the plan's sigma, and its spin-rate biases.
@@ -80,7 +81,7 @@ class Robustness:
 
 def sweep(run: Trial, trials: int, seed: int, noise_scales: Sequence[float] = NOISE_SCALES,
           biases: Sequence[float] = BIASES,
-          progress: Callable[[int, int], None] | None = None) -> Sweep:
+          progress: Callable[[int, int], None] | None = None, jobs: int = 1) -> Sweep:
     """Simulate a plan at every noise scale and bias of a grid.
 
     Parameters
@@ -93,6 +94,9 @@ def sweep(run: Trial, trials: int, seed: int, noise_scales: Sequence[float] = NO
         The grid.
     progress : callable, optional
         ``progress(points_done, points)`` after each grid point.
+    jobs : int
+        Worker processes for the grid points (0: the machine's cores); ``run`` must draw
+        from its own seed, so the grid is the same whatever ``jobs``.
 
     Returns
     -------
@@ -101,19 +105,20 @@ def sweep(run: Trial, trials: int, seed: int, noise_scales: Sequence[float] = NO
     """
     if not noise_scales or not biases:
         raise InputError("a sweep needs at least one noise scale and one bias")
-    rows, widths = [], []
-    total, done = len(noise_scales) * len(biases), 0
-    for scale in noise_scales:
-        row, width = [], []
-        for bias in biases:
-            out = run(scale, bias)
-            row.append(out.success)
-            width.append(out.half_width)
-            done += 1
-            if progress is not None:
-                progress(done, total)
-        rows.append(tuple(row))
-        widths.append(tuple(width))
+    points = [(scale, bias) for scale in noise_scales for bias in biases]
+
+    def point(at: tuple[float, float]) -> tuple[float, float]:
+        out = run(*at)
+        return out.success, out.half_width
+
+    def done(i: int) -> None:
+        if progress is not None:
+            progress(i + 1, len(points))
+
+    found = ordered(point, points, jobs, done)
+    n = len(biases)
+    rows = [tuple(s for s, _ in found[i:i + n]) for i in range(0, len(found), n)]
+    widths = [tuple(w for _, w in found[i:i + n]) for i in range(0, len(found), n)]
     return Sweep(tuple(noise_scales), tuple(biases), tuple(rows), tuple(widths), trials, seed)
 
 

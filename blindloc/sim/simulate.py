@@ -23,6 +23,7 @@ from blindloc._kernels import drive
 from blindloc.errors import InputError
 from blindloc.geometry._edgegrid import drive_indexed, edge_grid
 from blindloc.geometry.cspace import CSpace
+from blindloc.sim.pool import ordered, processes
 
 #: A robot this close (metres) to a vertex stands in that corner, on both of its walls.
 CORNER = 1e-7
@@ -34,6 +35,9 @@ SLACK = 1e-9
 #: Most trials, and most trials x stages (each draws one normal: 8 bytes kept per draw).
 MAX_TRIALS = 10_000_000
 MAX_DRAWS = 200_000_000
+
+#: Robots per block of a simulation: each block draws from a random stream of its own.
+BLOCK = 20_000
 
 #: Trials driven per kernel call (bounds memory; the result does not depend on it).
 CHUNK = 4096
@@ -289,8 +293,11 @@ def simulate(cspace: CSpace, headings: Sequence[float], sigma: float, target: tu
              initial_sigma: float = 0.0, bias: float = 0.0, bias_sigma: float = 0.0,
              turned: Sequence[float] | None = None, snap: float = 1e-6,
              distances: Sequence[float | None] | None = None,
-             stopping: Stopping | None = None) -> Outcome:
+             stopping: Stopping | None = None, jobs: int = 1) -> Outcome:
     """Run a plan ``trials`` times with random starts and heading errors.
+
+    The robots run in blocks of :data:`BLOCK`, block 0 drawn from ``seed`` and block ``b``
+    from ``[seed, b]``, so the outcome is the same whatever ``jobs``.
 
     Parameters
     ----------
@@ -333,6 +340,8 @@ def simulate(cspace: CSpace, headings: Sequence[float], sigma: float, target: tu
         drives to the bump (the default for every stage).
     stopping : Stopping, optional
         How far a stopped drive goes (default :class:`Stopping`'s).
+    jobs : int
+        Worker processes for the blocks (0: the machine's cores).
 
     Returns
     -------
@@ -361,51 +370,61 @@ def simulate(cspace: CSpace, headings: Sequence[float], sigma: float, target: tu
     if len(stops) != k or any(d is not None and not (math.isfinite(d) and d > 0)
                               for d in stops):
         raise InputError(f"need one distance (> 0 metres) or None per stage, got {stops}"[:200])
-    sim = Simulator(cspace, snap=snap)
-    rng = np.random.default_rng(seed)
-    u = np.asarray(headings, dtype=np.float64)
     if not (math.isfinite(initial_sigma) and initial_sigma >= 0):
         raise InputError(f"the initial heading sigma must be >= 0 radians, got {initial_sigma}")
-    if start is None:
-        q, edge = sim.uniform_starts(trials, rng)
-    elif isinstance(start, str):
-        q, edge = sim.area_starts(trials, rng)
-    else:
-        where, on = sim.locate(start)
-        q = np.tile(where, (trials, 1))
-        edge = np.full(trials, on, dtype=np.int64)
-    r = rng.standard_normal((trials, k)) * sigma
-    if independent:
-        error = r * np.sqrt(np.arange(1, k + 1))
-    else:
-        error = np.cumsum(r, axis=1)
-    if initial_sigma > 0:
-        # Drawn after the stages' errors, so a plan's other draws do not change with it.
-        error += rng.standard_normal((trials, 1)) * initial_sigma
-    if bias != 0 or bias_sigma > 0:
-        spins = turns(u) if turned is None else np.asarray(turned, dtype=np.float64)
-        if spins.shape != u.shape:
-            raise InputError(f"{len(spins)} turns for {k} headings")
-        # Drawn last, so that a plan's other draws do not change with it.
-        rate = bias + (rng.standard_normal((trials, 1)) * bias_sigma if bias_sigma > 0 else 0)
-        error = error + rate * np.cumsum(spins)
-    # Drawn last, so that a plan's other draws do not change with them.
+    sim = Simulator(cspace, snap=snap)
+    u = np.asarray(headings, dtype=np.float64)
+    spins = turns(u) if turned is None else np.asarray(turned, dtype=np.float64)
+    if spins.shape != u.shape:
+        raise InputError(f"{len(spins)} turns for {k} headings")
+    at = None if start is None or isinstance(start, str) else sim.locate(start)
+    sizes = [min(BLOCK, trials - first) for first in range(0, trials, BLOCK)]
     stopping = stopping or Stopping()
-    travel = {stage: stopping.travel(d, rng, trials) for stage, d in enumerate(stops)
-              if d is not None}
-    if travel:
-        factor = stopping.factors(rng, trials)
-        travel = {stage: t * factor for stage, t in travel.items()}
-    keep = min(keep, trials)
-    paths = np.empty((keep, k + 1, 2))
-    paths[:, 0] = q[:keep]
-    stuck = np.empty(k)
-    for stage in range(k):
-        moved = drive_stage(sim, q, edge, u[stage] + error[:, stage], travel.get(stage))
-        stuck[stage] = 1 - moved / trials
-        paths[:, stage + 1] = q[:keep]
-        if progress is not None:
-            progress(stage + 1, k)
+    serial = processes(jobs) == 1 or len(sizes) == 1
+
+    def block(b: int) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        # Block 0 draws from the seed alone: up to BLOCK robots, a run is what it always was.
+        rng = np.random.default_rng(seed if b == 0 else [seed, b])
+        n = sizes[b]
+        if at is not None:
+            q, edge = np.tile(at[0], (n, 1)), np.full(n, at[1], dtype=np.int64)
+        else:
+            q, edge = sim.uniform_starts(n, rng) if start is None else sim.area_starts(n, rng)
+        r = rng.standard_normal((n, k)) * sigma
+        error = r * np.sqrt(np.arange(1, k + 1)) if independent else np.cumsum(r, axis=1)
+        if initial_sigma > 0:
+            # Drawn after the stages' errors, so a plan's other draws do not change with it.
+            error += rng.standard_normal((n, 1)) * initial_sigma
+        if bias != 0 or bias_sigma > 0:
+            # Drawn last, so that a plan's other draws do not change with it.
+            rate = bias + (rng.standard_normal((n, 1)) * bias_sigma if bias_sigma > 0 else 0)
+            error = error + rate * np.cumsum(spins)
+        # Drawn last, so that a plan's other draws do not change with them.
+        travel = {stage: stopping.travel(d, rng, n) for stage, d in enumerate(stops)
+                  if d is not None}
+        if travel:
+            factor = stopping.factors(rng, n)
+            travel = {stage: t * factor for stage, t in travel.items()}
+        kept = max(0, min(n, keep - b * BLOCK))
+        paths = np.empty((kept, k + 1, 2))
+        paths[:, 0] = q[:kept]
+        moved = np.empty(k)
+        for stage in range(k):
+            moved[stage] = drive_stage(sim, q, edge, u[stage] + error[:, stage],
+                                       travel.get(stage))
+            paths[:, stage + 1] = q[:kept]
+            if progress is not None and serial:
+                progress(b * k + stage + 1, len(sizes) * k)
+        return q, moved, paths
+
+    def finished(b: int) -> None:
+        if progress is not None and not serial:
+            progress((b + 1) * k, len(sizes) * k)
+
+    parts = ordered(block, range(len(sizes)), 1 if serial else jobs, finished)
+    q = np.concatenate([part[0] for part in parts])
+    stuck = 1 - np.sum([part[1] for part in parts], axis=0) / trials
+    paths = np.concatenate([part[2] for part in parts])
     distance = np.hypot(*(q - np.asarray(target)).T)
     wins = int(np.count_nonzero(distance <= radius + SLACK))
     return Outcome(trials=trials, seed=seed, final=q, distance=distance, success=wins / trials,

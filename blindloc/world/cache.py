@@ -36,6 +36,15 @@ def default_cache_dir() -> Path:
     return Path(base) / "blindloc"
 
 
+def cache_dir_of(cache: bool | str | Path | None) -> Path | None:
+    """Return the cache folder ``load(cache=...)`` means: the default for True, else none."""
+    if cache is True:
+        return default_cache_dir()
+    if cache is False or cache is None:
+        return None
+    return Path(cache)
+
+
 def cache_key(sha256: str, epsilon: float, robot_radius: float,
               cells: Cells | None = None) -> dict[str, Any]:
     """Return the metadata a cached profile must match.

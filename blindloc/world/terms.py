@@ -91,8 +91,8 @@ def simulate_terms(physics: CSpace, epsilon: float, snap: float, t: PlanTerms, t
                    independent: bool = False, keep: int = 0,
                    progress: Callable[[int, int], None] | None = None,
                    initial_sigma: float | None = None, bias: float = 0.0,
-                   bias_sigma: float | None = None, stopping: Stopping | None = None
-                   ) -> Outcome:
+                   bias_sigma: float | None = None, stopping: Stopping | None = None,
+                   jobs: int = 1) -> Outcome:
     """Simulate a plan in ``physics`` (see :meth:`blindloc.world.World.simulate`)."""
     where = t.start if start is None else start
     return simulate(physics, t.headings, t.sigma if sigma is None else sigma, t.target,
@@ -102,7 +102,7 @@ def simulate_terms(physics: CSpace, epsilon: float, snap: float, t: PlanTerms, t
                     initial_sigma=t.initial_sigma if initial_sigma is None else initial_sigma,
                     bias=bias, bias_sigma=t.bias_sigma if bias_sigma is None else bias_sigma,
                     turned=t.turns, snap=snap, distances=t.distances,
-                    stopping=stopping or t.stopping)
+                    stopping=stopping or t.stopping, jobs=jobs)
 
 
 #: A verification whose interval straddles 1 - delta is rerun with 4 times the robots, up to

@@ -41,9 +41,9 @@ from blindloc.robot.profile import RobotProfile
 from blindloc.sim.simulate import Outcome, Stopping
 from blindloc.world.bundled import resolve_map
 from blindloc.world.cache import (
+    cache_dir_of,
     cache_key,
     cache_path,
-    default_cache_dir,
     graph_key,
     load_arrays,
     load_graph,
@@ -351,7 +351,7 @@ class World:
                  independent: bool = False, keep: int = 0,
                  progress: Progress | None = None, initial_sigma: float | None = None,
                  bias: float = 0.0, bias_sigma: float | None = None,
-                 stopping: Stopping | None = None) -> Outcome:
+                 stopping: Stopping | None = None, jobs: int = 1) -> Outcome:
         """Check a plan by Monte Carlo simulation of the robot's physics.
 
         The robots move in :attr:`physics`, whose arcs are far finer than the model's.
@@ -383,6 +383,8 @@ class World:
             Std. dev. of a spin-rate bias drawn per robot and added (default: the plan's).
         stopping : Stopping, optional
             How far the drives the clock stops go (default: the plan's).
+        jobs : int
+            Worker processes for the blocks of robots (0: every core); the same outcome.
 
         Returns
         -------
@@ -392,15 +394,8 @@ class World:
         return simulate_terms(self.physics, self.epsilon, self.snap, plan_terms(plan), trials,
                               seed, sigma=sigma, start=start, independent=independent,
                               keep=keep, progress=progress, initial_sigma=initial_sigma,
-                              bias=bias, bias_sigma=bias_sigma, stopping=stopping)
-
-
-def _cache_dir(cache: bool | str | Path | None) -> Path | None:
-    if cache is True:
-        return default_cache_dir()
-    if cache is False or cache is None:
-        return None
-    return Path(cache)
+                              bias=bias, bias_sigma=bias_sigma, stopping=stopping,
+                              jobs=jobs)
 
 
 def load(path: str | Path, epsilon: float = 0.05, robot_radius: float | None = None,
@@ -446,5 +441,5 @@ def load(path: str | Path, epsilon: float = 0.05, robot_radius: float | None = N
     o = options or MapOptions()
     world, under, traced_out = read_map_file(source, robot_radius, o)
     cspace = configuration_space(world, epsilon, o.region)
-    return World(world, cspace, discretize(cspace), source=source, cache_dir=_cache_dir(cache),
+    return World(world, cspace, discretize(cspace), source=source, cache_dir=cache_dir_of(cache),
                  underlay=under, options=o, traced_out=traced_out, warn=warn or _warn)
