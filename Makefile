@@ -83,6 +83,7 @@ bench: $(STAMP)
 
 results: $(STAMP)
 	$(BIN)/python -m benchmarks.paper_table
+	$(BIN)/python -m benchmarks.offices out/offices --table
 	$(BIN)/python -m benchmarks.sim_table
 	$(BIN)/python -m benchmarks.start_table
 	$(BIN)/python -m benchmarks.robust_table

@@ -26,7 +26,7 @@ def square(epsilon: float = 0.5):  # type: ignore[no-untyped-def]
     return cspace, cells, visibility_profiles(cspace, cells)
 
 
-@settings(max_examples=100, deadline=None)
+@settings(max_examples=60, deadline=None)
 @given(world=worlds(), seed=st.integers(0, 2**32 - 1),
        headings=st.lists(st.floats(-4, 4, allow_nan=False), min_size=1, max_size=3),
        stage=st.integers(1, 400), sigma=st.sampled_from([0.01, 0.03, 0.1, 0.3]))

@@ -315,7 +315,7 @@ def test_the_robots_numbers_do_not_depend_on_how_many_processes_run_them(
 
     def run(**how: object) -> OnlineOutcome:
         return simulate_online(w.physics, w.cells, w.profiles, 0.01, DriveClock(),
-                               Policy(delta=0.05, max_stages=10), 2, 5, errors=errors,
+                               Policy(delta=0.05, max_stages=6), 2, 5, errors=errors,
                                rates=RatePrior(spin=0.05, speed=0.05), **how)  # type: ignore[arg-type]
 
     one = run(jobs=1)

@@ -263,3 +263,19 @@ def test_the_out_of_the_box_table_runs_what_its_command_runs(tmp_path: Path) -> 
     assert code == 0 and out["calibration_stages"] == 6 and BLOCK >= 1
     assert (out["stages_median"], out["localized"]) == (got.stages[0], float(got.localized[0]))
     assert out["spin_error"]["p50"] == pytest.approx(got.spin_error[0], rel=1e-9)
+
+
+def test_the_offices_table_is_blindloc_plan_on_the_generated_offices(cli: CLI,
+                                                                     tmp_path: Path) -> None:
+    from benchmarks.offices import write
+
+    table = rows(between(RESULTS, "offices"))
+    assert len(table) >= 10
+    # Drawn as the table's maps were: the generator's maps are the rows' maps.
+    (path,) = write(tmp_path, 5, 1)
+    doc, _ = cli.plan(str(path), "--delta", "0.01")
+    name, cells, stages, predicted, simulated, localized, _ = row(RESULTS, "offices", "office-5")
+    assert [stages, predicted] == plan_columns(doc)
+    assert simulated == p4(doc["verified"]["success"])
+    assert localized == ("yes" if doc["result"]["localized"] else "no")
+    assert all(600 <= int(r[1]) <= 1200 for r in table)
