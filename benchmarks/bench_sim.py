@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from blindloc.sim.simulate import Simulator, simulate
+from blindloc.sim.simulate import BLOCK, Simulator, simulate
 from blindloc.world import load
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -79,6 +79,18 @@ def bench_drive(lines: list[str]) -> None:
             partial(simulate, cspace, headings, 0.01, target, 0.05, trials=20_000, seed=1),
             repeat=3))
     office, willow = per_drive["office"], per_drive["Willow Garage"]
+    # simulate --jobs: 100,000 robots (five blocks) on one process and on two, interleaved.
+    cspace = load(MAPS["office"]).cspace
+    headings = list(np.random.default_rng(0).uniform(-np.pi, np.pi, 40))
+    target = (float(cspace.rings[0][0][0]), float(cspace.rings[0][0][1]))
+    runs = {j: partial(simulate, cspace, headings, 0.01, target, 0.05, trials=5 * BLOCK,
+                       seed=1, jobs=j) for j in (1, 2)}
+    assert np.array_equal(runs[1]().final, runs[2]().final)
+    spans: dict[int, list[float]] = {1: [], 2: []}
+    for _ in range(3):
+        for j, fn in runs.items():
+            spans[j] += timeit.repeat(fn, repeat=1, number=1)
+    one, two = statistics.median(spans[1]), statistics.median(spans[2])
     lines += [
         "## Simulated drives: grid-indexed against brute force, office and Willow Garage", "",
         f"{DRIVES:,} drives from uniform points on the walls along uniform headings (seed 2); "
@@ -92,7 +104,10 @@ def bench_drive(lines: list[str]) -> None:
         f"Willow Garage / office, per drive: indexed {willow[0] / office[0]:.1f}x "
         f"(target: at most 3x), brute force {willow[1] / office[1]:.1f}x. A whole "
         "`simulate` of 40 random headings x 20,000 trials (indexed, median of 3): office "
-        f"{whole['office']:.2f} s, Willow Garage {whole['Willow Garage']:.2f} s.", ""]
+        f"{whole['office']:.2f} s, Willow Garage {whole['Willow Garage']:.2f} s.", "",
+        f"`simulate --jobs` on the office, 40 random headings x {5 * BLOCK:,} robots (five "
+        f"blocks of {BLOCK:,}, the same numbers on any number of processes; medians of 3, "
+        f"interleaved): one process {one:.2f} s, two {two:.2f} s, {one / two:.2f}x.", ""]
 
 
 if __name__ == "__main__":
