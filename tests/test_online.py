@@ -343,3 +343,29 @@ def test_a_scheduler_is_for_the_closed_loop(capsys: pytest.CaptureFixture[str],
         code = main(["simulate", str(lab_plan), "--map", str(MAPS / "lab.yaml"), *args])
         err = capsys.readouterr()[1]
         assert code == 1 and message in err and "Traceback" not in err
+
+
+def test_the_first_heading_comes_from_the_cache_the_second_time(
+        capsys: pytest.CaptureFixture[str], tmp_path: Path,
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    import blindloc.world.firsts as firsts
+
+    args = ["simulate", str(MAPS / "lab.yaml"), "--online", "--trials", "2", "--json",
+            "--spin-prior", "0.05", "--speed-prior", "0", "--max-stages", "2",
+            "--cache-dir", str(tmp_path), "-q"]
+    computed: list[float] = []
+    choose = firsts.choose_first
+
+    def counted(*a, **k):  # type: ignore[no-untyped-def]
+        computed.append(choose(*a, **k))
+        return computed[-1]
+
+    monkeypatch.setattr(firsts, "choose_first", counted)
+    main(args)
+    fresh = capsys.readouterr()[0]
+    main(args)
+    again = capsys.readouterr()[0]
+    assert len(computed) == 1 and fresh == again
+    # Another seed is another choice: its own entry.
+    main([*args, "--seed", "2"])
+    assert len(computed) == 2

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 import sys
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Literal
 
 import numpy as np
 import typer
@@ -65,6 +65,7 @@ from blindloc.robot import oi
 from blindloc.robot.driver import SystemClock
 from blindloc.robot.profile import dump_profile
 from blindloc.world.cache import atomic_write
+from blindloc.world.firsts import first_heading
 
 
 @app.command(epilog="Example: blindloc localize maps/lab.yaml --port /dev/ttyUSB0 --log "
@@ -167,10 +168,13 @@ def localize(
     if not (math.isfinite(limit) and limit > 0):
         raise InputError(f"--max-drive-s must be > 0 seconds, got {limit:g}")
     heading = 0.0 if initial_heading is None else initial_heading
+    begin: Literal["boundary", "anywhere"] = "anywhere" if where == "anywhere" else "boundary"
+    # Chosen before anything is measured (minutes on a building): from the world's cache.
+    first = first_heading(w, profile.sigma, clock, policy, 1, begin, initial_sigma, heading,
+                          prior)
     loc = Localizer(w.cells, w.profiles, profile.sigma, clock, policy,
-                    np.random.default_rng(1), start="anywhere" if where == "anywhere"
-                    else "boundary", initial_sigma=initial_sigma, initial_heading=heading,
-                    rates=prior)
+                    np.random.default_rng(1), first, start=begin, initial_sigma=initial_sigma,
+                    initial_heading=heading, rates=prior)
     if not quiet:
         err.print(f"{w.map.name}: the closed loop until one cell holds {1 - policy.delta:g}, at "
                   f"most {max_stages} stages; speed {profile.drive_speed:g} m/s, spin rate "

@@ -12,7 +12,7 @@ from numpy.typing import NDArray
 from rich.table import Table
 
 from blindloc.cli.app import ExitCode, open_plan, open_world
-from blindloc.cli.output import emit, progress_bar
+from blindloc.cli.output import emit, progress_bar, status_line
 from blindloc.cli.profile import robot_profile
 from blindloc.cli.timing import make_clock, rate_prior
 from blindloc.errors import InputError
@@ -22,6 +22,7 @@ from blindloc.planning.onward import Onward, onward_settings
 from blindloc.robot.profile import RobotProfile, nominal
 from blindloc.sim.simulate import Stopping, wilson
 from blindloc.world import MapOptions, World
+from blindloc.world.firsts import first_heading
 from blindloc.world.terms import plan_bias_sigma
 
 
@@ -118,10 +119,16 @@ def simulate_closed(source: str, map_file: str | None, robot: str | None,
             return w.plan(onward_settings(o, aim), prior=o.prior, verify=0)
 
         goal = (point, onward_plan)
+    first = None
+    if not isinstance(e.start, tuple):
+        # The same for every robot, and minutes on a building: from the world's cache.
+        with status_line("closed loop: the first heading, from the prior", ask.quiet):
+            first = first_heading(w, sigma, clock, policy, ask.seed, e.start, e.initial_sigma,
+                                  e.initial_heading, prior)
     with progress_bar("closed loop", ask.quiet) as update:
         out = simulate_online(w.physics, w.cells, w.profiles, sigma, clock, policy, ask.trials,
                               ask.seed, progress=update, errors=e, rates=prior, goal=goal,
-                              jobs=ask.jobs, scheduler=ask.scheduler)
+                              jobs=ask.jobs, scheduler=ask.scheduler, first=first)
     p50, p95 = (float(v) for v in np.percentile(out.stages, [50, 95]))
     lo, hi = out.ci95
     right = out.right_ci95
