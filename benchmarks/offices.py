@@ -24,6 +24,8 @@ import yaml
 from shapely.geometry import Polygon, box
 from shapely.ops import unary_union
 
+from benchmarks.markers import fill, jobs_text
+
 ROOT = Path(__file__).resolve().parent.parent
 #: Walls are this thick (metres); furniture keeps this much clear of other pieces.
 WALL = 0.1
@@ -170,8 +172,6 @@ def main() -> None:
         print("\n".join(map(str, paths)))
         return
     lines = table(paths, args.jobs)
-    from benchmarks.markers import fill, jobs_text
-
     intro = (f"{len(paths)} three-room offices drawn by `python -m benchmarks.offices` (seeds "
              f"{args.seed}..{args.seed + args.count - 1}; nothing tuned on them), each row "
              "`blindloc plan MAP --delta 0.01` with the default `--time-limit 120`: "
