@@ -66,21 +66,23 @@ def test_a_plan_that_localizes_in_time_is_the_unlimited_plan() -> None:
 
 
 def test_the_searches_stop_early_enough_for_the_verification() -> None:
-    # Each verification takes 0.05 s: the searches keep RESERVE_VERIFICATIONS of them
-    # clear of the deadline, so the last (the best plan's) ends before it.
+    # Each verification takes 0.5 s and fails: once one is timed, the searches keep
+    # RESERVE_VERIFICATIONS of them (5 s) clear of a deadline 4 s away, so they stop at once
+    # and the plan is back before the deadline. Without the reserve, they would verify plan
+    # after plan until the deadline, the last one running past it.
     cells, profiles, geo = prepared("two-holes")
     calls: list[float] = []
 
     def slow_fail(headings, point):  # type: ignore[no-untyped-def]
-        time.sleep(0.05)
+        time.sleep(0.5)
         calls.append(time.monotonic())
         return Verified(trials=100, seed=1, success=0.5, ci95=(0.4, 0.6))
 
-    limit = 2 + RESERVE_VERIFICATIONS * 0.05
-    deadline = time.monotonic() + limit
+    assert RESERVE_VERIFICATIONS * 0.5 > 4
+    deadline = time.monotonic() + 4
     made = plan(cells, profiles, geo, Settings(delta=0.05), verify=slow_fail, deadline=deadline)
-    assert calls and calls[-1] <= deadline + 0.5
-    assert not made.localized and made.verified is not None
+    assert len(calls) == 1 and calls[-1] <= deadline
+    assert made.out_of_time and not made.localized and made.verified is not None
 
 
 def test_plan_time_limit_on_the_command_line(capsys: pytest.CaptureFixture[str],
