@@ -380,6 +380,11 @@ def test_a_peak_that_would_not_reach_the_goal_in_the_stages_left_has_stalled(
     from blindloc.planning.localizer import Localizer
 
     loc = Localizer(lab.cells, lab.profiles, SIGMA, DriveClock(),
-                    Policy(delta=0.01, max_stages=30), np.random.default_rng(1))
+                    Policy(delta=0.01, max_stages=30, margin=1.0), np.random.default_rng(1))
     loc.peaks, loc.stage = peaks, stage
     assert loc._stalled() is stalled
+    # The goal is where the loop stops, 1 - margin * delta: 0.999 by default, which
+    # 0.97 at 0.01 a stage does not reach in 4 stages.
+    if peaks == [0.95, 0.96, 0.97] and stage == 26:
+        loc.policy = Policy(delta=0.01, max_stages=30)
+        assert loc._stalled()

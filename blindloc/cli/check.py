@@ -145,7 +145,7 @@ def simulate(
         "--online",
         help="Instead of the plan's headings, choose each stage's heading from the belief "
              "that the measured drive durations have sharpened (one-step lookahead over 32 "
-             "headings), until its peak reaches 1 - delta (the plan's delta): the closed "
+             "headings), until its peak reaches 1 - delta/10 (the plan's delta): the closed "
              "loop blindloc execute --online runs. Reports the stages it took beside the "
              "plan's.")] = False,
     lookahead: LookaheadOpt = "reach",

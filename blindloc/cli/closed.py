@@ -141,7 +141,7 @@ def localize(
     No plan and no calibration: each stage's heading is chosen from the belief that the
     drives' measured durations have sharpened, over every spin rate and drive speed the
     robot may have (within +-20% unless its profile measured them), until one cell holds
-    1 - delta. A drive that nothing explains stops it (exit 6) or starts it again.
+    1 - delta/10. A drive that nothing explains stops it (exit 6) or starts it again.
     """
     profile = robot_profile(robot, None, model=model, radius=robot_radius, sigma=sigma,
                             drive_speed=drive_speed(speed, speed_alias),
@@ -176,7 +176,7 @@ def localize(
                     np.random.default_rng(1), first, start=begin, initial_sigma=initial_sigma,
                     initial_heading=heading, rates=prior)
     if not quiet:
-        err.print(f"{w.map.name}: the closed loop until one cell holds {1 - policy.delta:g}, at "
+        err.print(f"{w.map.name}: the closed loop until one cell holds {policy.sure:g}, at "
                   f"most {max_stages} stages; speed {profile.drive_speed:g} m/s, spin rate "
                   f"{rate:.3f} rad/s +- {100 * prior.spin:g}%, drive speed +- "
                   f"{100 * prior.speed:g}%; drives abort after {limit:.0f} s.",

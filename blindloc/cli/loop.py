@@ -28,7 +28,7 @@ def run_online(robot: Roomba, world: World, loc: Localizer, rate: float, speed_m
     the loop assumed (``"record": "assumed"``), each stage (stage, heading, turn, seconds
     spun and driven, bump bits, peak, its cell and point, the evidence, the spin-rate and
     speed estimates, whether it spun extra turns to learn the rate), and the final belief
-    (``"record": "final"``). Exits 3 when the stages run out short of 1 - delta, 6 when
+    (``"record": "final"``). Exits 3 when the stages run out short of 1 - delta/10, 6 when
     the drives say it is lost (saying why on stderr, ``quiet`` or not); returns when
     localized.
     """

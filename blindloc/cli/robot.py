@@ -123,10 +123,11 @@ def execute(
     online: Annotated[bool, typer.Option(
         "--online", help="Close the loop (needs --map): choose each stage's heading from "
                          "the belief the drives' measured durations have sharpened, until "
-                         "its peak reaches the plan's 1 - delta; the log adds the peak, its "
-                         "cell and point. Exit 3 if it does not, 6 at an impossible drive. "
-                         "A goal plan's robot then drives on to the goal by the goal's plan "
-                         "made from what the loop learnt (as localize --goal).")
+                         "its peak reaches 1 - delta/10 (the plan's delta); the log adds the "
+                         "peak, its cell and point. Exit 3 if it does not, 6 at an "
+                         "impossible drive. A goal plan's robot then drives on to the goal "
+                         "by the goal's plan made from what the loop learnt (as localize "
+                         "--goal).")
     ] = False,
     lookahead: LookaheadOpt = "reach",
     spin_prior: SpinPriorOpt = None,

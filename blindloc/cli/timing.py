@@ -101,7 +101,9 @@ MaxStagesOpt = Annotated[int, typer.Option(
                                       "not.")]
 LoopDeltaOpt = Annotated[float | None, typer.Option(
     "--delta", metavar="P", show_default="the plan's; 0.01 without a plan",
-    help="The closed loop stops once one cell holds at least 1 - P of the mass.")]
+    help="The chance of being wrong the closed loop accepts: it says localized once one "
+         "cell holds at least 1 - P/10 of the mass (a tenth: its belief, unlike a plan, is "
+         "not checked by the physics).")]
 LoopJobsOpt = Annotated[int, typer.Option(
     "--jobs", "-j", metavar="J", show_default="0",
     help="Worker processes (0: one per core) for the simulated robots: with --online each "

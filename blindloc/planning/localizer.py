@@ -138,27 +138,32 @@ class Localizer:
 
     @property
     def sure(self) -> bool:
-        """Whether the peak reached ``1 - delta`` on a belief the drives did not contradict.
+        """Whether the peak reached ``policy.sure`` on a belief the drives did not contradict.
 
         Contradicted: the last drive unexplained, or a robot put down afresh before one of
         the last drives explains them better than the belief does (odds above 1, far short
         of the 1000 that say it was moved: the belief has just lost ground to "anywhere").
         """
+        return self._sure_at(self.policy.sure)
+
+    def _sure_at(self, level: float) -> bool:
         return (self.consistent and self.stage > 0 and bool(self.explained)
-                and self.explained[-1] and self.peak[1] >= 1 - self.policy.delta
+                and self.explained[-1] and self.peak[1] >= level
                 and not any(a.odds > 0 for a in self.alternatives if a.drives))
 
     @property
     def calibrating(self) -> bool:
         """Whether the next drive spins extra full turns to learn the spin rate.
 
-        Once sure, while the spin rate's std. dev. is above SPIN_GOAL, for at most
-        ``policy.calibration`` stages and never the last: the robot is then localized again.
+        Once sure at ``1 - delta`` (short of the stop's margin: the calibrating drives
+        sharpen the belief too), while the spin rate's std. dev. is above SPIN_GOAL, for at
+        most ``policy.calibration`` stages and never the last: the robot then localizes again.
         """
         return self._calibrating
 
     def _calibrate_next(self) -> bool:
-        if not self.sure or self.prior.spin == 0 or self.calibrations >= self.policy.calibration:
+        if (not self._sure_at(1 - self.policy.delta) or self.prior.spin == 0
+                or self.calibrations >= self.policy.calibration):
             return False
         if self.stage + 2 > self.policy.max_stages:
             return False
@@ -198,13 +203,13 @@ class Localizer:
 
         The myopic score hops in a corner: a peak that grew by less than STALL in two
         stages, or, once it holds most of the mass, one that at its pace of the last two
-        stages would not reach ``1 - delta`` in the stages left (corner pushes that each
+        stages would not reach ``policy.sure`` in the stages left (corner pushes that each
         add a thousandth).
         """
         p = self.peaks
         if len(p) < 3:
             return False
-        grown, goal = p[-1] - max(p[-3:-1]), 1 - self.policy.delta
+        grown, goal = p[-1] - max(p[-3:-1]), self.policy.sure
         left = self.policy.max_stages - self.stage
         return grown <= STALL or (p[-1] >= 0.5 and grown / 2 * left < goal - p[-1])
 

@@ -44,7 +44,8 @@ class Policy:
     Attributes
     ----------
     delta : float
-        Stop when the belief's peak reaches ``1 - delta``.
+        The chance of being wrong a robot accepts: it says localized once the belief's
+        peak reaches :attr:`sure` (``1 - margin * delta``).
     max_stages : int
         Stop after this many stages whatever the peak.
     headings : int
@@ -62,6 +63,12 @@ class Policy:
     calibration : int
         Once localized, the most stages it spends learning its spin rate (0: none;
         :class:`~blindloc.planning.localizer.Localizer`).
+    margin : float
+        The share of ``delta`` the closed loop allows itself. A plan is checked by the
+        physics before it is trusted; a robot's belief cannot be, and the cells' model is
+        sure of a neighbour cell a little too often where robots gather at a corner's vertex
+        or trade position along a wall for heading error (docs/results.md, *Out of the box*):
+        at ``1 - delta`` itself, 2 of 198 office robots were wrong.
     """
 
     delta: float = 0.01
@@ -72,10 +79,18 @@ class Policy:
     on_lost: Literal["stop", "restart"] = "stop"
     restarts: int = 3
     calibration: int = 6
+    margin: float = 0.1
+
+    @property
+    def sure(self) -> float:
+        """The peak at which the closed loop says localized: ``1 - margin * delta``."""
+        return 1 - self.margin * self.delta
 
     def __post_init__(self) -> None:
         if not 0 < self.delta < 1:
             raise InputError(f"delta must lie in (0, 1), got {self.delta}")
+        if not 0 < self.margin <= 1:
+            raise InputError(f"the stop's margin must lie in (0, 1], got {self.margin}")
         if self.max_stages < 1 or self.headings < 1 or self.samples < 1:
             raise InputError("max stages, headings and samples must each be >= 1")
         if not 0 <= self.calibration <= 30:
