@@ -86,9 +86,14 @@ def _blocks(name: str, robots: int, seed: int, jobs: int, latency: tuple[float, 
     """``robots`` robots in blocks of BLOCK (block k on seed ``seed + k``), over ``jobs``."""
     sizes = [min(BLOCK, robots - k) for k in range(0, robots, BLOCK)]
     n = len(sizes)
+    done: list[Block] = []
     with ProcessPoolExecutor(max_workers=jobs) as pool:
-        done = list(pool.map(block, [name] * n, sizes, [seed + k for k in range(n)],
-                             [latency] * n, [True] * n, [kidnap] * n))
+        # In order as they end: a 200-robot map runs for half an hour.
+        for b in pool.map(block, [name] * n, sizes, [seed + k for k in range(n)],
+                          [latency] * n, [True] * n, [kidnap] * n):
+            done.append(b)
+            print(f"{name}: {len(done)} of {n} blocks ({sum(b.localized)} of {len(b.localized)} "
+                  f"localized in seed {seed + len(done) - 1})", file=sys.stderr, flush=True)
     for k, b in enumerate(done):
         for i, (loc, ok, lost) in enumerate(zip(b.localized, b.success, b.lost, strict=True)):
             what = ("sure and wrong" if not ok else "") if loc else \
