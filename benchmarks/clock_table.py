@@ -62,7 +62,7 @@ def table(robots: int, maps: list[str] = MAPS, seed: int = SEED,
              f"--online --trials {robots} --seed {seed} --speed-sigma S --latency-sigma 0.02 "
              f"--spin-prior 0 --speed-prior 0`) on {robots} "
              f"simulated robots per speed error; *median*, *95th pct*: stages until the "
-             f"belief's peak reached {Policy(delta=DELTA).sure:g} (1 - delta/10); "
+             f"belief's peak reached {Policy(delta=DELTA).localized_at:g} (1 - delta/10); "
              "*success*: robots within epsilon of that peak cell (95% interval). The open "
              "loop's stages are the same for every robot; its success is over 20,000 "
              f"robots (`--trials 20000 --seed {SEED}`). Seconds: the policy's lookahead per "

@@ -176,7 +176,7 @@ def localize(
                     np.random.default_rng(1), first, start=begin, initial_sigma=initial_sigma,
                     initial_heading=heading, rates=prior)
     if not quiet:
-        err.print(f"{w.map.name}: the closed loop until one cell holds {policy.sure:g}, at "
+        err.print(f"{w.map.name}: the closed loop until one cell holds {policy.localized_at:g}, at "
                   f"most {max_stages} stages; speed {profile.drive_speed:g} m/s, spin rate "
                   f"{rate:.3f} rad/s +- {100 * prior.spin:g}%, drive speed +- "
                   f"{100 * prior.speed:g}%; drives abort after {limit:.0f} s.",

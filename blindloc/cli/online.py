@@ -168,7 +168,8 @@ def simulate_closed(source: str, map_file: str | None, robot: str | None,
         table.add_row("stages to localized: median / 95th percentile", f"{p50:g} / {p95:g}")
         if open_stages is not None:
             table.add_row("the plan's open-loop stages", str(open_stages))
-        table.add_row(f"localized (peak reached {policy.sure:g})", f"{out.localized.mean():.4f}")
+        table.add_row(f"localized (peak reached {policy.localized_at:g})",
+                      f"{out.localized.mean():.4f}")
         table.add_row("of those, where they believed (95%)",
                       f"{right[0]:.4f} .. {right[1]:.4f}; {out.wrong} wrong")
         table.add_row("said lost (stopped)", f"{out.lost.mean():.4f}")

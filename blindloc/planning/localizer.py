@@ -138,13 +138,13 @@ class Localizer:
 
     @property
     def sure(self) -> bool:
-        """Whether the peak reached ``policy.sure`` on a belief the drives did not contradict.
+        """Whether the peak reached ``policy.localized_at`` on a belief no drive contradicted.
 
         Contradicted: the last drive unexplained, or a robot put down afresh before one of
         the last drives explains them better than the belief does (odds above 1, far short
         of the 1000 that say it was moved: the belief has just lost ground to "anywhere").
         """
-        return self._sure_at(self.policy.sure)
+        return self._sure_at(self.policy.localized_at)
 
     def _sure_at(self, level: float) -> bool:
         return (self.consistent and self.stage > 0 and bool(self.explained)
@@ -203,13 +203,13 @@ class Localizer:
 
         The myopic score hops in a corner: a peak that grew by less than STALL in two
         stages, or, once it holds most of the mass, one that at its pace of the last two
-        stages would not reach ``policy.sure`` in the stages left (corner pushes that each
+        stages would not reach ``policy.localized_at`` in the stages left (corner pushes that each
         add a thousandth).
         """
         p = self.peaks
         if len(p) < 3:
             return False
-        grown, goal = p[-1] - max(p[-3:-1]), self.policy.sure
+        grown, goal = p[-1] - max(p[-3:-1]), self.policy.localized_at
         left = self.policy.max_stages - self.stage
         return grown <= STALL or (p[-1] >= 0.5 and grown / 2 * left < goal - p[-1])
 

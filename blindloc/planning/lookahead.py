@@ -45,7 +45,7 @@ class Policy:
     ----------
     delta : float
         The chance of being wrong a robot accepts: it says localized once the belief's
-        peak reaches :attr:`sure` (``1 - margin * delta``).
+        peak reaches :attr:`localized_at` (``1 - margin * delta``).
     max_stages : int
         Stop after this many stages whatever the peak.
     headings : int
@@ -82,7 +82,7 @@ class Policy:
     margin: float = 0.1
 
     @property
-    def sure(self) -> float:
+    def localized_at(self) -> float:
         """The peak at which the closed loop says localized: ``1 - margin * delta``."""
         return 1 - self.margin * self.delta
 
