@@ -388,7 +388,7 @@ def literal_rays(mass: NDArray[np.float64], offsets: NDArray[np.float64], width:
 
 
 def plain_scores(spread: NDArray[np.float64], errors: NDArray[np.float64], width: float,
-                 headings: int, samples: int, delta: float, profiles: Profiles, cells: Cells,
+                 headings: int, samples: int, goal: float, profiles: Profiles, cells: Cells,
                  clock: object, rng: np.random.Generator, identify: bool = False
                  ) -> list[float | None]:
     """The closed loop's ``reach`` score of each candidate heading, by the dense formula.
@@ -397,7 +397,7 @@ def plain_scores(spread: NDArray[np.float64], errors: NDArray[np.float64], width
     ``samples`` durations drawn from their predictive law as the lookahead draws them, the
     rays to one cell within a millimetre merged with ``np.unique``, every cell's posterior
     at every duration written out as a dense array and normalized, then its peak: the
-    share of durations whose peak reaches ``1 - delta``, plus the mean peak, times
+    share of durations whose peak reaches ``goal`` (the stop's), plus the mean peak, times
     ``samples``. None where no mass moves.
     """
     from blindloc.belief.rays import pieces
@@ -430,5 +430,5 @@ def plain_scores(spread: NDArray[np.float64], errors: NDArray[np.float64], width
         total_k = post.sum(axis=0)
         post = np.where(total_k > 0, post / np.where(total_k > 0, total_k, 1.0), 0.0)
         top = post.max(axis=0)
-        out.append(float((top >= 1 - delta).sum() + top.sum()))
+        out.append(float((top >= goal).sum() + top.sum()))
     return out

@@ -217,7 +217,8 @@ def test_the_lookahead_picks_the_heading_the_plain_scores_rank_first(world, data
     finally:
         la.SHORT_SHARE = saved
     scores = plain_scores(spread, errors, 0.01, policy.headings, policy.samples,
-                          policy.delta, profiles, cells, clock, np.random.default_rng(seed))
+                          policy.localized_at, profiles, cells, clock,
+                          np.random.default_rng(seed))
     known = [s for s in scores if s is not None]
     if not known:
         return

@@ -130,7 +130,7 @@ def test_the_lookahead_predicts_beliefs_and_the_drive_that_localizes() -> None:
                         np.random.default_rng(5))
         assert post is not None
         top = post.max(axis=0)
-        score = (top >= 0.99) + top
+        score = (top >= policy.localized_at) + top
         mean[v], var[v] = float(score.mean()), float(score.var())
     best = max(mean, key=mean.__getitem__)
 

@@ -1,9 +1,9 @@
 """The closed loop's choice of the next drive: a one-step lookahead over the clock's outcomes.
 
 Each stage the next heading is the one of evenly spaced candidates that maximizes the chance
-that the next belief's peak reaches ``1 - delta`` (plus its expected peak; or the expected
-peak alone, or the least expected entropy) over the durations the drive could measure,
-estimated from a fixed number of sampled outcomes (:func:`choose`).
+that the next belief's peak reaches the stop's (``Policy.localized_at``), plus its expected
+peak (or the expected peak alone, or the least expected entropy), over the durations the
+drive could measure, estimated from a fixed number of sampled outcomes (:func:`choose`).
 """
 
 from __future__ import annotations
@@ -53,8 +53,8 @@ class Policy:
     samples : int
         Sampled durations per candidate that estimate its expected score.
     score : {"reach", "peak", "entropy"}
-        Maximize the chance that the next belief's peak reaches ``1 - delta`` plus its
-        expected peak, maximize its expected peak alone, or minimize its expected entropy.
+        Maximize the chance that the next belief's peak reaches :attr:`localized_at` plus
+        its expected peak, maximize its expected peak alone, or minimize its expected entropy.
     on_lost : {"stop", "restart"}
         What a robot does once its drives say it is lost: stop, or start again from a
         belief spread over every wall (its drive has just ended at one).
@@ -177,12 +177,12 @@ def choose(belief: JointBelief, profiles: Profiles, cells: Cells, sigma: float,
 
     Each candidate heading is scored over the beliefs its sampled durations leave
     (:func:`outcomes`): their mean peak, their mean entropy, or the share whose peak
-    reaches ``1 - delta`` plus their mean peak. With ``identify`` the beliefs scored are
-    over where the drive started: the drive that best tells the hypotheses apart,
-    wherever it ends. Ties go to the first candidate. The best is taken among the drives
-    that leave from the midpoints of the cells yet end at once (within SHORT) from one of
-    their ends for at most SHORT_SHARE of the mass, if any: from a corner's vertex, where
-    robots pushed into the corner stand, such a drive does not leave.
+    reaches ``policy.localized_at`` plus their mean peak. With ``identify`` the beliefs
+    scored are over where the drive started: the drive that best tells the hypotheses
+    apart, wherever it ends. Ties go to the first candidate. The best is taken among the
+    drives that leave from the midpoints of the cells yet end at once (within SHORT) from
+    one of their ends for at most SHORT_SHARE of the mass, if any: from a corner's vertex,
+    where robots pushed into the corner stand, such a drive does not leave.
     """
     spread, errors = lookahead(belief, sigma)
     held = entries(spread)
@@ -218,8 +218,10 @@ def choose_from(spread_of: Callable[[float], tuple[NDArray[np.float64] | Entries
             score = float(top.sum())
         elif policy.score == "reach":
             # The peak alone breaks ties among drives that rarely localize, and keeps
-            # the policy from gambling on one lucky duration.
-            score = float((top >= 1 - policy.delta).sum() + top.sum())
+            # the policy from gambling on one lucky duration. The goal is the stop's: aimed
+            # at 1 - delta below it, a drive into the robot's own wall "reached" it at every
+            # duration and was taken again and again, the peak held just short of the stop.
+            score = float((top >= policy.localized_at).sum() + top.sum())
         else:
             score = float(h.sum())
         if score > anything[0] + 1e-12:

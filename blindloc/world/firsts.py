@@ -22,7 +22,7 @@ from blindloc.planning.rates import RatePrior
 from blindloc.world.world import World
 
 #: Bumped whenever the lookahead's first choice changes for the same inputs.
-VERSION = 1
+VERSION = 2
 
 
 def first_heading(world: World, sigma: float, clock: DriveClock, policy: Policy, seed: int,
