@@ -312,6 +312,30 @@ def test_a_belief_is_not_sure_while_a_robot_put_down_afresh_explains_the_drives_
     assert not loc.sure and loc.consistent and not loc.localized
 
 
+def test_robots_put_down_afresh_that_the_drives_cannot_rule_out_do_not_hold_the_stop_back(
+        lab: bl.World, monkeypatch: pytest.MonkeyPatch) -> None:
+    # Drives into a wall leave every robot put down afresh at odds of about a half (one on
+    # any wall facing it stays too). Weighed in at their prior (1e-3 a stage) they hold
+    # about 1e-3 of the handed-on belief, all of the margin: the stop judges the belief
+    # the drives stepped, the alternatives by their odds.
+    from blindloc.planning.localizer import Localizer, _Alternative
+
+    loc = Localizer(lab.cells, lab.profiles, 0.01, DriveClock(), Policy(delta=0.01),
+                    np.random.default_rng(1))
+    own = np.full(len(lab.cells), 0.0005 / (len(lab.cells) - 1))
+    own[7] = 0.9995
+    monkeypatch.setattr(loc.rates, "marginal", lambda: own)
+    loc.stage, loc.explained = 12, [True] * 12
+    fresh = joint_prior(uniform_prior(lab.cells), 0.01, 5)
+    loc.alternatives = [_Alternative(fresh, -0.7, 2), _Alternative(fresh, -0.7, 1)]
+    assert loc.peak == (7, pytest.approx(0.9995))
+    assert loc.marginal.max() < loc.policy.localized_at <= loc.peak[1]
+    assert loc.sure and loc.localized
+    # One of them ahead still holds it back.
+    loc.alternatives[0].odds = 0.2
+    assert not loc.sure
+
+
 def test_rates_closed_in_on_the_wrong_mode_are_found_again_on_nodes_placed_anew(
         lab: bl.World) -> None:
     # Nodes that closed in on a spin bias of -0.15 (the robot's is 0.07) explain the drives

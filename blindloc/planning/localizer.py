@@ -131,8 +131,16 @@ class Localizer:
 
     @property
     def peak(self) -> tuple[int, float]:
-        """The most probable cell and its mass."""
-        p = self.marginal
+        """The most probable cell and its mass, if the robot was not moved.
+
+        Over the belief the drives have stepped, without the robots put down afresh that
+        :attr:`marginal` weighs in: the lookahead scores that belief, and the kidnap watch
+        judges the others by their odds (:attr:`sure`). Weighed in at their prior, those
+        that the drives into a wall cannot rule out (a robot on any wall facing it stays
+        too) held about 1e-3 of the mass, all the margin allows (1 - delta/10 at delta
+        0.01): robots stood at 0.998 making such drives until out of stages.
+        """
+        p = self.rates.marginal()
         cell = int(np.argmax(p))
         return cell, float(p[cell])
 
