@@ -33,7 +33,7 @@ SPEED_ERRORS = (0.01, 0.03, 0.1)
 
 
 def table(robots: int, maps: list[str] = MAPS, seed: int = SEED,
-          speed_errors: tuple[float, ...] = SPEED_ERRORS) -> str:
+          speed_errors: tuple[float, ...] = SPEED_ERRORS, jobs: int = 2) -> str:
     lines = ["| map | open loop: stages | success | speed error | closed loop: median "
              "| 95th pct | localized | success | seconds per robot |",
              "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
@@ -48,8 +48,10 @@ def table(robots: int, maps: list[str] = MAPS, seed: int = SEED,
             # whose latency is known (DriveClock's defaults) at this speed error.
             out = simulate_online(w.physics, w.cells, w.profiles, plan.settings.sigma,
                                   DriveClock(speed_sigma=speed_sigma),
-                                  Policy(delta=plan.settings.delta), trials=robots, seed=seed)
-            seconds = (time.perf_counter() - t0) / robots
+                                  Policy(delta=plan.settings.delta), trials=robots, seed=seed,
+                                  jobs=jobs)
+            # Each robot on one core: the same robots whatever the jobs (issue 29).
+            seconds = (time.perf_counter() - t0) * min(jobs, robots) / robots
             lo, hi = out.ci95
             p50, p95 = np.percentile(out.stages, [50, 95])
             lines.append(f"| {label(name)} | {len(plan.steps)} | {open_loop.success:.4f} "
@@ -66,7 +68,7 @@ def table(robots: int, maps: list[str] = MAPS, seed: int = SEED,
              "*success*: robots within epsilon of that peak cell (95% interval). The open "
              "loop's stages are the same for every robot; its success is over 20,000 "
              f"robots (`--trials 20000 --seed {SEED}`). Seconds: the policy's lookahead per "
-             "robot, this 2-core machine.")
+             "robot, one core each, this 2-core machine.")
     return intro + "\n\n" + "\n".join(lines) + "\n"
 
 
@@ -111,16 +113,18 @@ def main() -> None:
                         help="with --willow: print the rows, do not write")
     parser.add_argument("--seed", type=int, default=SEED)
     parser.add_argument("--speed-errors", default=",".join(f"{v:g}" for v in SPEED_ERRORS))
+    parser.add_argument("--jobs", type=int, default=2,
+                        help="processes for the robots (default 2: the cores)")
     args = parser.parse_args()
     errors = tuple(float(v) for v in args.speed_errors.split(","))
     if args.maps:
-        print(table(args.robots, args.maps.split(","), args.seed, errors))
+        print(table(args.robots, args.maps.split(","), args.seed, errors, args.jobs))
     elif args.willow and args.show:
         willow_rows(args.robots, errors)
     elif args.willow:
         fill(ROOT / "docs" / "results.md", "clock-willow", willow(args.robots, errors))
     else:
-        fill(ROOT / "docs" / "results.md", "clock", table(args.robots))
+        fill(ROOT / "docs" / "results.md", "clock", table(args.robots, jobs=args.jobs))
 
 
 if __name__ == "__main__":
