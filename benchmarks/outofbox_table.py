@@ -10,7 +10,10 @@ draws each robot's true latency in 0 .. 0.2 s, which the loop assumes to be 0.1 
 A second table carries office robots, their rates known, to a wall point at least 2 m away
 after their second drive (``--kidnap 2``) and counts those that noticed: said lost, or
 relocalized where they were carried. Every robot that did not say localized, or was wrong, is
-named on stderr (map, seed, robot) for a diagnosis.
+named on stderr (map, seed, robot) for a diagnosis. ``--grid`` runs issue 27's grid instead
+(printed; not yet part of ``make results``): on every shipped map, a row per error of a real
+robot (a spin rate exact, or 5%, 10%, 15% off either way; a 10% speed error; put down
+anywhere; an initial heading off by N(0, 0.05^2)), :data:`GRID_ROBOTS` robots a row.
 
 Issue 27 asks for 200 robots per map; at 10-50 s of lookahead per robot, that is an hour or
 more per map here: ``--robots`` and ``--maps`` make a smaller table, printed with ``--print``.
@@ -22,12 +25,14 @@ import argparse
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 
 from benchmarks.markers import fill
+from benchmarks.shipped import MAPS as SHIPPED
 from benchmarks.shipped import label, world
 from blindloc.planning.online import Policy, RobotErrors, simulate_online
 from blindloc.robot.profile import nominal
@@ -36,6 +41,8 @@ from blindloc.sim.simulate import wilson
 ROOT = Path(__file__).resolve().parent.parent
 MAPS = ["lab", "office", "turtlebot3-world"]
 ROBOTS, SEED, BLOCK = 200, 7, 10
+#: Robots per row of the grid (``--grid``): blocks of half BLOCK, signed rows by halves.
+GRID_ROBOTS = 10
 #: Where the robots' true latency is drawn, seconds, on the map of the last row.
 LATENCY, LATENCY_MAP = (0.0, 0.2), "lab"
 #: The kidnapping: its map, and the stage after which the robots are carried away.
@@ -55,24 +62,56 @@ class Block:
     kidnapped: list[bool]
 
 
+@dataclass(frozen=True)
+class Errors:
+    """A row's robots: spin-rate bias range, speed error, start and initial heading error.
+
+    With ``signed`` the bias is ``+bias[1]`` for the robots of even blocks and ``-bias[1]``
+    for those of odd ones: a spin rate that far off, either way.
+    """
+
+    what: str
+    bias: tuple[float, float] = (-0.15, 0.15)
+    signed: bool = False
+    speed_sigma: float = 0.03
+    start: str = "boundary"
+    initial_sigma: float = 0.0
+
+
+#: The robots of the main rows: nothing calibrated, spin rate within +-15%.
+OUT_OF_BOX = Errors("spin rate in +-15%")
+#: Issue 27's grid, each row one error of a real robot (``--grid``), speed bias in +-10%.
+GRID = [Errors("spin rate exact", (0.0, 0.0)),
+        *(Errors(f"spin rate {m:.0%} off", (m, m), signed=True) for m in (0.05, 0.1, 0.15)),
+        Errors("speed error 10%", speed_sigma=0.10),
+        Errors("start anywhere", start="anywhere"),
+        Errors("initial heading sigma 0.05 rad", initial_sigma=0.05)]
+
+
 def block(name: str, robots: int, seed: int, latency: tuple[float, float] | None,
-          cache: bool = True, kidnap: int | None = None) -> Block:
+          cache: bool = True, kidnap: int | None = None, errors: Errors = OUT_OF_BOX,
+          negative: bool = False) -> Block:
     """Simulate ``robots`` out-of-the-box robots on a shipped map with one seed.
 
     With ``kidnap`` they are instead robots whose rates are known, carried away after
-    that stage.
+    that stage. ``negative``: a signed row's robots turn short (see :class:`Errors`).
     """
     from blindloc.cli.timing import make_clock, rate_prior
 
     w = world(name, cache=cache)
     w.visibility()
-    profile = nominal()
+    profile = replace(nominal(), speed_sigma=errors.speed_sigma)
+    bias = errors.bias
+    if errors.signed:
+        bias = (-bias[1], -bias[1]) if negative else (bias[1], bias[1])
+    start: Literal["boundary", "anywhere"] = \
+        "anywhere" if errors.start == "anywhere" else "boundary"
     t0 = time.perf_counter()
     out = simulate_online(w.physics, w.cells, w.profiles, profile.sigma, make_clock(profile),
                           Policy(delta=0.01, max_stages=30), robots, seed,
                           errors=RobotErrors(kidnap=kidnap) if kidnap is not None else
-                          RobotErrors(bias=(-0.15, 0.15), speed_bias=(-0.1, 0.1),
-                                      latency=latency),
+                          RobotErrors(start=start, initial_sigma=errors.initial_sigma,
+                                      bias=bias, speed_bias=(-0.1, 0.1), latency=latency),
                           rates=rate_prior(profile, *((0.0, 0.0) if kidnap is not None
                                                       else (None, None))))
     return Block([bool(v) for v in out.localized], [bool(v) for v in out.success],
@@ -82,15 +121,18 @@ def block(name: str, robots: int, seed: int, latency: tuple[float, float] | None
 
 
 def _blocks(name: str, robots: int, seed: int, jobs: int, latency: tuple[float, float] | None,
-            kidnap: int | None = None) -> list[Block]:
-    """``robots`` robots in blocks of BLOCK (block k on seed ``seed + k``), over ``jobs``."""
-    sizes = [min(BLOCK, robots - k) for k in range(0, robots, BLOCK)]
+            kidnap: int | None = None, errors: Errors = OUT_OF_BOX, size: int = 0
+            ) -> list[Block]:
+    """``robots`` robots in blocks of ``size`` (BLOCK; block k on seed ``seed + k``)."""
+    size = size or BLOCK
+    sizes = [min(size, robots - k) for k in range(0, robots, size)]
     n = len(sizes)
     done: list[Block] = []
     with ProcessPoolExecutor(max_workers=jobs) as pool:
         # In order as they end: a 200-robot map runs for half an hour.
         for b in pool.map(block, [name] * n, sizes, [seed + k for k in range(n)],
-                          [latency] * n, [True] * n, [kidnap] * n):
+                          [latency] * n, [True] * n, [kidnap] * n, [errors] * n,
+                          [k % 2 == 1 for k in range(n)]):
             done.append(b)
             print(f"{name}: {len(done)} of {n} blocks ({sum(b.localized)} of {len(b.localized)} "
                   f"localized in seed {seed + len(done) - 1})", file=sys.stderr, flush=True)
@@ -107,9 +149,14 @@ def _blocks(name: str, robots: int, seed: int, jobs: int, latency: tuple[float, 
 
 
 def row(name: str, robots: int, seed: int, jobs: int,
-        latency: tuple[float, float] | None = None) -> str:
-    """One table row: ``robots`` robots in blocks of BLOCK, over ``jobs`` processes."""
-    done = _blocks(name, robots, seed, jobs, latency)
+        latency: tuple[float, float] | None = None, errors: Errors | None = None) -> str:
+    """One table row: ``robots`` robots in blocks of BLOCK, over ``jobs`` processes.
+
+    With ``errors`` (a row of the grid) the robots run in blocks of half BLOCK, so that a
+    signed row's robots turn long and short by halves, and the row names the errors.
+    """
+    done = _blocks(name, robots, seed, jobs, latency, errors=errors or OUT_OF_BOX,
+                   size=BLOCK // 2 if errors is not None else BLOCK)
     blocks = len(done)
     loc = np.concatenate([b.localized for b in done])
     ok = np.concatenate([b.success for b in done])
@@ -124,10 +171,32 @@ def row(name: str, robots: int, seed: int, jobs: int,
     seeds = _seeds(seed, blocks)
     what = label(name) if latency is None else \
         f"{label(name)}, latency drawn in {latency[0]:g} .. {latency[1]:g} s"
+    if errors is not None:
+        what = f"{label(name)} | {errors.what}"
     seconds = sum(b.seconds for b in done) / n
     return (f"| {what} | {n} ({seeds}) | {k / n:.3f} | {right} of {k} ({lo:.3f} .. "
             f"{hi:.3f}) | {lost.mean():.3f} | {k - right} | {p50:g} / {p95:.0f} | {within} "
             f"| {seconds:.0f} |")
+
+
+def grid(robots: int, maps: list[str], seed: int, jobs: int) -> str:
+    """Issue 27's grid: per map, a row per error of :data:`GRID`, ``robots`` robots each."""
+    lines = ["| map | the robots' errors | robots | localized | of those, where they believed "
+             "(95%) | lost | sure and wrong | stages: median / p95 | spin-rate estimate "
+             "within 1% | s / robot |", "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for name in maps:
+        for errors in GRID:
+            lines.append(row(name, robots, seed, jobs, errors=errors))
+            print(lines[-1], flush=True)
+    intro = ("`blindloc simulate MAP --online --trials 5 --seed S --speed-bias -0.1,0.1 "
+             "--delta 0.01 --max-stages 30` per block of 5 robots, seeds S from "
+             f"{seed} (`python -m benchmarks.outofbox_table --grid --robots {robots}`), "
+             "nothing calibrated, with one error per row: `--bias 0`; `--bias 0.05` in "
+             "even blocks and `--bias -0.05` in odd ones (10%, 15% likewise); `--bias "
+             "-0.15,0.15 --speed-sigma 0.1` (the robot's profile says 10%); `--bias "
+             "-0.15,0.15 --start anywhere`; `--bias -0.15,0.15 --initial-heading-sigma "
+             "0.05`. Columns as in the table above.")
+    return intro + "\n\n" + "\n".join(lines) + "\n"
 
 
 def _seeds(seed: int, blocks: int) -> str:
@@ -174,8 +243,12 @@ def table(robots: int, maps: list[str], seed: int, jobs: int, latency: bool = Tr
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--robots", type=int, default=ROBOTS)
-    parser.add_argument("--maps", default=",".join(MAPS), help="comma-separated map names")
+    parser.add_argument("--robots", type=int, help=f"robots per row (default {ROBOTS}; "
+                        f"{GRID_ROBOTS} with --grid)")
+    parser.add_argument("--maps", help="comma-separated map names (default: "
+                        f"{','.join(MAPS)}; every shipped map with --grid)")
+    parser.add_argument("--grid", action="store_true",
+                        help="print issue 27's grid of errors instead, a row per error and map")
     parser.add_argument("--seed", type=int, default=SEED)
     parser.add_argument("--jobs", type=int, default=2, help="processes (default 2: the cores)")
     parser.add_argument("--no-latency-row", action="store_true",
@@ -185,6 +258,12 @@ def main() -> None:
     parser.add_argument("--print", action="store_true", dest="show",
                         help="print the table instead of writing docs/results.md")
     args = parser.parse_args()
+    if args.grid:
+        print(grid(args.robots or GRID_ROBOTS, (args.maps or ",".join(SHIPPED)).split(","),
+                   args.seed, args.jobs))
+        return
+    args.robots = args.robots or ROBOTS
+    args.maps = args.maps if args.maps is not None else ",".join(MAPS)
     text = table(args.robots, [m for m in args.maps.split(",") if m], args.seed, args.jobs,
                  not args.no_latency_row)
     if args.kidnap_robots > 0:
