@@ -74,7 +74,7 @@ class Errors:
     bias: tuple[float, float] = (-0.15, 0.15)
     signed: bool = False
     speed_sigma: float = 0.03
-    start: str = "boundary"
+    start: Literal["boundary", "anywhere"] = "boundary"
     initial_sigma: float = 0.0
 
 
@@ -104,13 +104,11 @@ def block(name: str, robots: int, seed: int, latency: tuple[float, float] | None
     bias = errors.bias
     if errors.signed:
         bias = (-bias[1], -bias[1]) if negative else (bias[1], bias[1])
-    start: Literal["boundary", "anywhere"] = \
-        "anywhere" if errors.start == "anywhere" else "boundary"
     t0 = time.perf_counter()
     out = simulate_online(w.physics, w.cells, w.profiles, profile.sigma, make_clock(profile),
                           Policy(delta=0.01, max_stages=30), robots, seed,
                           errors=RobotErrors(kidnap=kidnap) if kidnap is not None else
-                          RobotErrors(start=start, initial_sigma=errors.initial_sigma,
+                          RobotErrors(start=errors.start, initial_sigma=errors.initial_sigma,
                                       bias=bias, speed_bias=(-0.1, 0.1), latency=latency),
                           rates=rate_prior(profile, *((0.0, 0.0) if kidnap is not None
                                                       else (None, None))))
