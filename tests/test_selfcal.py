@@ -312,31 +312,6 @@ def test_a_belief_is_not_sure_while_a_robot_put_down_afresh_explains_the_drives_
     assert not loc.sure and loc.consistent and not loc.localized
 
 
-def test_a_robot_put_down_afresh_is_watched_past_the_window_while_it_is_ahead(
-        lab: bl.World, monkeypatch: pytest.MonkeyPatch) -> None:
-    # Dropped from the window while its odds were e^3.6, a kidnapped office robot's
-    # alternative took its lead with it, and the robot stopped sure and wrong.
-    from blindloc.planning.localizer import WINDOW, Localizer, _Alternative
-
-    clock = DriveClock()
-    loc = Localizer(lab.cells, lab.profiles, SIGMA, clock, Policy(delta=0.01),
-                    np.random.default_rng(1))
-    monkeypatch.setattr(loc.rates, "update", lambda u, t, s: 5.0 / clock.horizon)
-    monkeypatch.setattr(Localizer, "_drive_alternatives", lambda self, u, s:
-                        list(self.alternatives))
-    fresh = joint_prior(uniform_prior(lab.cells), SIGMA, 5)
-    ahead, behind = _Alternative(fresh, 3.6, 4), _Alternative(fresh, -2.0, 4)
-    recent = [_Alternative(fresh, -1.0, k) for k in range(WINDOW - 1, 0, -1)]
-    loc.alternatives = [ahead, behind, *recent]
-    loc.update(0.0, 1.0)
-    assert [id(a) for a in loc.alternatives[:WINDOW]] == [id(a) for a in (ahead, *recent)]
-    assert len(loc.alternatives) == WINDOW + 1 and loc.alternatives[-1].drives == 0
-    assert loc.consistent and not loc.sure
-    ahead.odds = -0.1
-    loc.update(0.0, 1.0)
-    assert all(a is not ahead for a in loc.alternatives) and len(loc.alternatives) == WINDOW
-
-
 def test_robots_put_down_afresh_that_the_drives_cannot_rule_out_do_not_hold_the_stop_back(
         lab: bl.World, monkeypatch: pytest.MonkeyPatch) -> None:
     # Drives into a wall leave every robot put down afresh at odds of about a half (one on

@@ -37,8 +37,7 @@ STALL = 1e-3
 UNEXPLAINED, LOST = 1.0, 1e-2
 
 #: The prior chance, per stage, that the robot was moved (or the map changed): the odds a
-#: belief put down afresh must reach (1000) to say so, and how many recent stages are watched
-#: (and any older one while it explains the drives better than the belief does).
+#: belief put down afresh must reach (1000) to say so, and how many recent stages are watched.
 KIDNAP, WINDOW = 1e-3, 3
 
 #: Once localized, a robot whose spin-rate estimate is wider than SPIN_GOAL (std. dev., a
@@ -267,11 +266,7 @@ class Localizer:
             evidence = self._reconsider(watched)
             lost = self._lost(watched)
         self.explained.append(math.isnan(evidence) or self.odds[-1] >= UNEXPLAINED)
-        recent = watched[-(WINDOW - 1):] if WINDOW > 1 else []
-        # One still ahead is watched until it falls behind or says lost: dropped while
-        # ahead, its lead went with it, and a kidnapped robot stopped sure and wrong.
-        self.alternatives = [a for a in watched[:len(watched) - len(recent)]
-                             if a.odds > 0] + recent
+        self.alternatives = watched[-(WINDOW - 1):] if WINDOW > 1 else []
         if fresh:
             initial = math.hypot(self.initial_sigma, self.sigma * math.sqrt(self.stage))
             self.alternatives.append(_Alternative(joint_prior(
