@@ -90,6 +90,7 @@ results: $(STAMP)
 	$(BIN)/python -m benchmarks.clock_table
 	$(BIN)/python -m benchmarks.clock_bound
 	$(BIN)/python -m benchmarks.outofbox_table
+	$(BIN)/python -m benchmarks.outofbox_table --grid
 	$(BIN)/python -m benchmarks.fuzz_inputs
 
 figures: $(STAMP)

@@ -11,12 +11,13 @@ A second table carries office robots, their rates known, to a wall point at leas
 after their second drive (``--kidnap 2``) and counts those that noticed: said lost, or
 relocalized where they were carried. Every robot that did not say localized, or was wrong, is
 named on stderr (map, seed, robot) for a diagnosis. ``--grid`` runs issue 27's grid instead
-(printed; not yet part of ``make results``): on every shipped map, a row per error of a real
-robot (a spin rate exact, or 5%, 10%, 15% off either way; a 10% speed error; put down
-anywhere; an initial heading off by N(0, 0.05^2)), :data:`GRID_ROBOTS` robots a row.
+(``outofbox-grid`` markers): on every shipped map, a row per error of a real robot (a spin
+rate exact, or 5%, 10%, 15% off either way; a 10% speed error; put down anywhere; an initial
+heading off by N(0, 0.05^2)), :data:`GRID_ROBOTS` robots a row.
 
-Issue 27 asks for 200 robots per map; at 10-50 s of lookahead per robot, that is an hour or
-more per map here: ``--robots`` and ``--maps`` make a smaller table, printed with ``--print``.
+Issue 27 asks for 200 robots per map; at 5-20 s of lookahead per robot, that is 10 to 35
+minutes per map on this machine's two cores: ``--robots`` and ``--maps`` make a smaller
+table, printed with ``--print``.
 """
 
 from __future__ import annotations
@@ -246,7 +247,7 @@ def main() -> None:
     parser.add_argument("--maps", help="comma-separated map names (default: "
                         f"{','.join(MAPS)}; every shipped map with --grid)")
     parser.add_argument("--grid", action="store_true",
-                        help="print issue 27's grid of errors instead, a row per error and map")
+                        help="issue 27's grid of errors instead, a row per error and map")
     parser.add_argument("--seed", type=int, default=SEED)
     parser.add_argument("--jobs", type=int, default=2, help="processes (default 2: the cores)")
     parser.add_argument("--no-latency-row", action="store_true",
@@ -257,8 +258,12 @@ def main() -> None:
                         help="print the table instead of writing docs/results.md")
     args = parser.parse_args()
     if args.grid:
-        print(grid(args.robots or GRID_ROBOTS, (args.maps or ",".join(SHIPPED)).split(","),
-                   args.seed, args.jobs))
+        text = grid(args.robots or GRID_ROBOTS, (args.maps or ",".join(SHIPPED)).split(","),
+                    args.seed, args.jobs)
+        if args.show:
+            print(text)
+        else:
+            fill(ROOT / "docs" / "results.md", "outofbox-grid", text)
         return
     args.robots = args.robots or ROBOTS
     args.maps = args.maps if args.maps is not None else ",".join(MAPS)

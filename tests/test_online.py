@@ -232,6 +232,41 @@ def test_a_calibrating_drive_leaves_the_wall_it_stands_on(at: tuple[float, float
     assert short_share() > 0.3
 
 
+@pytest.mark.parametrize("at", [(0.41, 0.17), (4.83, 0.51), (4.49, 0.17)])
+def test_a_calibrating_drive_keeps_the_robot_sure_of_its_place_where_one_can(
+        at: tuple[float, float], lab: bl.World) -> None:
+    # Near a corner, the drive that tells the rates apart best lands the robot along a wall,
+    # spread over several cells by its heading spread: it must localize again, and can be
+    # wrong where it was right (two of 600 robots of issue 27). Among the drives that leave
+    # the wall, one into the corner keeps it sure: the physics lands them all together.
+    from blindloc.planning import lookahead as la
+    from blindloc.sim.simulate import Simulator
+
+    cells = lab.cells
+    k = int(np.argmin(np.hypot(*(cells.mid - np.array(at)).T)))
+    mass = np.zeros((len(cells), len(BINS)))
+    mass[k] = SPREAD
+
+    def keeps(u: float) -> float:
+        return la.kept(mass, BINS, u, 0.005, lab.profiles, cells, DriveClock(), Policy(),
+                       np.random.default_rng(2), 0.99)
+
+    def groups(u: float) -> list[tuple[float, float, np.ndarray, np.ndarray]]:
+        return [(1 / 3, b, mass, BINS + 20 * b) for b in (-0.003, 0.0, 0.003)]
+
+    telling = _telling(lab, k)
+    u = la.choose_telling(groups, 0.005, lab.profiles, cells, DriveClock(), Policy(),
+                          np.random.default_rng(1), keeps)
+    assert keeps(telling) < 0.5 <= keeps(u)
+    sim = Simulator(lab.physics)
+    q0, edge = sim.locate((float(cells.mid[k][0]), float(cells.mid[k][1])))
+    q = np.repeat(q0[None, :], len(BINS), axis=0)
+    sim.drive(q, np.full(len(BINS), edge), u + BINS)
+    held = SPREAD > 1e-3 * SPREAD.max()
+    assert np.ptp(q[held], axis=0).max() <= 2 * cells.epsilon
+    assert np.hypot(*(q[held] - q0).T).min() >= la.SHORT
+
+
 @pytest.mark.parametrize("corner", [(0.17, 0.17), (0.17, 3.43), (3.93, 3.43), (2.27, 4.03),
                                     (1.63, 0.17), (4.83, 2.43)])
 def test_a_calibrating_drive_leaves_a_corner_even_from_its_vertex(

@@ -24,7 +24,7 @@ from blindloc.belief.joint import JointBelief, joint_prior
 from blindloc.geometry.cells import Cells
 from blindloc.geometry.visibility import Profiles
 from blindloc.planning.adjust import wrap
-from blindloc.planning.lookahead import LOOKAHEAD_FLOOR, Policy, choose_from, choose_telling
+from blindloc.planning.lookahead import LOOKAHEAD_FLOOR, Policy, choose_from, choose_telling, kept
 from blindloc.planning.rates import RatePrior, Rates
 
 #: A peak that grew by less than this in two stages has stalled.
@@ -199,9 +199,14 @@ class Localizer:
         stalled = self._stalled()
         mix = self.rates.spreads(self.sigma, LOOKAHEAD_FLOOR)
         if self.calibrating:
+            def keeps(u: float) -> float:
+                spread, errors = mix.entries(self.turned + self.turn(u))
+                return kept(spread, errors, u, mix.width, self.profiles, self.cells,
+                            mix.clock, self.policy, self.rng, 1 - self.policy.delta)
+
             return choose_telling(lambda u: mix.by_spin(self.turned + self.turn(u)),
                                   mix.width, self.profiles, self.cells, mix.clock,
-                                  self.policy, self.rng)
+                                  self.policy, self.rng, keeps)
         return choose_from(lambda u: mix.entries(self.turned + self.turn(u)), mix.width,
                            self.profiles, self.cells, mix.clock, self.policy, self.rng,
                            identify=stalled)

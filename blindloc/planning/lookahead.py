@@ -236,10 +236,28 @@ def _ends_at_once(p: Pieces) -> NDArray[np.bool_]:
     return np.asarray(p.distance - p.within < SHORT)
 
 
+def kept(spread: NDArray[np.float64] | Entries, errors: NDArray[np.float64], heading: float,
+         width: float, profiles: Profiles, cells: Cells, clock: DriveClock, policy: Policy,
+         rng: np.random.Generator, level: float) -> float:
+    """Return the share of a drive's sampled outcomes whose belief's peak reaches ``level``.
+
+    As :func:`choose_from` scores a candidate: ``policy.samples`` durations drawn from the
+    drive's predictive law from ``spread`` (bins ``errors``, ``width`` wide), at ``heading``.
+    """
+    p = pieces(spread, np.asarray(heading + errors, dtype=np.float64), width, profiles, cells)
+    drawn = _drawn(p, cells, clock, policy.samples, rng, False)
+    if drawn is None:
+        return 0.0
+    top, _ = outcome_scores(*drawn, clock.outlier, clock.horizon, cells.length, _cut(clock),
+                            False)
+    return float(np.mean(top >= level))
+
+
 def choose_telling(groups_of: Callable[[float], list[tuple[float, float, NDArray[np.float64],
                                                            NDArray[np.float64]]]],
                    width: float, profiles: Profiles, cells: Cells, clock: DriveClock,
-                   policy: Policy, rng: np.random.Generator) -> float:
+                   policy: Policy, rng: np.random.Generator,
+                   keeps: Callable[[float], float] | None = None) -> float:
     """Return the heading whose duration says most about a quantity the hypotheses differ in.
 
     ``groups_of(u)`` gives, per hypothesis (a spin rate, say), its weight, its value of
@@ -248,10 +266,14 @@ def choose_telling(groups_of: Callable[[float], list[tuple[float, float, NDArray
     durations drawn from the drive's predictive law (each duration's likelihood under a
     hypothesis: the normals of :meth:`DriveClock.rough` over its rays); the least wins,
     among the drives that leave the wall at once for at most SHORT_SHARE of the mass if any
-    do.
+    do; and of those, with ``keeps`` (the share of a drive's outcomes that leave the robot
+    sure of its cell, :func:`kept`), among those that keep it sure at least half the time,
+    if any do: a robot that has to localize again after it learnt its rate can be wrong,
+    where it was right before.
     """
-    # (score, heading) of the best drive that mostly leaves the wall, and of any drive.
-    leaving, anything = (math.inf, 0.0), (math.inf, 0.0)
+    # (score, heading) of the best drive that mostly leaves the wall and keeps the robot
+    # sure of its place, of the best that mostly leaves it, and of any drive.
+    sure, leaving, anything = (math.inf, 0.0), (math.inf, 0.0), (math.inf, 0.0)
     for c in range(policy.headings):
         u = 2 * math.pi * c / policy.headings - math.pi
         rows, short = [], 0.0
@@ -286,4 +308,10 @@ def choose_telling(groups_of: Callable[[float], list[tuple[float, float, NDArray
             anything = (score, u)
         if short <= SHORT_SHARE and score < leaving[0] - 1e-15:
             leaving = (score, u)
-    return leaving[1] if leaving[0] < math.inf else anything[1]
+        if (short <= SHORT_SHARE and keeps is not None and score < sure[0] - 1e-15
+                and keeps(u) >= 0.5):
+            sure = (score, u)
+    for best in (sure, leaving, anything):
+        if best[0] < math.inf:
+            return best[1]
+    return anything[1]
