@@ -5,7 +5,8 @@ over the mixture of :mod:`~blindloc.planning.rates`, and watches a robot put dow
 before each of the last stages to tell a kidnapping from bad luck. Once sure where it is, a
 robot that knows its spin rate only roughly calibrates it: its next turns add full turns
 (the heading spread they leave grows with the rate's error) and drive where the duration
-tells the rates apart best (:func:`~blindloc.planning.lookahead.choose_telling`); then it
+tells the rates apart best (:func:`~blindloc.planning.lookahead.choose_telling`), keeping it
+sure of its place where a drive can (:func:`~blindloc.planning.lookahead.kept`); then it
 localizes again. A calibrate's several timed full turns, done while localizing.
 """
 
