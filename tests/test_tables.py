@@ -117,7 +117,8 @@ def seed7(cli: CLI, plan: tuple[str, ...], *args: str) -> dict[str, Any]:
 MAP_TABLES = [(README, "summary"), (MODELS, "models"), (RESULTS, "simulation"),
               (RESULTS, "start"), (RESULTS, "goals"), (RESULTS, "goals-online"),
               (RESULTS, "promise"), (RESULTS, "arcs"),
-              (RESULTS, "sweep"), (RESULTS, "robust"), (RESULTS, "clock")]
+              (RESULTS, "sweep"), (RESULTS, "robust"), (RESULTS, "clock"),
+              (RESULTS, "outofbox-grid")]
 
 
 @pytest.mark.parametrize(("page", "marker"), MAP_TABLES,
