@@ -36,6 +36,10 @@ LOOKAHEAD_FLOOR = 1e-6
 #: robots stand, it does not leave, while the model moves their mass away.
 SHORT, SHORT_SHARE = 0.1, 0.1
 
+#: A calibrating drive keeps the robot sure of its place if at least this share of its
+#: sampled outcomes leave the peak at 1 - delta (:func:`kept`).
+KEEP_SHARE = 0.5
+
 
 @dataclass(frozen=True)
 class Policy:
@@ -207,13 +211,12 @@ def choose_from(spread_of: Callable[[float], tuple[NDArray[np.float64] | Entries
         u = 2 * math.pi * c / policy.headings - math.pi
         spread, errors = spread_of(u)
         p = pieces(spread, np.asarray(u + errors, dtype=np.float64), width, profiles, cells)
-        drawn = _drawn(p, cells, clock, policy.samples, rng, identify)
-        if drawn is None:
+        scored = _scores(p, cells, clock, policy, rng, identify, policy.score == "entropy")
+        if scored is None:
             continue
+        top, h = scored
         unsure = (p.distance >= SHORT) & _ends_at_once(p)
         steadfast = float(p.weight[unsure].sum()) <= SHORT_SHARE * float(p.weight.sum())
-        top, h = outcome_scores(*drawn, clock.outlier, clock.horizon, cells.length,
-                                _cut(clock), policy.score == "entropy")
         if policy.score == "peak":
             score = float(top.sum())
         elif policy.score == "reach":
@@ -231,6 +234,21 @@ def choose_from(spread_of: Callable[[float], tuple[NDArray[np.float64] | Entries
     return steady[1] if steady[0] > -math.inf else anything[1]
 
 
+def _scores(p: Pieces, cells: Cells, clock: DriveClock, policy: Policy,
+            rng: np.random.Generator, identify: bool, entropy: bool
+            ) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+    """Return the peak and sum of p log(p / length) of the beliefs a drive's durations leave.
+
+    ``policy.samples`` durations drawn from the traced drive ``p``'s predictive law (the
+    sums only with ``entropy``); None: no mass moves.
+    """
+    drawn = _drawn(p, cells, clock, policy.samples, rng, identify)
+    if drawn is None:
+        return None
+    return outcome_scores(*drawn, clock.outlier, clock.horizon, cells.length, _cut(clock),
+                          entropy)
+
+
 def _ends_at_once(p: Pieces) -> NDArray[np.bool_]:
     """Which traced drives end within SHORT of some point of their source cell."""
     return np.asarray(p.distance - p.within < SHORT)
@@ -245,12 +263,8 @@ def kept(spread: NDArray[np.float64] | Entries, errors: NDArray[np.float64], hea
     drive's predictive law from ``spread`` (bins ``errors``, ``width`` wide), at ``heading``.
     """
     p = pieces(spread, np.asarray(heading + errors, dtype=np.float64), width, profiles, cells)
-    drawn = _drawn(p, cells, clock, policy.samples, rng, False)
-    if drawn is None:
-        return 0.0
-    top, _ = outcome_scores(*drawn, clock.outlier, clock.horizon, cells.length, _cut(clock),
-                            False)
-    return float(np.mean(top >= level))
+    scored = _scores(p, cells, clock, policy, rng, False, False)
+    return 0.0 if scored is None else float(np.mean(scored[0] >= level))
 
 
 def choose_telling(groups_of: Callable[[float], list[tuple[float, float, NDArray[np.float64],
@@ -309,9 +323,6 @@ def choose_telling(groups_of: Callable[[float], list[tuple[float, float, NDArray
         if short <= SHORT_SHARE and score < leaving[0] - 1e-15:
             leaving = (score, u)
         if (short <= SHORT_SHARE and keeps is not None and score < sure[0] - 1e-15
-                and keeps(u) >= 0.5):
+                and keeps(u) >= KEEP_SHARE):
             sure = (score, u)
-    for best in (sure, leaving, anything):
-        if best[0] < math.inf:
-            return best[1]
-    return anything[1]
+    return next((b for b in (sure, leaving) if b[0] < math.inf), anything)[1]
