@@ -13,11 +13,14 @@ relocalized where they were carried. Every robot that did not say localized, or 
 named on stderr (map, seed, robot) for a diagnosis. ``--grid`` runs issue 27's grid instead
 (``outofbox-grid`` markers): on every shipped map, a row per error of a real robot (a spin
 rate exact, or 5%, 10%, 15% off either way; a 10% speed error; put down anywhere; an initial
-heading off by N(0, 0.05^2)), :data:`GRID_ROBOTS` robots a row.
+heading off by N(0, 0.05^2)), :func:`grid_robots` robots a row; each map's rows fill their
+own markers (``outofbox-grid-MAP``), so ``--grid --maps MAP`` remakes one map's.
 
-Issue 27 asks for 200 robots per map; at 5-20 s of lookahead per robot, that is 10 to 35
-minutes per map on this machine's two cores: ``--robots`` and ``--maps`` make a smaller
-table, printed with ``--print``.
+Issue 27 asks for 200 robots per map and row; at 2-30 s of lookahead per robot, a table is
+10 to 35 minutes per map on this machine's two cores, and the grid's 200-robot maps over an
+hour each (the lab) to about three (the office); ``--grid --rows`` runs some of a map's rows
+(printed), so that a long grid can be made in parts. ``--robots`` and ``--maps`` make a
+smaller table, printed with ``--print``.
 """
 
 from __future__ import annotations
@@ -42,8 +45,9 @@ from blindloc.sim.simulate import wilson
 ROOT = Path(__file__).resolve().parent.parent
 MAPS = ["lab", "office", "turtlebot3-world"]
 ROBOTS, SEED, BLOCK = 200, 7, 10
-#: Robots per row of the grid (``--grid``): blocks of half BLOCK, signed rows by halves.
-GRID_ROBOTS = 10
+#: Robots per row of the grid (``--grid``) on the maps issue 27 asks 200 of, and on the
+#: others; blocks of half BLOCK, signed rows by halves.
+GRID_ROBOTS, GRID_OTHERS = 200, 10
 #: Where the robots' true latency is drawn, seconds, on the map of the last row.
 LATENCY, LATENCY_MAP = (0.0, 0.2), "lab"
 #: The kidnapping: its map, and the stage after which the robots are carried away.
@@ -178,24 +182,31 @@ def row(name: str, robots: int, seed: int, jobs: int,
             f"| {seconds:.0f} |")
 
 
-def grid(robots: int, maps: list[str], seed: int, jobs: int) -> str:
-    """Issue 27's grid: per map, a row per error of :data:`GRID`, ``robots`` robots each."""
+def grid_robots(name: str) -> int:
+    """Robots per row of the grid on a map: :data:`GRID_ROBOTS` on the maps of the tables."""
+    return GRID_ROBOTS if name in MAPS else GRID_OTHERS
+
+
+def grid(robots: int, name: str, seed: int, jobs: int, only: list[int] | None = None) -> str:
+    """Issue 27's grid on one map: a row per error of :data:`GRID`, ``robots`` robots each.
+
+    ``only``: the rows of these indices into :data:`GRID` (a row's robots do not depend on
+    the other rows, so a grid made in parts is the grid made at once).
+    """
     lines = ["| map | the robots' errors | robots | localized | of those, where they believed "
              "(95%) | lost | sure and wrong | stages: median / p95 | spin-rate estimate "
              "within 1% | s / robot |", "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
-    for name in maps:
-        for errors in GRID:
-            lines.append(row(name, robots, seed, jobs, errors=errors))
-            print(lines[-1], flush=True)
-    intro = ("`blindloc simulate MAP --online --trials 5 --seed S --speed-bias -0.1,0.1 "
-             "--delta 0.01 --max-stages 30` per block of 5 robots, seeds S from "
-             f"{seed} (`python -m benchmarks.outofbox_table --grid --robots {robots}`), "
-             "nothing calibrated, with one error per row: `--bias 0`; `--bias 0.05` in "
-             "even blocks and `--bias -0.05` in odd ones (10%, 15% likewise); `--bias "
-             "-0.15,0.15 --speed-sigma 0.1` (the robot's profile says 10%); `--bias "
-             "-0.15,0.15 --start anywhere`; `--bias -0.15,0.15 --initial-heading-sigma "
-             "0.05`. Columns as in the table above.")
-    return intro + "\n\n" + "\n".join(lines) + "\n"
+    for errors in (GRID if only is None else [GRID[k] for k in only]):
+        lines.append(row(name, robots, seed, jobs, errors=errors))
+        print(lines[-1], flush=True)
+    return grid_intro(name, robots, seed) + "\n\n" + "\n".join(lines) + "\n"
+
+
+def grid_intro(name: str, robots: int, seed: int) -> str:
+    """The line above a map's grid: the command that made it, and its blocks' seeds."""
+    blocks = -(-robots // (BLOCK // 2))
+    return (f"`python -m benchmarks.outofbox_table --grid --maps {name} --robots {robots}`: "
+            f"{robots} robots a row in blocks of {BLOCK // 2}, {_seeds(seed, blocks)}.")
 
 
 def _seeds(seed: int, blocks: int) -> str:
@@ -243,11 +254,15 @@ def table(robots: int, maps: list[str], seed: int, jobs: int, latency: bool = Tr
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--robots", type=int, help=f"robots per row (default {ROBOTS}; "
-                        f"{GRID_ROBOTS} with --grid)")
+                        f"with --grid {GRID_ROBOTS} on {', '.join(MAPS)}, "
+                        f"{GRID_OTHERS} on the others)")
     parser.add_argument("--maps", help="comma-separated map names (default: "
                         f"{','.join(MAPS)}; every shipped map with --grid)")
     parser.add_argument("--grid", action="store_true",
                         help="issue 27's grid of errors instead, a row per error and map")
+    parser.add_argument("--rows", help="with --grid: comma-separated indices of its rows to "
+                        f"run (0 .. {len(GRID) - 1}, in the table's order; default all), "
+                        "printed (--print is implied)")
     parser.add_argument("--seed", type=int, default=SEED)
     parser.add_argument("--jobs", type=int, default=2, help="processes (default 2: the cores)")
     parser.add_argument("--no-latency-row", action="store_true",
@@ -258,12 +273,15 @@ def main() -> None:
                         help="print the table instead of writing docs/results.md")
     args = parser.parse_args()
     if args.grid:
-        text = grid(args.robots or GRID_ROBOTS, (args.maps or ",".join(SHIPPED)).split(","),
-                    args.seed, args.jobs)
-        if args.show:
-            print(text)
-        else:
-            fill(ROOT / "docs" / "results.md", "outofbox-grid", text)
+        only = None if args.rows is None else [int(k) for k in args.rows.split(",")]
+        if only is not None and not all(0 <= k < len(GRID) for k in only):
+            parser.error(f"--rows takes indices 0 .. {len(GRID) - 1}, got {args.rows}")
+        for name in (args.maps or ",".join(SHIPPED)).split(","):
+            text = grid(args.robots or grid_robots(name), name, args.seed, args.jobs, only)
+            if args.show or only is not None:
+                print(text)
+            else:
+                fill(ROOT / "docs" / "results.md", f"outofbox-grid-{name}", text)
         return
     args.robots = args.robots or ROBOTS
     args.maps = args.maps if args.maps is not None else ",".join(MAPS)

@@ -22,6 +22,7 @@ from typing import Any
 
 import pytest
 
+from benchmarks.shipped import MAPS
 from blindloc.cli import main
 from blindloc.world import bundled_maps
 
@@ -118,7 +119,7 @@ MAP_TABLES = [(README, "summary"), (MODELS, "models"), (RESULTS, "simulation"),
               (RESULTS, "start"), (RESULTS, "goals"), (RESULTS, "goals-online"),
               (RESULTS, "promise"), (RESULTS, "arcs"),
               (RESULTS, "sweep"), (RESULTS, "robust"), (RESULTS, "clock"),
-              (RESULTS, "outofbox-grid")]
+              *((RESULTS, f"outofbox-grid-{name}") for name in MAPS)]
 
 
 @pytest.mark.parametrize(("page", "marker"), MAP_TABLES,
