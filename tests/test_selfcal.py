@@ -116,6 +116,28 @@ def test_speed_nodes_stepped_together_are_each_stepped_alone(lab: bl.World, spil
     assert len({round(float(f), 6) for _, f in ref}) == 3   # the clocks told them apart
 
 
+def test_robots_that_share_a_belief_are_stepped_as_each_alone(lab: bl.World) -> None:
+    # Rate nodes share one prior until they turn: one object held by several robots, some
+    # of them with one clock, stepped at two headings with one cache of diffused masses.
+    (u, turned, t), = _drives(lab, 0.0, [0.7], seed=3)
+    moved, _ = timed_step(joint_prior(uniform_prior(lab.cells), SIGMA, 40), lab.profiles,
+                          lab.cells, u, SIGMA, t, DriveClock())
+    shared, other = joint_prior(uniform_prior(lab.cells), SIGMA, 40), moved
+    clocks = [DriveClock(speed=0.2 * (1 + s)) for s in (-0.05, 0.0, -0.05, 0.04)]
+    beliefs = [shared, shared, shared, other]
+    spread: dict[int, tuple[NDArray[np.float64], int]] = {}
+    for heading in (-2.4, 1.1):
+        got = timed_steps(beliefs, lab.profiles, lab.cells, heading, SIGMA, 4.0, clocks,
+                          spread=spread)
+        for b, c, (gb, gf) in zip(beliefs, clocks, got, strict=True):
+            rb, rf = timed_step(b, lab.profiles, lab.cells, heading, SIGMA, 4.0, c)
+            assert gf == pytest.approx(rf, rel=1e-9, abs=1e-300)
+            assert (gb.first, gb.mass.shape) == (rb.first, rb.mass.shape)
+            assert np.allclose(gb.mass, rb.mass, rtol=1e-9, atol=1e-15)
+        assert got[0] is got[2] and got[0][1] != got[1][1]
+    assert set(spread) == {id(shared), id(other)}
+
+
 def _grid_posterior(w: bl.World, drives: list[tuple[float, float, float]],
                     grid: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Per spin bias of ``grid``: the log of prior times likelihood after each drive."""

@@ -201,14 +201,18 @@ def timed_step(belief: JointBelief, profiles: Profiles, cells: Cells, heading: f
 
 
 def timed_steps(beliefs: list[JointBelief], profiles: Profiles, cells: Cells, heading: float,
-                sigma: float, measured: float, clocks: list[DriveClock], spill: bool = True
+                sigma: float, measured: float, clocks: list[DriveClock], spill: bool = True,
+                spread: dict[int, tuple[NDArray[np.float64], int]] | None = None
                 ) -> list[tuple[JointBelief, float]]:
     """:func:`timed_step` for robots that drive at one heading, each timed by its own clock.
 
     Robots that differ only in their speed (the speed nodes of one spin rate) share their
     drives' geometry: it is traced once, over every (cell, error bin) that any of them
     holds mass in, and each robot's mass is then weighted by its own clock. The result is
-    :func:`timed_step`'s for each, up to the order of floating-point sums.
+    :func:`timed_step`'s for each, up to the order of floating-point sums. Robots that hold
+    one and the same belief (the same object) are diffused once, and those that also share
+    a clock are stepped once. ``spread`` keeps their diffused masses (by the belief's
+    ``id``) for the next call of the same stage: robots that hold one belief and head apart.
     """
     if len(beliefs) != len(clocks):
         raise InputError("timed_steps needs one clock per belief")
@@ -219,27 +223,39 @@ def timed_steps(beliefs: list[JointBelief], profiles: Profiles, cells: Cells, he
         return [timed_step(b, profiles, cells, heading, sigma, measured, c, spill)
                 for b, c in zip(beliefs, clocks, strict=True)]
     _check(measured)
-    spreads = [diffuse(b, sigma) for b in beliefs]
+    known = {} if spread is None else spread
+    spread_of: dict[int, tuple[NDArray[np.float64], int]] = {}
+    for b in beliefs:
+        if id(b) not in spread_of:
+            if id(b) not in known:
+                known[id(b)] = diffuse(b, sigma)
+            spread_of[id(b)] = known[id(b)]
+    spreads = [spread_of[id(b)] for b in beliefs]
     lo = min(first for _, first in spreads)
     hi = max(first + m.shape[1] for m, first in spreads)
     union = np.zeros((len(cells), hi - lo))
-    for m, first in spreads:
+    for m, first in spread_of.values():
         union[:, first - lo:first - lo + m.shape[1]] += m
     errors = (lo + np.arange(hi - lo) - ref.centre) * ref.width
     # Unit mass wherever any robot has some: each ray's weight is then its share alone.
     p = pieces((union > 0).astype(np.float64), np.asarray(heading + errors, dtype=np.float64),
                ref.width, profiles, cells, spill)
-    out = []
+    out: list[tuple[JointBelief, float]] = []
+    done: dict[tuple[int, DriveClock], tuple[JointBelief, float]] = {}
     for (m, first), belief, clock in zip(spreads, beliefs, clocks, strict=True):
+        if (id(belief), clock) in done:
+            out.append(done[id(belief), clock])
+            continue
         moved, evidence = weigh_rays(p.source, p.target, p.column, p.weight, p.distance,
                                      p.within, m, first - lo, float(measured), clock.speed,
                                      clock.speed_sigma, clock.latency, clock.latency_sigma,
                                      clock.resolution, clock.outlier, clock.horizon)
         if not evidence > 0:
             out.append((belief, 0.0))
-            continue
-        moved /= moved.sum()
-        out.append((_stepped(belief, moved, first), evidence))
+        else:
+            moved /= moved.sum()
+            out.append((_stepped(belief, moved, first), evidence))
+        done[id(belief), clock] = out[-1]
     return out
 
 

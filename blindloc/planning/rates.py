@@ -155,8 +155,10 @@ class Rates:
         self._rules = [_rule(n if s > 0 else 1) for n, s in
                        ((self.prior.spin_nodes * dense, s1),
                         (self.prior.speed_nodes * speed_dense, s2))]
-        self.nodes = [_Node(m1 + math.sqrt(2) * s1 * z1, m2 + math.sqrt(2) * s2 * z2,
-                            self._start())
+        # One prior for every node: until their headings part (the first turn), nodes of
+        # one speed hold one belief, and a stage steps it once (:meth:`_step`).
+        start = self._start()
+        self.nodes = [_Node(m1 + math.sqrt(2) * s1 * z1, m2 + math.sqrt(2) * s2 * z2, start)
                       for z1 in self._rules[0][0] for z2 in self._rules[1][0]]
         for st in self.history:
             self._step(self.nodes, st)
@@ -164,26 +166,33 @@ class Rates:
     def _step(self, nodes: list[_Node], st: _Stage) -> NDArray[np.float64]:
         """Drive the nodes' robots through a stage; return each duration's model density.
 
-        The speed nodes of one spin rate head alike: they are stepped together
-        (:func:`~blindloc.belief.clock.timed_steps`), their drives traced once.
+        The nodes that head alike (the speed nodes of one spin rate; before the first turn,
+        every node) are stepped together (:func:`~blindloc.belief.clock.timed_steps`),
+        their drives traced once.
         """
         f = np.zeros(len(nodes))
         groups: dict[float, list[int]] = {}
+        landed: dict[float, JointBelief] = {}
         for k, node in enumerate(nodes):
             if node.loglik == -math.inf:
                 continue
+            heading = st.heading + node.spin * st.turned
             if node.belief is None:
-                node.belief = anywhere_belief(self.cells, st.heading + node.spin * st.turned,
-                                              self.sigma, self.initial_sigma, self.stages)
+                if heading not in landed:
+                    landed[heading] = anywhere_belief(self.cells, heading, self.sigma,
+                                                      self.initial_sigma, self.stages)
+                node.belief = landed[heading]
                 f[k] = math.nan
             else:
-                groups.setdefault(node.spin, []).append(k)
+                groups.setdefault(heading, []).append(k)
         c = self.clock
-        for spin, ks in groups.items():
+        # The nodes keep their beliefs alive until the stage is done: their ids are keys.
+        spread: dict[int, tuple[NDArray[np.float64], int]] = {}
+        for heading, ks in groups.items():
             beliefs = [b for b in (nodes[k].belief for k in ks) if b is not None]
-            stepped = timed_steps(beliefs, self.profiles, self.cells,
-                                  st.heading + spin * st.turned, self.sigma, st.seconds,
-                                  [self._clock(nodes[k].speed) for k in ks])
+            stepped = timed_steps(beliefs, self.profiles, self.cells, heading, self.sigma,
+                                  st.seconds, [self._clock(nodes[k].speed) for k in ks],
+                                  spread=spread)
             for k, (moved, fk) in zip(ks, stepped, strict=True):
                 nodes[k].loglik += math.log((1 - c.outlier) * fk + c.outlier / c.horizon)
                 if fk > 0:
@@ -344,10 +353,14 @@ class Rates:
         """
         w = self.weights()
         parts = []
+        # Nodes of one speed hold one belief until their first turn: diffused once.
+        known: dict[int, tuple[NDArray[np.float64], int]] = {}
         for wi, node in zip(w, self.nodes, strict=True):
             if wi < 1e-9 or node.belief is None:
                 continue
-            spread, first = diffuse(node.belief, sigma)
+            if id(node.belief) not in known:
+                known[id(node.belief)] = diffuse(node.belief, sigma)
+            spread, first = known[id(node.belief)]
             parts.append((float(wi), spread * wi, first, node.spin))
         if not parts:
             raise InputError("no node of the rates holds a belief yet")
