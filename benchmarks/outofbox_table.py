@@ -56,7 +56,11 @@ KIDNAP_MAP, KIDNAP = "office", 2
 
 @dataclass(frozen=True)
 class Block:
-    """Robots of one seed: their outcome per robot, and the seconds they took."""
+    """Robots of one seed: their outcome per robot, and the CPU seconds they took.
+
+    CPU seconds of the block's process, not wall time: a row run beside other work on
+    this machine's two cores says what it would alone.
+    """
 
     localized: list[bool]
     success: list[bool]
@@ -109,7 +113,7 @@ def block(name: str, robots: int, seed: int, latency: tuple[float, float] | None
     bias = errors.bias
     if errors.signed:
         bias = (-bias[1], -bias[1]) if negative else (bias[1], bias[1])
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     out = simulate_online(w.physics, w.cells, w.profiles, profile.sigma, make_clock(profile),
                           Policy(delta=0.01, max_stages=30), robots, seed,
                           errors=RobotErrors(kidnap=kidnap) if kidnap is not None else
@@ -119,7 +123,7 @@ def block(name: str, robots: int, seed: int, latency: tuple[float, float] | None
                                                       else (None, None))))
     return Block([bool(v) for v in out.localized], [bool(v) for v in out.success],
                  [bool(v) for v in out.lost], [int(v) for v in out.stages],
-                 [abs(float(m - b)) for b, m, _ in out.spin], time.perf_counter() - t0,
+                 [abs(float(m - b)) for b, m, _ in out.spin], time.process_time() - t0,
                  [bool(v) for v in out.kidnapped])
 
 
