@@ -338,29 +338,32 @@ def _density(measured: float, distance: float, within: float, speed: float,
 def weigh_rays(source: NDArray[np.int64], target: NDArray[np.int64],
                column: NDArray[np.int64], weight: NDArray[np.float64],
                distance: NDArray[np.float64], within: NDArray[np.float64],
-               mass: NDArray[np.float64], shift: int, measured: float, speed: float,
-               speed_sigma: float, latency: float, latency_sigma: float, resolution: float,
-               outlier: float, horizon: float) -> tuple[NDArray[np.float64], float]:
+               mass: NDArray[np.float64], row_of: NDArray[np.int64],
+               target_row: NDArray[np.int64], targets: int, shift: int, measured: float,
+               speed: float, speed_sigma: float, latency: float, latency_sigma: float,
+               resolution: float, outlier: float, horizon: float
+               ) -> tuple[NDArray[np.float64], float]:
     """One robot's drive along rays traced once for several (blindloc.belief.clock).
 
-    Ray i carries ``weight[i]`` times the robot's mass at (``source[i]``, ``column[i] -
-    shift``) to (``target[i]``, the same column), times the measured duration's density at
-    its length, the outlier floor added. Returns the robot's mass after the drive (not
-    normalized) and the evidence: the density of the duration under its mass.
+    Ray i carries ``weight[i]`` times the mass at (``source[i]``, ``column[i] - shift``) to
+    (``target[i]``, the same column), times the duration's density at its length, the
+    outlier floor added; cell c is row ``row_of[c]`` of ``mass`` (-1: none), ``target_row[c]``
+    of the result. Returns the mass after the drive (not normalized) and the evidence.
     """
-    moved = np.zeros(mass.shape)
+    moved = np.zeros((targets, mass.shape[1]))
     evidence = 0.0
     for i in range(len(source)):
         c = column[i] - shift
         if c < 0 or c >= mass.shape[1]:
             continue
-        w = weight[i] * mass[source[i], c]
+        r = row_of[source[i]]
+        w = weight[i] * mass[r, c] if r >= 0 else 0.0
         if not w > 0:
             continue
         f = _density(measured, distance[i], within[i], speed, speed_sigma, latency,
                      latency_sigma, resolution)
         evidence += w * f
-        moved[target[i], c] += w * ((1 - outlier) * f + outlier / horizon)
+        moved[target_row[target[i]], c] += w * ((1 - outlier) * f + outlier / horizon)
     return moved, evidence
 
 

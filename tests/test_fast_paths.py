@@ -174,6 +174,8 @@ def test_the_lookahead_scores_are_those_of_the_dense_beliefs(groups: int, sample
 @given(st.integers(1, 5), st.floats(-40, 40), st.integers(0, 2**32 - 1))
 def test_a_mixtures_entries_are_its_dense_masses(parts: int, turned: float, seed: int
                                                  ) -> None:
+    # Some parts store every cell's row, some only a few cells' (a belief the clock has
+    # sharpened): the entries and each spin node's are those of the dense masses added.
     rng = np.random.default_rng(seed)
     cells, width = 7, 0.01
     rows = []
@@ -181,8 +183,11 @@ def test_a_mixtures_entries_are_its_dense_masses(parts: int, turned: float, seed
         nb = int(rng.integers(1, 30))
         dense = rng.random() < 0.5
         m = rng.random((cells, nb)) * (rng.random((cells, nb)) < (0.9 if dense else 0.05))
-        rows.append((float(rng.random()), m, int(rng.integers(0, 40)),
-                     float(rng.uniform(-0.2, 0.2))))
+        kept = None if rng.random() < 0.5 else np.flatnonzero(rng.random(cells) < 0.5)
+        if kept is not None:
+            m[np.setdiff1d(np.arange(cells), kept)] = 0.0
+        rows.append((float(rng.random()), m if kept is None else m[kept],
+                     int(rng.integers(0, 40)), float(rng.choice([-0.1, 0.0, 0.2])), kept))
     mix = Mixture(rows, width, 60, cells, DriveClock())
     mass, errors = mix.at(turned)
     e, got_errors = mix.entries(turned)
@@ -191,6 +196,27 @@ def test_a_mixtures_entries_are_its_dense_masses(parts: int, turned: float, seed
     np.testing.assert_array_equal(e.rows, want.rows)
     np.testing.assert_array_equal(e.cols, want.cols)
     np.testing.assert_array_equal(e.weight, want.weight)
+    for w, b, held, spin_errors in mix.by_spin(turned):
+        group = [(m if r is None else _dense(m, r, cells), f)
+                 for _, m, f, bias, r in rows if bias == b]
+        lo = min(f for _, f in group)
+        total = np.zeros((cells, max(f + m.shape[1] for m, f in group) - lo))
+        for m, f in group:
+            total[:, f - lo:f - lo + m.shape[1]] += m
+        want = entries(total)
+        assert w == pytest.approx(sum(wi for wi, _, _, bias, _ in rows if bias == b))
+        np.testing.assert_array_equal(held.rows, want.rows)
+        np.testing.assert_array_equal(held.cols, want.cols)
+        np.testing.assert_array_equal(held.weight, want.weight)
+        shift = int(round(b * turned / width))
+        np.testing.assert_allclose(spin_errors, (lo + shift + np.arange(total.shape[1]) - 60)
+                                   * width)
+
+
+def _dense(m: np.ndarray, rows: np.ndarray, cells: int) -> np.ndarray:
+    out = np.zeros((cells, m.shape[1]))
+    out[rows] = m
+    return out
 
 
 @settings(max_examples=15, deadline=None)

@@ -30,7 +30,7 @@ from scipy.special import ndtr
 from blindloc._clock_kernels import diffuse_rows, duration_density, weigh_rays
 from blindloc.belief.cell import WINDOW
 from blindloc.belief.joint import PRUNE, JointBelief, _kernel
-from blindloc.belief.rays import pieces
+from blindloc.belief.rays import entries, pieces
 from blindloc.errors import InputError
 from blindloc.geometry.cells import Cells
 from blindloc.geometry.visibility import Profiles
@@ -127,22 +127,42 @@ class DriveClock:
 
 
 
-def _drive_timed(mass: NDArray[np.float64], offsets: NDArray[np.float64], width: float,
-                 profiles: Profiles, cells: Cells, measured: float, clock: DriveClock,
-                 spill: bool = True) -> tuple[NDArray[np.float64], float]:
+def _drive_timed(mass: NDArray[np.float64], rows: NDArray[np.int64] | None,
+                 offsets: NDArray[np.float64], width: float, profiles: Profiles, cells: Cells,
+                 measured: float, clock: DriveClock, spill: bool = True
+                 ) -> tuple[NDArray[np.float64], NDArray[np.int64], float]:
     """Drive mass[i, b] over bin b (:func:`pieces`), each ray weighted by the clock.
 
-    Returns the mass after the drive, normalized, and the evidence: the density of the
-    measured duration under the model, outliers left out (0: it could not have happened).
+    ``rows``: the cells of the mass's rows (None: every cell's). Returns the mass after the
+    drive, normalized, over the cells it reaches (the second value, ascending), and the
+    evidence: the density of the measured duration under the model, outliers left out
+    (0: it could not have happened).
     """
     if not mass.any():
-        return np.zeros_like(mass), 0.0
-    p = pieces(mass, offsets, width, profiles, cells, spill)
+        return np.zeros((0, mass.shape[1])), np.zeros(0, dtype=np.int64), 0.0
+    p = pieces(entries(mass, rows), offsets, width, profiles, cells, spill)
     f = clock.density(measured, p.distance, p.within)
-    out = _scatter(mass.shape, p.target, p.column,
+    reached, row_of = _reached(p.target, len(cells))
+    out = _scatter((len(reached), mass.shape[1]), row_of[p.target], p.column,
                    p.weight * ((1 - clock.outlier) * f + clock.outlier / clock.horizon))
     total = float(out.sum())
-    return (out / total if total > 0 else out), float(np.dot(p.weight, f))
+    return (out / total if total > 0 else out), reached, float(np.dot(p.weight, f))
+
+
+def _reached(target: NDArray[np.int64], cells: int) -> tuple[NDArray[np.int64],
+                                                             NDArray[np.int64]]:
+    """Return the cells some ray reaches, ascending, and each cell's row among them (-1)."""
+    seen = np.zeros(cells, dtype=bool)
+    seen[target] = True
+    reached = np.flatnonzero(seen).astype(np.int64)
+    return reached, _row_of(reached, cells)
+
+
+def _row_of(rows: NDArray[np.int64], cells: int) -> NDArray[np.int64]:
+    """Each cell's index among ``rows`` (-1: not among them)."""
+    out = np.full(cells, -1, dtype=np.int64)
+    out[rows] = np.arange(len(rows))
+    return out
 
 
 def _scatter(shape: tuple[int, ...], rows: NDArray[np.int64], cols: NDArray[np.int64],
@@ -169,10 +189,18 @@ def diffuse(belief: JointBelief, sigma: float) -> tuple[NDArray[np.float64], int
     return spread, lo
 
 
-def _stepped(belief: JointBelief, mass: NDArray[np.float64], first: int) -> JointBelief:
-    """Return the belief after a drive: its grid, the new mass from bin ``first``, not exact."""
+def _stepped(belief: JointBelief, mass: NDArray[np.float64], first: int,
+             rows: NDArray[np.int64]) -> JointBelief:
+    """Return the belief after a drive: the new mass of cells ``rows`` from bin ``first``.
+
+    On the old belief's grid, not exact; the rows that hold nothing are left out.
+    """
+    held = mass.any(axis=1)
+    if not held.all():
+        mass, rows = mass[held], rows[held]
     return JointBelief(mass=mass, width=belief.width, centre=belief.centre,
-                       circular=belief.circular, first=first, bins=belief.bins)
+                       circular=belief.circular, first=first, bins=belief.bins, rows=rows,
+                       cells=belief.cells)
 
 
 def _check(measured: float) -> None:
@@ -193,11 +221,12 @@ def timed_step(belief: JointBelief, profiles: Profiles, cells: Cells, heading: f
     _check(measured)
     spread, first = diffuse(belief, sigma)
     errors = (first + np.arange(spread.shape[1]) - belief.centre) * belief.width
-    moved, evidence = _drive_timed(spread, np.asarray(heading + errors, dtype=np.float64),
-                                   belief.width, profiles, cells, measured, clock, spill)
+    moved, reached, evidence = _drive_timed(
+        spread, belief.rows, np.asarray(heading + errors, dtype=np.float64), belief.width,
+        profiles, cells, measured, clock, spill)
     if not evidence > 0:
         return belief, 0.0
-    return _stepped(belief, moved, first), evidence
+    return _stepped(belief, moved, first, reached), evidence
 
 
 def timed_steps(beliefs: list[JointBelief], profiles: Profiles, cells: Cells, heading: float,
@@ -233,28 +262,40 @@ def timed_steps(beliefs: list[JointBelief], profiles: Profiles, cells: Cells, he
     spreads = [spread_of[id(b)] for b in beliefs]
     lo = min(first for _, first in spreads)
     hi = max(first + m.shape[1] for m, first in spreads)
-    union = np.zeros((len(cells), hi - lo))
-    for m, first in spread_of.values():
-        union[:, first - lo:first - lo + m.shape[1]] += m
+    held = {id(b): b for b in beliefs}
+    n = len(cells)
+    seen = np.zeros(n, dtype=bool)
+    for b in held.values():
+        seen[slice(None) if b.rows is None else b.rows] = True
+    rows = np.flatnonzero(seen).astype(np.int64)
+    row_of = _row_of(rows, n)
+    union = np.zeros((len(rows), hi - lo))
+    for key, (m, first) in spread_of.items():
+        at = slice(None) if held[key].rows is None else row_of[held[key].rows]
+        union[at, first - lo:first - lo + m.shape[1]] += m
     errors = (lo + np.arange(hi - lo) - ref.centre) * ref.width
     # Unit mass wherever any robot has some: each ray's weight is then its share alone.
-    p = pieces((union > 0).astype(np.float64), np.asarray(heading + errors, dtype=np.float64),
-               ref.width, profiles, cells, spill)
+    p = pieces(entries((union > 0).astype(np.float64), rows),
+               np.asarray(heading + errors, dtype=np.float64), ref.width, profiles, cells, spill)
+    reached, target_row = _reached(p.target, n)
     out: list[tuple[JointBelief, float]] = []
     done: dict[tuple[int, DriveClock], tuple[JointBelief, float]] = {}
     for (m, first), belief, clock in zip(spreads, beliefs, clocks, strict=True):
         if (id(belief), clock) in done:
             out.append(done[id(belief), clock])
             continue
+        own = np.arange(n, dtype=np.int64) if belief.rows is None else \
+            _row_of(belief.rows, n)
         moved, evidence = weigh_rays(p.source, p.target, p.column, p.weight, p.distance,
-                                     p.within, m, first - lo, float(measured), clock.speed,
-                                     clock.speed_sigma, clock.latency, clock.latency_sigma,
-                                     clock.resolution, clock.outlier, clock.horizon)
+                                     p.within, m, own, target_row, len(reached), first - lo,
+                                     float(measured), clock.speed, clock.speed_sigma,
+                                     clock.latency, clock.latency_sigma, clock.resolution,
+                                     clock.outlier, clock.horizon)
         if not evidence > 0:
             out.append((belief, 0.0))
         else:
             moved /= moved.sum()
-            out.append((_stepped(belief, moved, first), evidence))
+            out.append((_stepped(belief, moved, first, reached), evidence))
         done[id(belief), clock] = out[-1]
     return out
 
@@ -275,8 +316,11 @@ def timed_paper_step(p: NDArray[np.float64], profiles: Profiles, cells: Cells, h
     centres = np.arange(-half, half + 1) * width
     share = ndtr((centres + width / 2) / s) - ndtr((centres - width / 2) / s)
     mass = np.asarray(p, dtype=np.float64)[:, None] * (share / share.sum())[None, :]
-    moved, evidence = _drive_timed(mass, np.asarray(heading + centres, dtype=np.float64),
-                                   width, profiles, cells, measured, clock)
+    moved, reached, evidence = _drive_timed(
+        mass, None, np.asarray(heading + centres, dtype=np.float64), width, profiles, cells,
+        measured, clock)
     if not evidence > 0:
         return np.asarray(p, dtype=np.float64), 0.0
-    return np.asarray(moved.sum(axis=1)), evidence
+    out = np.zeros(len(cells))
+    out[reached] = moved.sum(axis=1)
+    return out, evidence

@@ -40,13 +40,15 @@ class JointBelief:
     """Probabilities over (cell, heading-error bin).
 
     The bins form a fixed grid; only the window of it that can hold mass is stored, so that
-    early stages (and a belief whose error is known well) cost little.
+    early stages (and a belief whose error is known well) cost little. A belief the clock has
+    sharpened holds few cells of a large map: it stores only those rows (``rows``), and
+    every step then costs the cells that hold mass, not the map's.
 
     Attributes
     ----------
     mass : ndarray of shape (m, n)
-        ``mass[i, b]``: the chance that the robot is on cell i with accumulated heading error
-        in grid bin ``first + b``. Sums to 1.
+        ``mass[i, b]``: the chance that the robot is on cell i (with ``rows``, cell
+        ``rows[i]``) with accumulated heading error in grid bin ``first + b``. Sums to 1.
     width : float
         Bin width, radians; grid bin g is centred on ``(g - centre) * width``.
     centre : int
@@ -60,6 +62,11 @@ class JointBelief:
         The grid bin of ``mass[:, 0]``.
     bins : int
         Bins in the grid (0: the stored bins are the whole grid).
+    rows : ndarray of int, optional
+        The cells whose rows ``mass`` stores, ascending (None: every cell's); the other
+        cells hold no mass.
+    cells : int
+        With ``rows``: how many cells the map has.
     """
 
     mass: NDArray[np.float64] = field(repr=False)
@@ -69,6 +76,8 @@ class JointBelief:
     exact_zero: bool = False
     first: int = 0
     bins: int = 0
+    rows: NDArray[np.int64] | None = field(default=None, repr=False, compare=False)
+    cells: int = 0
 
     def __post_init__(self) -> None:
         # Without a grid size the stored bins are the whole grid.
@@ -80,10 +89,27 @@ class JointBelief:
         if self.circular and (self.first != 0 or self.mass.shape[1] != self.bins):
             raise InputError(f"a circular grid is stored whole: bins {self.first}.."
                              f"{self.first + self.mass.shape[1]} of {self.bins}")
+        if self.rows is None:
+            object.__setattr__(self, "cells", self.mass.shape[0])
+        elif len(self.rows) != self.mass.shape[0] or self.cells < len(self.rows):
+            raise InputError(f"{self.mass.shape[0]} rows of mass for {len(self.rows)} cells "
+                             f"of {self.cells}")
 
     def marginal(self) -> NDArray[np.float64]:
-        """Return the position marginal P(cell i), shape (m,)."""
-        return np.asarray(self.mass.sum(axis=1), dtype=np.float64)
+        """Return the position marginal P(cell i), shape (cells,)."""
+        if self.rows is None:
+            return np.asarray(self.mass.sum(axis=1), dtype=np.float64)
+        out = np.zeros(self.cells)
+        out[self.rows] = self.mass.sum(axis=1)
+        return out
+
+    def dense(self) -> NDArray[np.float64]:
+        """Return the mass over every cell, shape (cells, stored bins)."""
+        if self.rows is None:
+            return self.mass
+        out = np.zeros((self.cells, self.mass.shape[1]))
+        out[self.rows] = self.mass
+        return out
 
     def errors(self) -> NDArray[np.float64]:
         """Return the centres of the stored bins, radians, shape (n,)."""

@@ -137,10 +137,14 @@ class Entries:
     weight: NDArray[np.float64]
 
 
-def entries(mass: NDArray[np.float64]) -> Entries:
-    """Return the nonzero entries of a (cell, heading bin) mass."""
-    rows, cols = np.nonzero(mass)
-    return Entries(rows.astype(np.int64), cols.astype(np.int64), mass[rows, cols])
+def entries(mass: NDArray[np.float64], rows: NDArray[np.int64] | None = None) -> Entries:
+    """Return the nonzero entries of a (cell, heading bin) mass.
+
+    ``rows``: the (ascending) cells of the mass's rows, if it stores only some.
+    """
+    at, cols = np.nonzero(mass)
+    cells = at.astype(np.int64) if rows is None else np.asarray(rows, dtype=np.int64)[at]
+    return Entries(cells, cols.astype(np.int64), mass[at, cols])
 
 
 def pieces(mass: NDArray[np.float64] | Entries, offsets: NDArray[np.float64], width: float,

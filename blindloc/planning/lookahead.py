@@ -9,7 +9,7 @@ drive could measure, estimated from a fixed number of sampled outcomes (:func:`c
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Literal
 
@@ -167,6 +167,10 @@ def lookahead(belief: JointBelief, sigma: float, floor: float = LOOKAHEAD_FLOOR
     Masses below ``floor`` times the largest are dropped: they cannot change a score.
     """
     spread, first = diffuse(belief, sigma)
+    if belief.rows is not None:
+        dense = np.zeros((belief.cells, spread.shape[1]))
+        dense[belief.rows] = spread
+        spread = dense
     top = spread.max()
     if top > 0:
         spread = np.where(spread >= floor * top, spread, 0.0)
@@ -267,8 +271,9 @@ def kept(spread: NDArray[np.float64] | Entries, errors: NDArray[np.float64], hea
     return 0.0 if scored is None else float(np.mean(scored[0] >= level))
 
 
-def choose_telling(groups_of: Callable[[float], list[tuple[float, float, NDArray[np.float64],
-                                                           NDArray[np.float64]]]],
+def choose_telling(groups_of: Callable[[float], Sequence[tuple[float, float,
+                                                               NDArray[np.float64] | Entries,
+                                                               NDArray[np.float64]]]],
                    width: float, profiles: Profiles, cells: Cells, clock: DriveClock,
                    policy: Policy, rng: np.random.Generator,
                    keeps: Callable[[float], float] | None = None) -> float:

@@ -42,7 +42,7 @@ def draw(sim: Simulator, cells: Cells, p: NDArray[np.float64], joint: JointBelie
     its cell (stratified too) and, in the joint model, uniform within its error bin.
     """
     rng = np.random.default_rng(seed)
-    w = (joint.mass if joint is not None else p[:, None]).ravel()
+    w = (joint.dense() if joint is not None else p[:, None]).ravel()
     pick = np.searchsorted(np.cumsum(w) / w.sum(), (rng.random() + np.arange(n)) / n)
     pick = np.minimum(pick, len(w) - 1)
     bins = 1 if joint is None else joint.mass.shape[1]

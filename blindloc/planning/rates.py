@@ -361,11 +361,11 @@ class Rates:
             if id(node.belief) not in known:
                 known[id(node.belief)] = diffuse(node.belief, sigma)
             spread, first = known[id(node.belief)]
-            parts.append((float(wi), spread * wi, first, node.spin))
+            parts.append((float(wi), spread * wi, first, node.spin, node.belief.rows))
         if not parts:
             raise InputError("no node of the rates holds a belief yet")
         top = max(float(p[1].max()) for p in parts)
-        parts = [(wi, np.where(s >= floor * top, s, 0.0), f, b) for wi, s, f, b in parts]
+        parts = [(wi, np.where(s >= floor * top, s, 0.0), f, b, r) for wi, s, f, b, r in parts]
         ref = next(n.belief for n in self.nodes if n.belief is not None)
         (_, _), (ms, ds) = self.estimate()
         clock = replace(self._clock(ms), speed_sigma=min(math.hypot(self.clock.speed_sigma,

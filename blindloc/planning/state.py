@@ -154,12 +154,12 @@ class _Planner:
             turned = b.turned + wrap(u - b.heading)
             errors = np.concatenate([j.errors() + bias * turned
                                      for j, (bias, _) in zip(b.parts, self.biases, strict=True)])
-            weights = np.concatenate([w * j.mass[cell]
+            weights = np.concatenate([w * j.dense()[cell]
                                       for j, (_, w) in zip(b.parts, self.biases, strict=True)])
             if weights.sum() > 1e-12:
                 return adjust_action_joint(u, normal, errors, weights, self.s.sigma, alpha)
         elif b.joint is not None:
-            weights = b.joint.mass[cell]
+            weights = b.joint.dense()[cell]
             if weights.sum() > 1e-12:
                 return adjust_action_joint(u, normal, b.joint.errors(), weights, self.s.sigma,
                                            alpha)
