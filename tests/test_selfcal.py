@@ -116,6 +116,32 @@ def test_speed_nodes_stepped_together_are_each_stepped_alone(lab: bl.World, spil
     assert len({round(float(f), 6) for _, f in ref}) == 3   # the clocks told them apart
 
 
+def test_robots_put_down_afresh_on_one_grid_are_stepped_as_each_on_its_own(
+        lab: bl.World) -> None:
+    # The kidnap watch's alternatives: put down before different stages, their initial
+    # heading errors differ, and on one grid sized for the widest they drive together.
+    # Each must move as it does alone on the grid its own error asks for.
+    drives = _drives(lab, 0.0, [1.2, -2.0, 2.6], seed=5)
+    initials = [SIGMA * math.sqrt(k) for k in (1, 4, 9)]
+    widest = SIGMA * math.sqrt(40)
+    alone = [joint_prior(uniform_prior(lab.cells), SIGMA, 40, initial=s) for s in initials]
+    together = [joint_prior(uniform_prior(lab.cells), SIGMA, 40, initial=s,
+                            grid_initial=widest) for s in initials]
+    assert len({b.bins for b in alone}) == 3 and len({b.bins for b in together}) == 1
+    for a, t in zip(alone, together, strict=True):
+        assert np.array_equal(a.mass, t.mass) and np.allclose(a.errors(), t.errors())
+    for u, _, t in drives:
+        ref = [timed_step(b, lab.profiles, lab.cells, u, SIGMA, t, DriveClock())
+               for b in alone]
+        got = timed_steps(together, lab.profiles, lab.cells, u, SIGMA, t,
+                          [DriveClock()] * 3)
+        for (rb, rf), (gb, gf) in zip(ref, got, strict=True):
+            assert gf == pytest.approx(rf, rel=1e-9, abs=1e-300)
+            assert np.allclose(gb.marginal(), rb.marginal(), rtol=1e-9, atol=1e-15)
+            assert np.allclose(gb.errors(), rb.errors())
+        alone, together = [b for b, _ in ref], [b for b, _ in got]
+
+
 def test_robots_that_share_a_belief_are_stepped_as_each_alone(lab: bl.World) -> None:
     # Rate nodes share one prior until they turn: one object held by several robots, some
     # of them with one clock, stepped at two headings with one cache of diffused masses.

@@ -118,7 +118,8 @@ class JointBelief:
 
 
 def joint_prior(p: NDArray[np.float64], sigma: float, stages: int,
-                bins_per_sigma: float = BINS_PER_SIGMA, initial: float = 0.0) -> JointBelief:
+                bins_per_sigma: float = BINS_PER_SIGMA, initial: float = 0.0,
+                grid_initial: float = 0.0) -> JointBelief:
     """Start a joint belief: position ``p``, heading error exactly 0 or N(0, initial^2).
 
     Parameters
@@ -134,6 +135,10 @@ def joint_prior(p: NDArray[np.float64], sigma: float, stages: int,
         Resolution of the error.
     initial : float
         Std. dev. of the initial heading error, radians (0: the heading is known exactly).
+    grid_initial : float
+        The grid is sized for an initial error of at least this std. dev. (radians): beliefs
+        put down with different initial errors then share one grid, and a stage can drive
+        them together (:func:`~blindloc.belief.clock.timed_steps`).
 
     Returns
     -------
@@ -147,7 +152,8 @@ def joint_prior(p: NDArray[np.float64], sigma: float, stages: int,
     if not (math.isfinite(initial) and initial >= 0):
         raise InputError(f"the initial heading sigma must be >= 0 radians, got {initial}")
     width = sigma / bins_per_sigma
-    span = WINDOW * math.sqrt(initial**2 + sigma**2 * max(stages, 1)) + 2 * width
+    span = WINDOW * math.sqrt(max(initial, grid_initial)**2 + sigma**2 * max(stages, 1)) \
+        + 2 * width
     if span >= math.pi:
         nb = max(int(math.ceil(2 * math.pi / width)), 3)
         width = 2 * math.pi / nb

@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from blindloc.belief.cell import uniform_prior
-from blindloc.belief.clock import DriveClock, timed_step
+from blindloc.belief.clock import DriveClock, timed_steps
 from blindloc.belief.joint import JointBelief, joint_prior
 from blindloc.geometry.cells import Cells
 from blindloc.geometry.visibility import Profiles
@@ -275,9 +275,12 @@ class Localizer:
         self.alternatives = watched[-(WINDOW - 1):] if WINDOW > 1 else []
         if fresh:
             initial = math.hypot(self.initial_sigma, self.sigma * math.sqrt(self.stage))
+            # One grid for every alternative, sized for the last stage's: they drive together.
+            widest = math.hypot(self.initial_sigma,
+                                self.sigma * math.sqrt(self.policy.max_stages))
             self.alternatives.append(_Alternative(joint_prior(
                 uniform_prior(self.cells), self.sigma, self.policy.max_stages,
-                initial=initial), 0.0, 0))
+                initial=initial, grid_initial=widest), 0.0, 0))
         if lost:
             if self.policy.on_lost == "restart" and self.restarts < self.policy.restarts:
                 self._restart()
@@ -327,10 +330,12 @@ class Localizer:
         (b, _), (s, _) = self.rates.estimate()
         clock = replace(self.clock, speed=self.clock.speed * (1 + s)) if s else self.clock
         c = self.clock
-        for alt in self.alternatives:
-            moved_belief, f = timed_step(alt.belief, self.profiles, self.cells,
-                                         heading + b * self.turned, self.sigma, seconds, clock)
-            alt.belief = moved_belief if f > 0 else alt.belief
+        # They head alike: their drives are traced once for all.
+        stepped = timed_steps([alt.belief for alt in self.alternatives], self.profiles,
+                              self.cells, heading + b * self.turned, self.sigma, seconds,
+                              [clock] * len(self.alternatives))
+        for alt, (moved_belief, f) in zip(self.alternatives, stepped, strict=True):
+            alt.belief = moved_belief
             alt.loglik += math.log((1 - c.outlier) * f + c.outlier / c.horizon)
             alt.drives += 1
             self._ahead(alt)
