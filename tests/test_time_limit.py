@@ -22,6 +22,7 @@ from blindloc.geometry.visibility import visibility_profiles
 from blindloc.planning import Settings, plan
 from blindloc.planning.auto import RESERVE_VERIFICATIONS
 from blindloc.planning.settings import Verified
+from blindloc.planning.state import _Planner
 
 MAPS = Path(__file__).resolve().parent.parent / "maps"
 ANSI = re.compile(r"\x1b\[[0-9;]*m")
@@ -42,12 +43,19 @@ def replayed_peak(cells, profiles, settings, headings):  # type: ignore[no-untyp
     return float(peak(joint.marginal())[1])
 
 
-def test_a_spent_limit_returns_the_best_plan_so_far_marked_out_of_time() -> None:
+def test_a_spent_limit_returns_the_best_plan_so_far_marked_out_of_time(
+        monkeypatch: pytest.MonkeyPatch) -> None:
     # Two-holes at delta 0.001: no search gets there in a few stages, so each is cut short.
+    # The limit is spent after the searches have asked a few times, not after a few tenths
+    # of a second: on a busy machine those passed before the first stage was made, and on
+    # a fast one two seconds localize it.
     cells, profiles, geo = prepared("two-holes")
     s = Settings(delta=0.001)
+    asked = iter(range(10**9))
+    monkeypatch.setattr(_Planner, "late",
+                        lambda self: self.deadline is not None and next(asked) >= 8)
     t0 = time.monotonic()
-    made = plan(cells, profiles, geo, s, deadline=t0 + 0.3)
+    made = plan(cells, profiles, geo, s, deadline=t0 + 600)
     assert time.monotonic() - t0 < 5
     assert made.out_of_time and not made.localized
     assert abs(made.belief.sum() - 1) < 1e-9
