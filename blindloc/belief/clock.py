@@ -151,7 +151,7 @@ def _drive_timed(mass: NDArray[np.float64], rows: NDArray[np.int64] | None,
 
 def _reached(target: NDArray[np.int64], cells: int) -> tuple[NDArray[np.int64],
                                                              NDArray[np.int64]]:
-    """Return the cells some ray reaches, ascending, and each cell's row among them (-1)."""
+    """Return the cells among ``target``, ascending, and each cell's row among them (-1)."""
     seen = np.zeros(cells, dtype=bool)
     seen[target] = True
     reached = np.flatnonzero(seen).astype(np.int64)
@@ -264,11 +264,8 @@ def timed_steps(beliefs: list[JointBelief], profiles: Profiles, cells: Cells, he
     hi = max(first + m.shape[1] for m, first in spreads)
     held = {id(b): b for b in beliefs}
     n = len(cells)
-    seen = np.zeros(n, dtype=bool)
-    for b in held.values():
-        seen[slice(None) if b.rows is None else b.rows] = True
-    rows = np.flatnonzero(seen).astype(np.int64)
-    row_of = _row_of(rows, n)
+    rows, row_of = _reached(np.concatenate([np.arange(n) if b.rows is None else b.rows
+                                            for b in held.values()]), n)
     union = np.zeros((len(rows), hi - lo))
     for key, (m, first) in spread_of.items():
         at = slice(None) if held[key].rows is None else row_of[held[key].rows]

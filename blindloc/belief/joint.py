@@ -105,16 +105,22 @@ class JointBelief:
 
     def dense(self) -> NDArray[np.float64]:
         """Return the mass over every cell, shape (cells, stored bins)."""
-        if self.rows is None:
-            return self.mass
-        out = np.zeros((self.cells, self.mass.shape[1]))
-        out[self.rows] = self.mass
-        return out
+        return every_row(self.mass, self.rows, self.cells)
 
     def errors(self) -> NDArray[np.float64]:
         """Return the centres of the stored bins, radians, shape (n,)."""
         return np.asarray((self.first + np.arange(self.mass.shape[1]) - self.centre)
                           * self.width, dtype=np.float64)
+
+
+def every_row(mass: NDArray[np.float64], rows: NDArray[np.int64] | None, cells: int
+              ) -> NDArray[np.float64]:
+    """Return a mass that stores the rows of cells ``rows`` (None: all) over every cell."""
+    if rows is None:
+        return mass
+    out = np.zeros((cells, mass.shape[1]))
+    out[rows] = mass
+    return out
 
 
 def joint_prior(p: NDArray[np.float64], sigma: float, stages: int,

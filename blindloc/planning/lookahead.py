@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 
 from blindloc._clock_kernels import merge_rays, outcome_scores, timed_beliefs
 from blindloc.belief.clock import DriveClock, diffuse
-from blindloc.belief.joint import JointBelief
+from blindloc.belief.joint import JointBelief, every_row
 from blindloc.belief.rays import Entries, Pieces, entries, pieces
 from blindloc.errors import InputError
 from blindloc.geometry.cells import Cells
@@ -167,10 +167,7 @@ def lookahead(belief: JointBelief, sigma: float, floor: float = LOOKAHEAD_FLOOR
     Masses below ``floor`` times the largest are dropped: they cannot change a score.
     """
     spread, first = diffuse(belief, sigma)
-    if belief.rows is not None:
-        dense = np.zeros((belief.cells, spread.shape[1]))
-        dense[belief.rows] = spread
-        spread = dense
+    spread = every_row(spread, belief.rows, belief.cells)
     top = spread.max()
     if top > 0:
         spread = np.where(spread >= floor * top, spread, 0.0)
