@@ -49,6 +49,12 @@ def test_the_closed_loop_localizes_the_office_in_a_fraction_of_the_open_loop_sta
     assert len(rows) == int(out.stages.sum())
     last = [row for r, row in rows if row["stage"] == out.stages[r]]
     assert all(float(row["peak"]) >= 0.99 for row in last)
+    # Its thinking: a lookahead before every drive but the first (the run's shared first
+    # heading), and an update after every drive, each CPU seconds of its own.
+    np.testing.assert_array_equal(out.decisions, out.stages - 1)
+    assert (out.thinking > 0).all()
+    assert out.decision_seconds == pytest.approx(out.thinking[:, 0].sum()
+                                                 / (out.stages - 1).sum())
 
 
 #: Robots for a closed loop's success on the lab. The command passes a policy when at least

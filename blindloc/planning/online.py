@@ -15,9 +15,10 @@ from __future__ import annotations
 
 import math
 import os
+import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import Any, Literal
 
 import numpy as np
@@ -37,9 +38,10 @@ from blindloc.planning.lookahead import (
     outcomes,
 )
 from blindloc.planning.onward import Onward, commands, onward
+from blindloc.planning.outcome import OnlineOutcome
 from blindloc.planning.rates import RatePrior
 from blindloc.planning.settings import Plan
-from blindloc.sim.simulate import Simulator, Stopping, drive_stage, wilson
+from blindloc.sim.simulate import Simulator, Stopping, drive_stage
 
 __all__ = ["LOOKAHEAD_FLOOR", "Localizer", "OnlineOutcome", "Policy", "RatePrior",
            "RobotErrors", "choose", "first_heading", "lookahead", "outcomes",
@@ -92,86 +94,6 @@ class RobotErrors:
             if not (math.isfinite(lo) and math.isfinite(hi) and 0 <= lo <= hi <= 10):
                 raise InputError(f"the latency must be a range within 0..10 s, got "
                                  f"{lo:g}..{hi:g}")
-
-
-@dataclass(frozen=True)
-class OnlineOutcome:
-    """Simulated robots localized by the closed-loop policy.
-
-    Attributes
-    ----------
-    stages : ndarray of int
-        Stages each robot drove before its belief's peak reached ``1 - delta`` (or it
-        stopped: ``max_stages``, or lost).
-    localized : ndarray of bool
-        Whether it said localized: the peak reached ``1 - delta`` on a belief its drives
-        did not contradict.
-    success : ndarray of bool
-        Whether it then stood within epsilon of its peak cell's midpoint.
-    trials, seed : int
-        Simulated robots and the seed.
-    final : ndarray of shape (trials, 2)
-        Where each robot stopped, metres.
-    lost : ndarray of bool
-        Whether it stopped because its drives said it was lost.
-    restarts : ndarray of int
-        How often it started again.
-    spin, speed : ndarray of shape (trials, 3)
-        Its spin-rate and speed biases: the truth, the final estimate and its std. dev.
-    kidnapped : ndarray of bool
-        Whether it was carried away (``RobotErrors.kidnap``).
-    reached : ndarray of bool
-        With a goal: whether it then drove on to within epsilon of the goal.
-    onward : ndarray of int
-        With a goal: the stages of its goal's plan (0: it did not localize).
-    """
-
-    stages: NDArray[np.int64]
-    localized: NDArray[np.bool_]
-    success: NDArray[np.bool_]
-    trials: int
-    seed: int
-    final: NDArray[np.float64] = field(repr=False, default_factory=lambda: np.zeros((0, 2)))
-    lost: NDArray[np.bool_] = field(repr=False, default_factory=lambda: np.zeros(0, bool))
-    restarts: NDArray[np.int64] = field(repr=False,
-                                        default_factory=lambda: np.zeros(0, np.int64))
-    spin: NDArray[np.float64] = field(repr=False, default_factory=lambda: np.zeros((0, 3)))
-    speed: NDArray[np.float64] = field(repr=False, default_factory=lambda: np.zeros((0, 3)))
-    kidnapped: NDArray[np.bool_] = field(repr=False, default_factory=lambda: np.zeros(0, bool))
-    reached: NDArray[np.bool_] = field(repr=False, default_factory=lambda: np.zeros(0, bool))
-    onward: NDArray[np.int64] = field(repr=False, default_factory=lambda: np.zeros(0, np.int64))
-
-    @property
-    def noticed(self) -> float:
-        """Return the share of the kidnapped robots that were not fooled (NaN: none was).
-
-        Not fooled: it said lost, or it ended where it believed (it relocalized, after a
-        restart or because its belief still held the place it was carried to).
-        """
-        k = self.kidnapped
-        if not k.any():
-            return math.nan
-        return float((self.lost[k] | self.success[k]).mean())
-
-    @property
-    def rate(self) -> float:
-        """Fraction of robots that localized and stood where their belief said."""
-        return float(self.success.mean())
-
-    @property
-    def ci95(self) -> tuple[float, float]:
-        """Wilson 95% interval of :attr:`rate`."""
-        return wilson(int(self.success.sum()), self.trials)
-
-    @property
-    def wrong(self) -> int:
-        """Robots that said localized and stood elsewhere: sure and wrong."""
-        return int((self.localized & ~self.success).sum())
-
-    @property
-    def right_ci95(self) -> tuple[float, float]:
-        """Wilson 95% interval of the share of localized robots that stood where believed."""
-        return wilson(int(self.success.sum()), max(int(self.localized.sum()), 1))
 
 
 def simulate_online(physics: CSpace, cells: Cells, profiles: Profiles, sigma: float,
@@ -278,7 +200,9 @@ def simulate_online(physics: CSpace, cells: Cells, profiles: Profiles, sigma: fl
                          np.array([d.speed for d in done], np.float64).reshape(trials, 3),
                          np.array([d.kidnapped for d in done], bool),
                          np.array([d.reached for d in done], bool),
-                         np.array([d.onward for d in done], np.int64))
+                         np.array([d.onward for d in done], np.int64),
+                         np.array([d.thinking for d in done], np.float64).reshape(trials, 2),
+                         np.array([d.decisions for d in done], np.int64))
 
 
 def first_heading(cells: Cells, profiles: Profiles, sigma: float, clock: DriveClock,
@@ -313,6 +237,8 @@ class _Robot:
     reached: bool
     onward: int
     rows: list[dict[str, float | int]]
+    thinking: tuple[float, float] = (0.0, 0.0)
+    decisions: int = 0
 
 
 def _report(robot: _Robot, done: int, trials: int,
@@ -369,15 +295,23 @@ class _Run:
                                      if e.initial_sigma else 0.0)
         rows: list[dict[str, float | int]] = []
         kidnapped = reached = False
-        made = 0
+        made = decisions = 0
+        # CPU seconds: what a robot would pause for, whatever else this machine runs.
+        deciding = updating = 0.0
         while not robot.done:
+            t0 = time.process_time()
             u = robot.next_heading()
+            t1 = time.process_time()
+            deciding += t1 - t0 if robot.stage else 0.0
+            decisions += 1 if robot.stage else 0
             theta += (1 + b) * robot.turn(u) + sigma * float(noise.standard_normal())
             before = q.copy()
             sim.drive(q, edge, np.array([theta]))
             seconds = float(timer.sample(np.array([float(np.hypot(*(q - before)[0]))]),
                                          noise)[0])
+            t0 = time.process_time()
             robot.update(u, seconds)
+            updating += time.process_time() - t0
             # Carried away between two stages: one that has just ended its loop stays.
             if e.kidnap is not None and robot.stage == e.kidnap and not robot.done:
                 q, edge = _carried(sim, q, e.kidnap_m, own)
@@ -403,7 +337,7 @@ class _Run:
         return _Robot(r, robot.stage, robot.localized, success,
                       (float(final[0]), float(final[1])), not robot.consistent,
                       robot.restarts, (b, m1, d1), (s, m2, d2), kidnapped, reached, made,
-                      rows)
+                      rows, (deciding, updating), decisions)
 
 
 #: This worker process's simulation (set by :func:`_init_worker`).
