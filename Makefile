@@ -88,6 +88,7 @@ results: $(STAMP)
 	$(BIN)/python -m benchmarks.start_table
 	$(BIN)/python -m benchmarks.robust_table
 	$(BIN)/python -m benchmarks.clock_table
+	$(BIN)/python -m benchmarks.clock_table --many
 	$(BIN)/python -m benchmarks.clock_bound
 	$(BIN)/python -m benchmarks.outofbox_table
 	$(BIN)/python -m benchmarks.outofbox_table --grid

@@ -9,6 +9,10 @@ known robot's clock, DriveClock's defaults: latency 0.1 s +- 0.02 s, a 15 ms pol
 uncalibrated profile says +- 0.05 s), with the plan's sigma and delta, as
 that command runs it. The many-robot rows of docs/results.md: ``--maps lab --robots 400
 --seed 11 --speed-errors 0.03`` (and the office with 383), printed instead of written.
+
+``--many`` (``clock-many`` markers, issue 29): the closed loop alone, from the map (``blindloc
+simulate MAP --online``, no plan), on 400 robots per shipped map at a 3% speed error, with the
+CPU seconds its lookahead takes per decision.
 """
 
 from __future__ import annotations
@@ -30,6 +34,8 @@ ROBOTS = 20
 SEED = 7
 DELTA = 0.01
 SPEED_ERRORS = (0.01, 0.03, 0.1)
+#: ``--many``: robots per map, and their speed error.
+MANY, MANY_SPEED = 400, 0.03
 
 
 def table(robots: int, maps: list[str] = MAPS, seed: int = SEED,
@@ -69,6 +75,39 @@ def table(robots: int, maps: list[str] = MAPS, seed: int = SEED,
              "loop's stages are the same for every robot; its success is over 20,000 "
              f"robots (`--trials 20000 --seed {SEED}`). Seconds: the policy's lookahead per "
              "robot, one core each, this 2-core machine.")
+    return intro + "\n\n" + "\n".join(lines) + "\n"
+
+
+def many(robots: int = MANY, maps: list[str] = MAPS, seed: int = SEED, jobs: int = 2) -> str:
+    """The closed loop from the map alone on ``robots`` robots per map, a 3% speed error.
+
+    As ``blindloc simulate MAP --online`` runs it (the nominal robot's sigma, delta 0.01);
+    its seconds are CPU seconds, so that a table made beside other work says what a robot
+    would pause for.
+    """
+    lines = ["| map | robots | localized | of those, where they believed (95%) | sure and wrong "
+             "| stages: median / p95 | s / decision | s / robot |",
+             "|---|---:|---:|---:|---:|---:|---:|---:|"]
+    for name in maps:
+        w = world(name)
+        w.visibility()
+        out = simulate_online(w.physics, w.cells, w.profiles, 0.01,
+                              DriveClock(speed_sigma=MANY_SPEED), Policy(delta=DELTA),
+                              trials=robots, seed=seed, jobs=jobs)
+        k, right = int(out.localized.sum()), int(out.success.sum())
+        lo, hi = out.right_ci95
+        p50, p95 = np.percentile(out.stages, [50, 95])
+        lines.append(f"| {label(name)} | {robots} | {k / robots:.3f} | {right} of {k} "
+                     f"({lo:.3f} .. {hi:.3f}) | {out.wrong} | {p50:g} / {p95:.0f} "
+                     f"| {out.decision_seconds:.3f} | {out.thinking.sum() / robots:.2f} |")
+        print(lines[-1], flush=True)
+    intro = (f"`blindloc simulate MAP --online --trials {robots} --seed {seed} --speed-sigma "
+             f"{MANY_SPEED:g} --latency-sigma 0.02 --spin-prior 0 --speed-prior 0` (`python -m "
+             "benchmarks.clock_table --many`): the closed loop from the map alone, its rates "
+             f"known, {robots} robots per map, delta {DELTA}. *s / decision*: CPU seconds of "
+             "lookahead per heading chosen (every stage's but the first, which the robots of "
+             "a run share); *s / robot*: CPU seconds of lookahead and belief updates per "
+             "robot, each robot on one core.")
     return intro + "\n\n" + "\n".join(lines) + "\n"
 
 
@@ -113,11 +152,21 @@ def main() -> None:
                         help="with --willow: print the rows, do not write")
     parser.add_argument("--seed", type=int, default=SEED)
     parser.add_argument("--speed-errors", default=",".join(f"{v:g}" for v in SPEED_ERRORS))
+    parser.add_argument("--many", action="store_true",
+                        help=f"the closed loop from the map alone, {MANY} robots per map at "
+                             f"{MANY_SPEED:.0%} (clock-many markers; with --maps, printed)")
     parser.add_argument("--jobs", type=int, default=2,
                         help="processes for the robots (default 2: the cores)")
     args = parser.parse_args()
     errors = tuple(float(v) for v in args.speed_errors.split(","))
-    if args.maps:
+    if args.many:
+        text = many(args.robots if args.robots != ROBOTS else MANY,
+                    args.maps.split(",") if args.maps else MAPS, args.seed, args.jobs)
+        if args.maps:
+            print(text)
+        else:
+            fill(ROOT / "docs" / "results.md", "clock-many", text)
+    elif args.maps:
         print(table(args.robots, args.maps.split(","), args.seed, errors, args.jobs))
     elif args.willow and args.show:
         willow_rows(args.robots, errors)

@@ -119,6 +119,7 @@ MAP_TABLES = [(README, "summary"), (MODELS, "models"), (RESULTS, "simulation"),
               (RESULTS, "start"), (RESULTS, "goals"), (RESULTS, "goals-online"),
               (RESULTS, "promise"), (RESULTS, "arcs"),
               (RESULTS, "sweep"), (RESULTS, "robust"), (RESULTS, "clock"),
+              (RESULTS, "clock-many"),
               *((RESULTS, f"outofbox-grid-{name}") for name in MAPS)]
 
 
@@ -247,6 +248,28 @@ def test_the_clock_table_is_blindloc_simulate_online(cli: CLI) -> None:
     assert got[4:8] == [f"{online['stages_median']:g}", f"{online['stages_p95']:.0f}",
                         f"{online['localized']:.3f}",
                         f"{online['success']:.3f} ({lo:.3f} .. {hi:.3f})"]
+
+
+def test_the_many_robot_clock_table_is_blindloc_simulate_map_online(tmp_path: Path) -> None:
+    # Its rows are the command its intro gives, robot for robot: four robots of the square
+    # here (the table's 400 a map take half an hour), then the table's own rows.
+    from benchmarks.clock_table import MANY, many
+
+    got = rows(many(4, ["square"], jobs=1))[0]
+    text = io.StringIO()
+    with redirect_stdout(text):
+        code = main(["simulate", "square", "--online", "--trials", "4", "--seed", "7",
+                     "--speed-sigma", "0.03", "--latency-sigma", "0.02", "--spin-prior", "0",
+                     "--speed-prior", "0", "--json", "-q", "--cache-dir", str(tmp_path)])
+    out = json.loads(text.getvalue())
+    assert code == 0
+    assert got[2] == f"{out['localized']:.3f}" and got[4] == str(out["wrong"])
+    assert got[5] == f"{out['stages_median']:g} / {out['stages_p95']:.0f}"
+    table = rows(between(RESULTS, "clock-many"))
+    assert {r[0].split()[0] for r in table} == set(MAPS)
+    for r in table:
+        right, of = (int(v) for v in r[3].split(" (")[0].split(" of "))
+        assert r[1] == str(MANY) and of == round(float(r[2]) * MANY) and right + int(r[4]) == of
 
 
 def test_the_out_of_the_box_table_runs_what_its_command_runs(tmp_path: Path) -> None:
