@@ -143,9 +143,10 @@ def willow(robots: int, speed_errors: tuple[float, ...]) -> str:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--robots", type=int, default=ROBOTS)
+    parser.add_argument("--robots", type=int,
+                        help=f"robots per map (default {ROBOTS}; {MANY} with --many)")
     parser.add_argument("--willow", action="store_true",
-                        help="only the Willow Garage building (about 70 s per robot and "
+                        help="only the Willow Garage building (about 16 s of CPU per robot and "
                              "speed error)")
     parser.add_argument("--maps", help="comma-separated map names; print, do not write")
     parser.add_argument("--print", action="store_true", dest="show",
@@ -153,27 +154,29 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=SEED)
     parser.add_argument("--speed-errors", default=",".join(f"{v:g}" for v in SPEED_ERRORS))
     parser.add_argument("--many", action="store_true",
-                        help=f"the closed loop from the map alone, {MANY} robots per map at "
-                             f"{MANY_SPEED:.0%} (clock-many markers; with --maps, printed)")
+                        help=f"the closed loop from the map alone, {MANY} robots per map "
+                             f"at a {MANY_SPEED * 100:g}%% speed error (clock-many markers; "
+                             "with --maps, printed)")
     parser.add_argument("--jobs", type=int, default=2,
                         help="processes for the robots (default 2: the cores)")
     args = parser.parse_args()
     errors = tuple(float(v) for v in args.speed_errors.split(","))
+    robots = args.robots or ROBOTS
     if args.many:
-        text = many(args.robots if args.robots != ROBOTS else MANY,
+        text = many(args.robots or MANY,
                     args.maps.split(",") if args.maps else MAPS, args.seed, args.jobs)
         if args.maps:
             print(text)
         else:
             fill(ROOT / "docs" / "results.md", "clock-many", text)
     elif args.maps:
-        print(table(args.robots, args.maps.split(","), args.seed, errors, args.jobs))
+        print(table(robots, args.maps.split(","), args.seed, errors, args.jobs))
     elif args.willow and args.show:
-        willow_rows(args.robots, errors)
+        willow_rows(robots, errors)
     elif args.willow:
-        fill(ROOT / "docs" / "results.md", "clock-willow", willow(args.robots, errors))
+        fill(ROOT / "docs" / "results.md", "clock-willow", willow(robots, errors))
     else:
-        fill(ROOT / "docs" / "results.md", "clock", table(args.robots, jobs=args.jobs))
+        fill(ROOT / "docs" / "results.md", "clock", table(robots, jobs=args.jobs))
 
 
 if __name__ == "__main__":
