@@ -12,7 +12,9 @@ that command runs it. The many-robot rows of docs/results.md: ``--maps lab --rob
 
 ``--many`` (``clock-many`` markers, issue 29): the closed loop alone, from the map (``blindloc
 simulate MAP --online``, no plan), on 400 robots per shipped map at a 3% speed error, with the
-CPU seconds its lookahead takes per decision.
+CPU seconds its lookahead takes per decision; ``--many --willow`` the same on the Willow
+Garage building (``clock-many-willow`` markers; about an hour of two cores, not in ``make
+results``).
 """
 
 from __future__ import annotations
@@ -163,12 +165,14 @@ def main() -> None:
     errors = tuple(float(v) for v in args.speed_errors.split(","))
     robots = args.robots or ROBOTS
     if args.many:
-        text = many(args.robots or MANY,
-                    args.maps.split(",") if args.maps else MAPS, args.seed, args.jobs)
+        names = args.maps.split(",") if args.maps else ["willow-garage"] if args.willow \
+            else MAPS
+        text = many(args.robots or MANY, names, args.seed, args.jobs)
         if args.maps:
             print(text)
         else:
-            fill(ROOT / "docs" / "results.md", "clock-many", text)
+            fill(ROOT / "docs" / "results.md", "clock-many-willow" if args.willow
+                 else "clock-many", text)
     elif args.maps:
         print(table(robots, args.maps.split(","), args.seed, errors, args.jobs))
     elif args.willow and args.show:
