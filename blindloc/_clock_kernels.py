@@ -335,36 +335,47 @@ def _density(measured: float, distance: float, within: float, speed: float,
 
 
 @njit(cache=True, nogil=True)
-def weigh_rays(source: NDArray[np.int64], target: NDArray[np.int64],
-               column: NDArray[np.int64], weight: NDArray[np.float64],
-               distance: NDArray[np.float64], within: NDArray[np.float64],
-               mass: NDArray[np.float64], row_of: NDArray[np.int64],
+def weigh_rays(at: NDArray[np.int64], target: NDArray[np.int64], column: NDArray[np.int64],
+               weight: NDArray[np.float64], distance: NDArray[np.float64],
+               within: NDArray[np.float64], mass: NDArray[np.float64],
+               second: NDArray[np.float64], rows: NDArray[np.int64],
                target_row: NDArray[np.int64], targets: int, shift: int, measured: float,
                speed: float, speed_sigma: float, latency: float, latency_sigma: float,
-               resolution: float, outlier: float, horizon: float
-               ) -> tuple[NDArray[np.float64], float]:
+               resolution: float, coef: NDArray[np.float64], split: bool
+               ) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
     """One robot's drive along rays traced once for several (blindloc.belief.clock).
 
-    Ray i carries ``weight[i]`` times the mass at (``source[i]``, ``column[i] - shift``) to
-    (``target[i]``, the same column), times the duration's density at its length, the
-    outlier floor added; cell c is row ``row_of[c]`` of ``mass`` (-1: none), ``target_row[c]``
-    of the result. Returns the mass after the drive (not normalized) and the evidence.
+    The rays of cell c are ``at[k, c]:at[k, c + 1]`` for each run k of rays in cell order;
+    only the robot's own cells' rays are visited. Ray i carries ``weight[i]`` times the
+    masses at (its cell, ``column[i] - shift``), ``m`` of ``mass`` and ``n`` of ``second``
+    (no rows: none), to (``target[i]``, the same column): with the duration's density f at
+    its length and ``coef = (a, b, c, d, e)`` it adds ``m (a f + b) + c n f`` to the moved
+    mass, ``m`` to the untimed mass (with ``split``; otherwise it is empty), and
+    ``(d m + e n) f`` to the evidence. Row r of the masses is cell ``rows[r]``; cell c is
+    row ``target_row[c]`` of the results.
     """
     moved = np.zeros((targets, mass.shape[1]))
+    untimed = np.zeros((targets if split else 0, mass.shape[1]))
+    two = second.shape[0] > 0
     evidence = 0.0
-    for i in range(len(source)):
-        c = column[i] - shift
-        if c < 0 or c >= mass.shape[1]:
-            continue
-        r = row_of[source[i]]
-        w = weight[i] * mass[r, c] if r >= 0 else 0.0
-        if not w > 0:
-            continue
-        f = _density(measured, distance[i], within[i], speed, speed_sigma, latency,
-                     latency_sigma, resolution)
-        evidence += w * f
-        moved[target_row[target[i]], c] += w * ((1 - outlier) * f + outlier / horizon)
-    return moved, evidence
+    for r in range(len(rows)):
+        for k in range(at.shape[0]):
+            for i in range(at[k, rows[r]], at[k, rows[r] + 1]):
+                c = column[i] - shift
+                if c < 0 or c >= mass.shape[1]:
+                    continue
+                w = weight[i] * mass[r, c]
+                w2 = weight[i] * second[r, c] if two else 0.0
+                if not (w > 0 or w2 > 0):
+                    continue
+                f = _density(measured, distance[i], within[i], speed, speed_sigma, latency,
+                             latency_sigma, resolution)
+                t = target_row[target[i]]
+                moved[t, c] += w * (coef[0] * f + coef[1]) + coef[2] * w2 * f
+                if split:
+                    untimed[t, c] += w
+                evidence += (coef[3] * w + coef[4] * w2) * f
+    return moved, untimed, evidence
 
 
 @njit(cache=True, nogil=True)

@@ -30,7 +30,7 @@ from scipy.special import ndtr
 from blindloc._clock_kernels import diffuse_rows, duration_density, weigh_rays
 from blindloc.belief.cell import WINDOW
 from blindloc.belief.joint import PRUNE, JointBelief, _kernel
-from blindloc.belief.rays import entries, pieces
+from blindloc.belief.rays import Pieces, entries, pieces
 from blindloc.errors import InputError
 from blindloc.geometry.cells import Cells
 from blindloc.geometry.visibility import Profiles
@@ -229,29 +229,78 @@ def timed_step(belief: JointBelief, profiles: Profiles, cells: Cells, heading: f
     return _stepped(belief, moved, first, reached), evidence
 
 
-def timed_steps(beliefs: list[JointBelief], profiles: Profiles, cells: Cells, heading: float,
-                sigma: float, measured: float, clocks: list[DriveClock], spill: bool = True,
-                spread: dict[int, tuple[NDArray[np.float64], int]] | None = None
-                ) -> list[tuple[JointBelief, float]]:
-    """:func:`timed_step` for robots that drive at one heading, each timed by its own clock.
+@dataclass(frozen=True)
+class Rays:
+    """One heading's drive traced once over every (cell, bin) that any of several robots holds.
 
-    Robots that differ only in their speed (the speed nodes of one spin rate) share their
-    drives' geometry: it is traced once, over every (cell, error bin) that any of them
-    holds mass in, and each robot's mass is then weighted by its own clock. The result is
-    :func:`timed_step`'s for each, up to the order of floating-point sums. Robots that hold
-    one and the same belief (the same object) are diffused once, and those that also share
-    a clock are stepped once. ``spread`` keeps their diffused masses (by the belief's
-    ``id``) for the next call of the same stage: robots that hold one belief and head apart.
+    Attributes
+    ----------
+    pieces : Pieces
+        The rays, each of unit mass: a ray's weight is its share of its (cell, bin) alone.
+    reached : ndarray of int
+        The cells the rays reach, ascending.
+    target_row : ndarray of int
+        Each cell's row among ``reached`` (-1: none).
+    at : ndarray of int
+        The rays of cell c are ``pieces``' rows ``at[k, c]:at[k, c + 1]``, for each run k
+        of rays in cell order.
+    lo : int
+        The grid bin of the rays' first column.
+    spreads : dict
+        Each robot's diffused mass and its first bin, by its belief's ``id``.
     """
-    if len(beliefs) != len(clocks):
-        raise InputError("timed_steps needs one clock per belief")
-    ref = beliefs[0] if beliefs else None
-    if ref is None or len(beliefs) == 1 or any(
-            (b.width, b.centre, b.circular, b.bins) != (ref.width, ref.centre, ref.circular,
-                                                         ref.bins) for b in beliefs):
-        return [timed_step(b, profiles, cells, heading, sigma, measured, c, spill)
-                for b, c in zip(beliefs, clocks, strict=True)]
-    _check(measured)
+
+    pieces: Pieces
+    reached: NDArray[np.int64]
+    target_row: NDArray[np.int64]
+    at: NDArray[np.int64]
+    lo: int
+    spreads: dict[int, tuple[NDArray[np.float64], int]]
+
+    def weigh(self, belief: JointBelief, measured: float, clock: DriveClock
+              ) -> tuple[NDArray[np.float64], float]:
+        """Drive ``belief``'s diffused mass along the rays, timed by ``clock``.
+
+        Returns its mass after the drive over :attr:`reached` (not normalized, the outlier
+        floor in) and the evidence.
+        """
+        m, first = self.spreads[id(belief)]
+        o = clock.outlier
+        moved, _, evidence = self.kernel(m, np.zeros((0, 0)), belief.rows, first, measured,
+                                         clock, (1 - o, o / clock.horizon, 0.0, 1.0, 0.0))
+        return moved, evidence
+
+    def kernel(self, mass: NDArray[np.float64], second: NDArray[np.float64],
+               rows: NDArray[np.int64] | None, first: int, measured: float, clock: DriveClock,
+               coef: tuple[float, float, float, float, float], split: bool = False
+               ) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
+        """Run :func:`~blindloc._clock_kernels.weigh_rays` on masses over the rays' grid.
+
+        The masses hold the cells ``rows`` (None: every cell) from grid bin ``first``.
+        """
+        own = np.arange(len(self.target_row), dtype=np.int64) if rows is None else rows
+        p = self.pieces
+        return weigh_rays(self.at, p.target, p.column, p.weight, p.distance, p.within, mass,
+                          second, own, self.target_row, len(self.reached),
+                          first - self.lo, float(measured), clock.speed, clock.speed_sigma,
+                          clock.latency, clock.latency_sigma, clock.resolution,
+                          np.asarray(coef, dtype=np.float64), split)
+
+    def belief(self, belief: JointBelief, moved: NDArray[np.float64]) -> JointBelief:
+        """Return the belief whose mass over :attr:`reached` is ``moved``, normalized."""
+        return _stepped(belief, moved / moved.sum(), self.spreads[id(belief)][1], self.reached)
+
+
+def trace_rays(beliefs: list[JointBelief], profiles: Profiles, cells: Cells, heading: float,
+               sigma: float, spill: bool = True,
+               spread: dict[int, tuple[NDArray[np.float64], int]] | None = None) -> Rays:
+    """Diffuse each belief by N(0, sigma^2) and trace the drive at ``heading`` once for all.
+
+    The beliefs must share one grid (width, centre, bins). ``spread`` keeps their diffused
+    masses (by the belief's ``id``) for the next call of the same stage: robots that hold
+    one belief and head apart.
+    """
+    ref = beliefs[0]
     known = {} if spread is None else spread
     spread_of: dict[int, tuple[NDArray[np.float64], int]] = {}
     for b in beliefs:
@@ -259,9 +308,8 @@ def timed_steps(beliefs: list[JointBelief], profiles: Profiles, cells: Cells, he
             if id(b) not in known:
                 known[id(b)] = diffuse(b, sigma)
             spread_of[id(b)] = known[id(b)]
-    spreads = [spread_of[id(b)] for b in beliefs]
-    lo = min(first for _, first in spreads)
-    hi = max(first + m.shape[1] for m, first in spreads)
+    lo = min(first for _, first in spread_of.values())
+    hi = max(first + m.shape[1] for m, first in spread_of.values())
     held = {id(b): b for b in beliefs}
     n = len(cells)
     rows, row_of = _reached(np.concatenate([np.arange(n) if b.rows is None else b.rows
@@ -275,25 +323,56 @@ def timed_steps(beliefs: list[JointBelief], profiles: Profiles, cells: Cells, he
     p = pieces(entries((union > 0).astype(np.float64), rows),
                np.asarray(heading + errors, dtype=np.float64), ref.width, profiles, cells, spill)
     reached, target_row = _reached(p.target, n)
+    return Rays(p, reached, target_row, _runs(p.source, n), lo, spread_of)
+
+
+def _runs(source: NDArray[np.int64], n: int) -> NDArray[np.int64]:
+    """Where each cell's rays lie in each run of ``source`` sorted by cell, shape (runs, n + 1).
+
+    The tracer writes the drives' rays in cell order, then those of the robots that stay.
+    """
+    ends = np.concatenate([[0], np.flatnonzero(np.diff(source) < 0) + 1, [len(source)]])
+    cells = np.arange(n + 1)
+    return np.asarray([a + np.searchsorted(source[a:b], cells) for a, b in
+                       zip(ends[:-1], ends[1:], strict=True)], dtype=np.int64).reshape(-1, n + 1)
+
+
+def same_grid(beliefs: list[JointBelief]) -> bool:
+    """Whether the beliefs share one heading-error grid (their drives can be traced once)."""
+    ref = beliefs[0]
+    return all((b.width, b.centre, b.circular, b.bins) == (ref.width, ref.centre,
+                                                           ref.circular, ref.bins)
+               for b in beliefs)
+
+
+def timed_steps(beliefs: list[JointBelief], profiles: Profiles, cells: Cells, heading: float,
+                sigma: float, measured: float, clocks: list[DriveClock], spill: bool = True,
+                spread: dict[int, tuple[NDArray[np.float64], int]] | None = None
+                ) -> list[tuple[JointBelief, float]]:
+    """:func:`timed_step` for robots that drive at one heading, each timed by its own clock.
+
+    Robots that differ only in their speed (the speed nodes of one spin rate) share their
+    drives' geometry: it is traced once (:func:`trace_rays`), over every (cell, error bin)
+    that any of them holds mass in, and each robot's mass is then weighted by its own clock.
+    The result is :func:`timed_step`'s for each, up to the order of floating-point sums.
+    Robots that hold one and the same belief (the same object) are diffused once, and those
+    that also share a clock are stepped once. ``spread``: as for :func:`trace_rays`.
+    """
+    if len(beliefs) != len(clocks):
+        raise InputError("timed_steps needs one clock per belief")
+    if len(beliefs) <= 1 or not same_grid(beliefs):
+        return [timed_step(b, profiles, cells, heading, sigma, measured, c, spill)
+                for b, c in zip(beliefs, clocks, strict=True)]
+    _check(measured)
+    rays = trace_rays(beliefs, profiles, cells, heading, sigma, spill, spread)
     out: list[tuple[JointBelief, float]] = []
     done: dict[tuple[int, DriveClock], tuple[JointBelief, float]] = {}
-    for (m, first), belief, clock in zip(spreads, beliefs, clocks, strict=True):
-        if (id(belief), clock) in done:
-            out.append(done[id(belief), clock])
-            continue
-        own = np.arange(n, dtype=np.int64) if belief.rows is None else \
-            _row_of(belief.rows, n)
-        moved, evidence = weigh_rays(p.source, p.target, p.column, p.weight, p.distance,
-                                     p.within, m, own, target_row, len(reached), first - lo,
-                                     float(measured), clock.speed, clock.speed_sigma,
-                                     clock.latency, clock.latency_sigma, clock.resolution,
-                                     clock.outlier, clock.horizon)
-        if not evidence > 0:
-            out.append((belief, 0.0))
-        else:
-            moved /= moved.sum()
-            out.append((_stepped(belief, moved, first, reached), evidence))
-        done[id(belief), clock] = out[-1]
+    for belief, clock in zip(beliefs, clocks, strict=True):
+        if (id(belief), clock) not in done:
+            moved, evidence = rays.weigh(belief, measured, clock)
+            done[id(belief), clock] = ((rays.belief(belief, moved), evidence) if evidence > 0
+                                       else (belief, 0.0))
+        out.append(done[id(belief), clock])
     return out
 
 
