@@ -15,6 +15,7 @@ import blindloc as bl
 from blindloc.belief.cell import uniform_prior
 from blindloc.belief.clock import DriveClock, timed_step, timed_steps
 from blindloc.belief.joint import joint_prior
+from blindloc.belief.slips import SlipBelief, slip_steps
 from blindloc.cli import main
 from blindloc.errors import InputError
 from blindloc.planning import wrap
@@ -75,12 +76,12 @@ def test_the_rates_mixture_agrees_with_a_dense_grid_of_spin_rates(lab: bl.World)
     log = np.zeros(len(grid))
     cells = np.zeros((len(grid), len(lab.cells)))
     for i, b in enumerate(grid):
-        belief = joint_prior(uniform_prior(lab.cells), SIGMA, 40)
+        belief = SlipBelief(joint_prior(uniform_prior(lab.cells), SIGMA, 40))
         for u, turned, t in drives:
-            moved, f = timed_step(belief, lab.profiles, lab.cells, u + b * turned, SIGMA, t,
-                                  clock)
-            log[i] += math.log((1 - clock.outlier) * f + clock.outlier / clock.horizon)
-            belief = moved if f > 0 else belief
+            step = slip_steps([belief], lab.profiles, lab.cells, u + b * turned, SIGMA, t,
+                              [clock])[0]
+            log[i] += math.log(step.likelihood)
+            belief = step.belief
         log[i] += -0.5 * (b / 0.1) ** 2
         cells[i] = belief.marginal()
     w = np.exp(log - log.max())
@@ -171,12 +172,11 @@ def _grid_posterior(w: bl.World, drives: list[tuple[float, float, float]],
     log = np.zeros((len(drives) + 1, len(grid)))
     log[0] = -0.5 * (grid / 0.1) ** 2
     for i, b in enumerate(grid):
-        belief = joint_prior(uniform_prior(w.cells), SIGMA, 40)
+        belief = SlipBelief(joint_prior(uniform_prior(w.cells), SIGMA, 40))
         for k, (u, turned, t) in enumerate(drives):
-            moved, f = timed_step(belief, w.profiles, w.cells, u + b * turned, SIGMA, t, clock)
-            log[k + 1, i] = log[k, i] + math.log((1 - clock.outlier) * f
-                                                 + clock.outlier / clock.horizon)
-            belief = moved if f > 0 else belief
+            step = slip_steps([belief], w.profiles, w.cells, u + b * turned, SIGMA, t, [clock])[0]
+            log[k + 1, i] = log[k, i] + math.log(step.likelihood)
+            belief = step.belief
     return log, grid
 
 

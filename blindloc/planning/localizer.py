@@ -20,8 +20,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from blindloc.belief.cell import uniform_prior
-from blindloc.belief.clock import DriveClock, timed_steps
-from blindloc.belief.joint import JointBelief, joint_prior
+from blindloc.belief.clock import DriveClock
+from blindloc.belief.joint import joint_prior
+from blindloc.belief.slips import SlipBelief, slip_steps
 from blindloc.geometry.cells import Cells
 from blindloc.geometry.visibility import Profiles
 from blindloc.planning.adjust import wrap
@@ -278,9 +279,9 @@ class Localizer:
             # One grid for every alternative, sized for the last stage's: they drive together.
             widest = math.hypot(self.initial_sigma,
                                 self.sigma * math.sqrt(self.policy.max_stages))
-            self.alternatives.append(_Alternative(joint_prior(
+            self.alternatives.append(_Alternative(SlipBelief(joint_prior(
                 uniform_prior(self.cells), self.sigma, self.policy.max_stages,
-                initial=initial, grid_initial=widest), 0.0, 0))
+                initial=initial, grid_initial=widest)), 0.0, 0))
         if lost:
             if self.policy.on_lost == "restart" and self.restarts < self.policy.restarts:
                 self._restart()
@@ -329,14 +330,13 @@ class Localizer:
         """
         (b, _), (s, _) = self.rates.estimate()
         clock = replace(self.clock, speed=self.clock.speed * (1 + s)) if s else self.clock
-        c = self.clock
         # They head alike: their drives are traced once for all.
-        stepped = timed_steps([alt.belief for alt in self.alternatives], self.profiles,
-                              self.cells, heading + b * self.turned, self.sigma, seconds,
-                              [clock] * len(self.alternatives))
-        for alt, (moved_belief, f) in zip(self.alternatives, stepped, strict=True):
-            alt.belief = moved_belief
-            alt.loglik += math.log((1 - c.outlier) * f + c.outlier / c.horizon)
+        stepped = slip_steps([alt.belief for alt in self.alternatives], self.profiles,
+                             self.cells, heading + b * self.turned, self.sigma, seconds,
+                             [clock] * len(self.alternatives))
+        for alt, out in zip(self.alternatives, stepped, strict=True):
+            alt.belief = out.belief
+            alt.loglik += math.log(out.likelihood) if out.likelihood > 0 else -math.inf
             alt.drives += 1
             self._ahead(alt)
         return list(self.alternatives)
@@ -359,7 +359,7 @@ class Localizer:
 
 @dataclass
 class _Alternative:
-    belief: JointBelief
+    belief: SlipBelief
     #: log of its evidence over the drives since, less the belief's own.
     odds: float
     drives: int

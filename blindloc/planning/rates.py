@@ -29,9 +29,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from blindloc.belief.cell import uniform_prior
-from blindloc.belief.clock import DriveClock, diffuse, timed_steps
+from blindloc.belief.clock import DriveClock, diffuse
 from blindloc.belief.interior import anywhere_belief
-from blindloc.belief.joint import JointBelief, joint_prior
+from blindloc.belief.joint import joint_prior
+from blindloc.belief.slips import SlipBelief, slip_steps
 from blindloc.errors import InputError
 from blindloc.geometry.cells import Cells
 from blindloc.geometry.visibility import Profiles
@@ -81,7 +82,7 @@ class RatePrior:
 class _Node:
     spin: float
     speed: float
-    belief: JointBelief | None
+    belief: SlipBelief | None
     #: log of the likelihood of every duration so far (outliers included).
     loglik: float = 0.0
 
@@ -138,11 +139,11 @@ class Rates:
         return self.clock if speed == 0 else replace(self.clock, speed=self.clock.speed
                                                      * (1 + speed))
 
-    def _start(self) -> JointBelief | None:
+    def _start(self) -> SlipBelief | None:
         if self.start == "anywhere":
             return None
-        return joint_prior(uniform_prior(self.cells), self.sigma, self.stages,
-                           initial=self.initial_sigma)
+        return SlipBelief(joint_prior(uniform_prior(self.cells), self.sigma, self.stages,
+                                      initial=self.initial_sigma))
 
     def _place(self, m1: float, s1: float, m2: float, s2: float, dense: int = 1,
                speed_dense: int = 1) -> None:
@@ -167,37 +168,35 @@ class Rates:
         """Drive the nodes' robots through a stage; return each duration's model density.
 
         The nodes that head alike (the speed nodes of one spin rate; before the first turn,
-        every node) are stepped together (:func:`~blindloc.belief.clock.timed_steps`),
+        every node) are stepped together (:func:`~blindloc.belief.slips.slip_steps`),
         their drives traced once.
         """
         f = np.zeros(len(nodes))
         groups: dict[float, list[int]] = {}
-        landed: dict[float, JointBelief] = {}
+        landed: dict[float, SlipBelief] = {}
         for k, node in enumerate(nodes):
             if node.loglik == -math.inf:
                 continue
             heading = st.heading + node.spin * st.turned
             if node.belief is None:
                 if heading not in landed:
-                    landed[heading] = anywhere_belief(self.cells, heading, self.sigma,
-                                                      self.initial_sigma, self.stages)
+                    landed[heading] = SlipBelief(anywhere_belief(
+                        self.cells, heading, self.sigma, self.initial_sigma, self.stages))
                 node.belief = landed[heading]
                 f[k] = math.nan
             else:
                 groups.setdefault(heading, []).append(k)
-        c = self.clock
         # The nodes keep their beliefs alive until the stage is done: their ids are keys.
         spread: dict[int, tuple[NDArray[np.float64], int]] = {}
         for heading, ks in groups.items():
             beliefs = [b for b in (nodes[k].belief for k in ks) if b is not None]
-            stepped = timed_steps(beliefs, self.profiles, self.cells, heading, self.sigma,
-                                  st.seconds, [self._clock(nodes[k].speed) for k in ks],
-                                  spread=spread)
-            for k, (moved, fk) in zip(ks, stepped, strict=True):
-                nodes[k].loglik += math.log((1 - c.outlier) * fk + c.outlier / c.horizon)
-                if fk > 0:
-                    nodes[k].belief = moved
-                f[k] = fk
+            stepped = slip_steps(beliefs, self.profiles, self.cells, heading, self.sigma,
+                                 st.seconds, [self._clock(nodes[k].speed) for k in ks],
+                                 spread=spread)
+            for k, out in zip(ks, stepped, strict=True):
+                nodes[k].loglik += math.log(out.likelihood) if out.likelihood > 0 else -math.inf
+                nodes[k].belief = out.belief
+                f[k] = out.evidence
         return f
 
     def _log_weights(self) -> NDArray[np.float64]:
@@ -340,16 +339,18 @@ class Rates:
         for wi, node in zip(w, self.nodes, strict=True):
             if node.belief is None or wi == 0:
                 continue
-            per_bin = node.belief.mass.sum(axis=0)
-            e = node.belief.errors() + node.spin * turned
-            mean += wi * float(np.dot(per_bin, e))
-            second += wi * float(np.dot(per_bin, e * e))
+            for share, part in node.belief.parts():
+                per_bin = share * part.mass.sum(axis=0)
+                e = part.errors() + node.spin * turned
+                mean += wi * float(np.dot(per_bin, e))
+                second += wi * float(np.dot(per_bin, e * e))
         return mean, max(second - mean * mean, 0.0)
 
     def spreads(self, sigma: float, floor: float) -> Mixture:
         """Every node's mass after the next heading error, for :meth:`Mixture.at`.
 
         Masses below ``floor`` times the largest are dropped: they cannot change a score.
+        The lookahead plans on the robots the last drive explained (each node's ``held``).
         """
         w = self.weights()
         parts = []
@@ -358,15 +359,16 @@ class Rates:
         for wi, node in zip(w, self.nodes, strict=True):
             if wi < 1e-9 or node.belief is None:
                 continue
-            if id(node.belief) not in known:
-                known[id(node.belief)] = diffuse(node.belief, sigma)
-            spread, first = known[id(node.belief)]
-            parts.append((float(wi), spread * wi, first, node.spin, node.belief.rows))
+            held = node.belief.held
+            if id(held) not in known:
+                known[id(held)] = diffuse(held, sigma)
+            spread, first = known[id(held)]
+            parts.append((float(wi), spread * wi, first, node.spin, held.rows))
         if not parts:
             raise InputError("no node of the rates holds a belief yet")
         top = max(float(p[1].max()) for p in parts)
         parts = [(wi, np.where(s >= floor * top, s, 0.0), f, b, r) for wi, s, f, b, r in parts]
-        ref = next(n.belief for n in self.nodes if n.belief is not None)
+        ref = next(n.belief.held for n in self.nodes if n.belief is not None)
         (_, _), (ms, ds) = self.estimate()
         clock = replace(self._clock(ms), speed_sigma=min(math.hypot(self.clock.speed_sigma,
                                                                      ds), 0.5))
