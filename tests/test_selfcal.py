@@ -76,7 +76,7 @@ def test_the_rates_mixture_agrees_with_a_dense_grid_of_spin_rates(lab: bl.World)
     log = np.zeros(len(grid))
     cells = np.zeros((len(grid), len(lab.cells)))
     for i, b in enumerate(grid):
-        belief = SlipBelief(joint_prior(uniform_prior(lab.cells), SIGMA, 40))
+        belief = SlipBelief(joint_prior(uniform_prior(lab.cells), SIGMA, 40), fresh=True)
         for u, turned, t in drives:
             step = slip_steps([belief], lab.profiles, lab.cells, u + b * turned, SIGMA, t,
                               [clock])[0]
@@ -172,7 +172,7 @@ def _grid_posterior(w: bl.World, drives: list[tuple[float, float, float]],
     log = np.zeros((len(drives) + 1, len(grid)))
     log[0] = -0.5 * (grid / 0.1) ** 2
     for i, b in enumerate(grid):
-        belief = SlipBelief(joint_prior(uniform_prior(w.cells), SIGMA, 40))
+        belief = SlipBelief(joint_prior(uniform_prior(w.cells), SIGMA, 40), fresh=True)
         for k, (u, turned, t) in enumerate(drives):
             step = slip_steps([belief], w.profiles, w.cells, u + b * turned, SIGMA, t, [clock])[0]
             log[k + 1, i] = log[k, i] + math.log(step.likelihood)

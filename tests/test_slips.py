@@ -103,6 +103,28 @@ def test_slip_steps_are_the_hidden_markov_model_written_out(lab: bl.World) -> No
     assert 0 < beliefs[1].share < 0.05
 
 
+def test_a_fresh_belief_keeps_no_slipped_part_from_its_first_drive(lab: bl.World) -> None:
+    # The prior's first timed drive: held as the model written out, nothing slipped; the
+    # drive after it slips as any other. A duration nothing explains slips even so.
+    (u1, t1), (u2, t2) = _timed_drives(lab, [1.2, -2.0], seed=4)[0]
+    clock = DriveClock()
+    prior = joint_prior(uniform_prior(lab.cells), SIGMA, 40)
+    first = slip_steps([SlipBelief(prior, fresh=True)], lab.profiles, lab.cells, u1, SIGMA,
+                       t1, [clock])[0]
+    held, _, evidence, _ = _literal(SlipBelief(prior), lab, u1, t1, clock)
+    assert first.belief.slipped is None and first.belief.share == 0
+    assert first.likelihood == pytest.approx(held.sum(), rel=1e-9)
+    assert first.evidence == pytest.approx(evidence, rel=1e-9)
+    assert np.allclose(_dense(first.belief.held, len(lab.cells)), held / held.sum(),
+                       rtol=1e-8, atol=1e-15)
+    second = slip_steps([first.belief], lab.profiles, lab.cells, u2, SIGMA, t2, [clock])[0]
+    assert 0 < second.belief.share < 0.05
+    never = slip_steps([SlipBelief(prior, fresh=True)], lab.profiles, lab.cells, u1, SIGMA,
+                       500.0, [clock])[0]
+    assert never.evidence == 0 and never.belief.share == 1
+    assert never.likelihood == pytest.approx(clock.outlier / clock.horizon)
+
+
 def _ray(w: bl.World, cell: int, heading: float) -> tuple[int, float]:
     """The midpoint ray of ``cell`` at ``heading``: the cell it reaches and its length."""
     one = np.zeros((len(w.cells), 1))

@@ -22,11 +22,19 @@ contradicts lives on in ``slipped`` for the next drive to judge, as under the fl
 drives in a row that contradict it end it. Once ``held`` is sharp, so is ``slipped``: it
 holds only the cells the drive could reach from it. The model is exact for itself, and the
 lookahead plans on ``held``, the robots that the last drive explained.
+
+One exception: a belief that no duration has informed yet (``fresh``: a prior along every
+wall, or where a first drive from anywhere took the robot) keeps no slipped part from its
+first timed drive. Forgetting that duration would leave the untimed drive of the prior, a
+belief as broad as the map that every node would trace through the next stage (on Willow
+Garage most of a robot's thinking); and a robot whose first duration said nothing is close
+to a robot put down afresh before the next drive, which the closed loop's kidnap watch
+already carries (:mod:`~blindloc.planning.localizer`).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -50,11 +58,14 @@ class SlipBelief:
         Where those are whose last duration was an outlier (sums to 1; None: none are).
     share : float
         The slipped robots' share of the mass.
+    fresh : bool
+        Whether no duration has informed it yet: its next drive keeps no slipped part.
     """
 
     held: JointBelief
     slipped: JointBelief | None = None
     share: float = 0.0
+    fresh: bool = False
 
     def __post_init__(self) -> None:
         if not 0 <= self.share <= 1 or (self.slipped is None and self.share > 0):
@@ -124,6 +135,14 @@ def slip_steps(beliefs: list[SlipBelief], profiles: Profiles, cells: Cells, head
 
 
 def _step(s: SlipBelief, rays: Rays, measured: float, clock: DriveClock) -> Slipped:
+    out = _timed(s, rays, measured, clock)
+    if s.fresh and not out.likelihood > 0:
+        # Nothing explains a fresh belief's first duration: it slips, as any other does.
+        return _timed(replace(s, fresh=False), rays, measured, clock)
+    return out
+
+
+def _timed(s: SlipBelief, rays: Rays, measured: float, clock: DriveClock) -> Slipped:
     o, floor, phi = clock.outlier, clock.outlier / clock.horizon, s.share
     held, first = rays.spreads[id(s.held)]
     rows = s.held.rows
@@ -135,8 +154,8 @@ def _step(s: SlipBelief, rays: Rays, measured: float, clock: DriveClock) -> Slip
     # One pass over the rays: the held robots timed and untimed, the slipped timed.
     timed, untimed, evidence = rays.kernel(held, slipped, rows, first, measured, clock,
                                            ((1 - o) * (1 - phi), 0.0, phi, 1 - phi, phi),
-                                           split=True)
-    untimed *= floor * (1 - phi)
+                                           split=not s.fresh)
+    untimed = floor * (1 - phi) * untimed if not s.fresh else np.zeros_like(timed)
     if phi >= 1 and not evidence > 0:
         # Every robot slipped and none explains this drive either: they stay slipped.
         untimed = floor * rays.kernel(slipped, np.zeros((0, 0)), rows, first, measured, clock,

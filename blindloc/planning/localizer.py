@@ -281,7 +281,7 @@ class Localizer:
                                 self.sigma * math.sqrt(self.policy.max_stages))
             self.alternatives.append(_Alternative(SlipBelief(joint_prior(
                 uniform_prior(self.cells), self.sigma, self.policy.max_stages,
-                initial=initial, grid_initial=widest)), 0.0, 0))
+                initial=initial, grid_initial=widest), fresh=True), 0.0, 0))
         if lost:
             if self.policy.on_lost == "restart" and self.restarts < self.policy.restarts:
                 self._restart()

@@ -143,7 +143,7 @@ class Rates:
         if self.start == "anywhere":
             return None
         return SlipBelief(joint_prior(uniform_prior(self.cells), self.sigma, self.stages,
-                                      initial=self.initial_sigma))
+                                      initial=self.initial_sigma), fresh=True)
 
     def _place(self, m1: float, s1: float, m2: float, s2: float, dense: int = 1,
                speed_dense: int = 1) -> None:
@@ -181,7 +181,8 @@ class Rates:
             if node.belief is None:
                 if heading not in landed:
                     landed[heading] = SlipBelief(anywhere_belief(
-                        self.cells, heading, self.sigma, self.initial_sigma, self.stages))
+                        self.cells, heading, self.sigma, self.initial_sigma, self.stages),
+                        fresh=True)
                 node.belief = landed[heading]
                 f[k] = math.nan
             else:
