@@ -11,8 +11,16 @@ prior times likelihood over the normal it was placed on. When the posterior has 
 from the normal the nodes were placed on, they are placed anew and each new node's belief
 is replayed from the prior through every stage, so every weight is exact for its node.
 A drive's evidence is the ratio of the quadrature's evidence after it (on the nodes placed
-anew) to before; a drive no node explains is judged again on nodes ``DENSE`` times as
-dense, since after many turns the spin nodes' headings lie far apart. The speed nodes of one
+anew) to before.
+
+After a long turn the spin nodes head a drive far apart, and the posterior can be a peak as
+narrow as the heading error over the turn, between two nodes, that a spurious match at a
+node outweighs: the normal the nodes then close in on is the wrong one, for good. So a
+drive that moves the posterior, or that no node explains, while adjacent nodes head it more
+than twice the heading error apart, is judged on equally spaced spin nodes that head it
+closer than that (up to ``FINE``), and the usual nodes return only where they give the
+evidence the fine ones give: a peak over a floor (robots the drive explains, and robots it
+does not) stays on the fine nodes until a later drive decides it. The speed nodes of one
 spin rate head alike, so each stage traces their drives once for all of them.
 
 The lookahead sees every spin node: the candidate's spread is the nodes' spreads, each
@@ -37,6 +45,9 @@ from blindloc.errors import InputError
 from blindloc.geometry.cells import Cells
 from blindloc.geometry.visibility import Profiles
 from blindloc.planning.mixture import Mixture
+from blindloc.planning.nodes import RatePrior, even, log_ratio, rule
+
+__all__ = ["RatePrior", "Rates"]
 
 #: Nodes whose weight falls below this are dropped until the nodes are placed anew.
 PRUNE = 1e-9
@@ -44,38 +55,14 @@ PRUNE = 1e-9
 #: The most placements per drive (each at most halves or doubles the nodes' spread).
 ZOOMS = 6
 
-#: How many times the spin nodes a drive no node explains is judged on.
+#: How many times the spin nodes a second opinion (:meth:`Rates.reconsider`) starts from.
 DENSE = 3
 
+#: The most spin nodes a drive is judged on where the usual ones lie too far apart.
+FINE = 81
 
-@dataclass(frozen=True)
-class RatePrior:
-    """What is known of the spin-rate and speed biases before the first drive.
-
-    Attributes
-    ----------
-    spin, speed : float
-        Std. dev. of each bias's normal prior, a fraction (0: known exactly, one node).
-    spin_mean, speed_mean : float
-        Their means.
-    spin_nodes, speed_nodes : int
-        Gauss-Hermite nodes per bias.
-    """
-
-    spin: float = 0.1
-    speed: float = 0.1
-    spin_mean: float = 0.0
-    speed_mean: float = 0.0
-    spin_nodes: int = 5
-    speed_nodes: int = 3
-
-    def __post_init__(self) -> None:
-        for name in ("spin", "speed"):
-            s = getattr(self, name)
-            if not (math.isfinite(s) and 0 <= s <= 0.3):
-                raise InputError(f"the {name} prior's std. dev. must lie in 0..0.3, got {s}")
-        if self.spin_nodes < 1 or self.speed_nodes < 1:
-            raise InputError("the rates need at least one node each")
+#: The usual nodes replace fine ones whose evidence they give to within this factor.
+COARSE = 1.25
 
 
 @dataclass
@@ -146,16 +133,19 @@ class Rates:
                                       initial=self.initial_sigma), fresh=True)
 
     def _place(self, m1: float, s1: float, m2: float, s2: float, dense: int = 1,
-               speed_dense: int = 1) -> None:
+               speed_dense: int = 1, fine: int = 0) -> None:
         """Put the nodes on N(m1, s1^2) x N(m2, s2^2) and replay every stage for each.
 
         ``dense`` (``speed_dense``) times the prior's spin (speed) nodes: where the nodes
         lie too far apart for a drive's duration to fall near any of them.
         """
         self.placed = (m1, s1, m2, s2)
-        self._rules = [_rule(n if s > 0 else 1) for n, s in
+        self._rules = [rule(n if s > 0 else 1) for n, s in
                        ((self.prior.spin_nodes * dense, s1),
                         (self.prior.speed_nodes * speed_dense, s2))]
+        self._fine_n = fine if s1 > 0 else 0
+        if self._fine_n:
+            self._rules[0] = even(fine)
         # One prior for every node: until their headings part (the first turn), nodes of
         # one speed hold one belief, and a stage steps it once (:meth:`_step`).
         start = self._start()
@@ -213,8 +203,8 @@ class Rates:
             for j in range(n2):
                 node = self.nodes[i * n2 + j]
                 w = math.log(self._rules[0][1][i]) + math.log(self._rules[1][1][j])
-                w += _log_ratio(node.spin, self.prior.spin_mean, self.prior.spin, m1, s1)
-                w += _log_ratio(node.speed, self.prior.speed_mean, self.prior.speed, m2, s2)
+                w += log_ratio(node.spin, self.prior.spin_mean, self.prior.spin, m1, s1)
+                w += log_ratio(node.speed, self.prior.speed_mean, self.prior.speed, m2, s2)
                 log.append(w + node.loglik)
         return np.asarray(log, dtype=np.float64)
 
@@ -244,6 +234,7 @@ class Rates:
             if wi < PRUNE:
                 node.loglik = -math.inf
         before = self._before = self._log_evidence()
+        spin_before, _ = self.estimate()
         st = _Stage(heading, turned, seconds)
         self.history.append(st)
         f = self._step(self.nodes, st)
@@ -252,22 +243,71 @@ class Rates:
         evidence = float(np.dot(w_before, f))
         c = self.clock
         after = -math.inf
-        if evidence * c.horizon < 1 and self.placed[1] > 0:
-            # Unexplained at the nodes: perhaps between them. Denser spin nodes on the same
-            # normal before the evidence is judged.
-            m1, s1, m2, s2 = self.placed
-            self._place(m1, s1, m2, s2, dense=DENSE)
+        if self._unresolved(st, evidence * c.horizon < 1):
+            # The drive's likelihood over the spin rate may be a peak between the nodes:
+            # judged on nodes as fine as the turn asks.
+            self._fine(st, spin_before)
+        if self._fine_n:
             after = self._log_evidence()
-            # Back to the usual nodes, on the posterior the dense ones found.
-            (n1, d1), (n2, d2) = self.estimate()
-            self._place(n1, min(max(d1, s1 / DENSE, 1e-4), s1), n2,
-                        min(max(d2, s2 / 2, 1e-4), 2 * s2))
-        if self._replace():
+            self._coarsen(after)
+        if not self._fine_n and self._replace():
             after = max(after, self._log_evidence())
         if after > -math.inf:
             ratio = math.exp(min(after - before, 700.0))
             evidence = max(evidence, (ratio - c.outlier / c.horizon) / (1 - c.outlier))
         return evidence
+
+    def _unresolved(self, st: _Stage, unexplained: bool) -> bool:
+        """Whether the spin nodes lie too far apart to judge the last drive.
+
+        Adjacent nodes head the drive ``spacing * turned`` apart; where that exceeds twice
+        the heading error's spread, a posterior peak can fall between them. It matters when
+        no node explains the drive, or when the drive moved the posterior.
+        """
+        m1, s1, _, _ = self.placed
+        spins = sorted({n.spin for n in self.nodes})
+        if s1 == 0 or len(spins) < 2:
+            return False
+        spacing = (spins[-1] - spins[0]) / (len(spins) - 1)
+        if spacing * abs(st.turned) <= 2 * self._spread():
+            return False
+        (n1, d1), _ = self.estimate()
+        return unexplained or abs(n1 - m1) > 0.5 * s1 or not 0.5 * s1 < d1 < 2 * s1
+
+    def _spread(self) -> float:
+        """Return the heading error's std. dev. after the stages so far, the rates left out."""
+        return math.sqrt(self.initial_sigma ** 2 + len(self.history) * self.sigma ** 2)
+
+    def _fine(self, st: _Stage, spin: tuple[float, float]) -> None:
+        """Place the spin nodes on a grid fine enough for the last drive's turn.
+
+        Equally spaced over the spin's posterior before the drive (``spin``, a normal,
+        +- 4 sd), so that adjacent rates head the drive at most twice the heading error's
+        spread apart (at most ``FINE`` of them), every node replayed exactly: a posterior
+        peak as narrow as the heading error allows falls on a node, where the usual nodes
+        could miss it and close in on a spurious one.
+        """
+        m0, s0 = spin
+        h = 2 * self._spread() / abs(st.turned)
+        n = max(int(min(8 * s0 / h, FINE - 1)) // 2 * 2 + 1, 2 * self.prior.spin_nodes + 1)
+        _, _, m2, s2 = self.placed
+        self._place(m0, s0, m2, s2, fine=n)
+
+    def _coarsen(self, fine: float) -> bool:
+        """Go back from fine spin nodes to the usual ones where they give the same evidence.
+
+        The usual nodes lie on a normal fitted to the fine ones; a posterior that is no
+        normal (a peak over a floor: the robots a drive explains, and those it does not)
+        is kept on the fine nodes, whose log evidence is ``fine``. Returns whether it went.
+        """
+        kept = (self.nodes, self._rules, self.placed, self._fine_n)
+        s1, s2 = self.placed[1], self.placed[3]
+        (n1, d1), (n2, d2) = self.estimate()
+        self._place(n1, min(max(d1, 1e-4), s1), n2, min(max(d2, s2 / 2, 1e-4), 2 * s2))
+        if self._log_evidence() >= fine - math.log(COARSE):
+            return True
+        self.nodes, self._rules, self.placed, self._fine_n = kept
+        return False
 
     def _replace(self) -> bool:
         """Place the nodes anew while the posterior has moved; return whether they moved."""
@@ -374,19 +414,3 @@ class Rates:
         clock = replace(self._clock(ms), speed_sigma=min(math.hypot(self.clock.speed_sigma,
                                                                      ds), 0.5))
         return Mixture(parts, ref.width, ref.centre, len(self.cells), clock)
-
-
-def _rule(n: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Gauss-Hermite roots and weights for the weight exp(-z^2), normalized to sum 1."""
-    if n == 1:
-        return np.zeros(1), np.ones(1)
-    z, w = np.polynomial.hermite.hermgauss(n)
-    return z, w / w.sum()
-
-
-def _log_ratio(x: float, mean: float, sd: float, m: float, s: float) -> float:
-    """log(prior(x) / placement(x)) for two normals (an sd of 0: a point, ratio 1)."""
-    if sd == 0 or s == 0:
-        return 0.0
-    return (-0.5 * ((x - mean) / sd) ** 2 - math.log(sd)) - \
-        (-0.5 * ((x - m) / s) ** 2 - math.log(s))
