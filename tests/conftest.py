@@ -13,9 +13,12 @@ import atexit
 import os
 import shutil
 import tempfile
+from pathlib import Path
 
+import pytest
 from hypothesis import settings
 
+import blindloc as bl
 from blindloc.cli.threads import one_blas_thread
 
 one_blas_thread()
@@ -27,3 +30,11 @@ if "MPLCONFIGDIR" not in os.environ:
     # xdist's workers inherit the controller's environment: one folder, one font list.
     os.environ["MPLCONFIGDIR"] = tempfile.mkdtemp(prefix="blindloc-mpl-")
     atexit.register(shutil.rmtree, os.environ["MPLCONFIGDIR"], True)
+
+
+@pytest.fixture(scope="module")
+def lab() -> bl.World:
+    """The shipped lab with its visibility, no disk cache: one per test module."""
+    w = bl.load(Path(__file__).resolve().parents[1] / "maps" / "lab.yaml", cache=False)
+    w.visibility()
+    return w

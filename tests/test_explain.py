@@ -14,15 +14,10 @@ from hypothesis import strategies as st
 
 from blindloc.cli import main
 from blindloc.sim.explain import AT_END, explain, on_cells
-from blindloc.world import World, load
+from blindloc.world import World
 from tests.strategies import worlds
 
 MAPS = Path(__file__).resolve().parents[1] / "maps"
-
-
-@pytest.fixture(scope="module")
-def lab() -> World:
-    return load(MAPS / "lab.yaml", cache=False)
 
 
 def _gap(cells, x, c):  # type: ignore[no-untyped-def]

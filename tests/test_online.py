@@ -198,11 +198,6 @@ BINS = np.arange(-40, 41) * 0.005
 SPREAD = np.exp(-0.5 * (BINS / 0.03) ** 2) / np.exp(-0.5 * (BINS / 0.03) ** 2).sum()
 
 
-@pytest.fixture(scope="module")
-def lab() -> bl.World:
-    return bl.load(MAPS / "lab.yaml", cache=False)
-
-
 def _telling(world: bl.World, k: int) -> float:
     """The calibrating drive of a robot sure of cell ``k``, three spin rates 0.06 rad apart."""
     from blindloc.planning import lookahead as la

@@ -18,17 +18,12 @@ from blindloc.planning import onward as onward_mod
 from blindloc.robot import oi
 from blindloc.robot.emulator import Emulator, Pose, PtyServer
 from blindloc.sim.simulate import Simulator, Stopping
-from blindloc.world import World, load
+from blindloc.world import World
 from tests.test_robot import FakeClock, virtual_link
 
 CREATE2 = oi.MODELS["create2"]
 
 MAPS = Path(__file__).resolve().parents[1] / "maps"
-
-
-@pytest.fixture(scope="module")
-def lab() -> World:
-    return load(MAPS / "lab.yaml", cache=False)
 
 
 def test_the_corners_are_the_concave_vertices_with_the_cells_that_touch_them(lab: World) -> None:

@@ -31,13 +31,6 @@ MAPS = Path(__file__).resolve().parent.parent / "maps"
 SIGMA = 0.01
 
 
-@pytest.fixture(scope="module")
-def lab() -> bl.World:
-    w = bl.load(MAPS / "lab.yaml", cache=False)
-    w.visibility()
-    return w
-
-
 def _drives(w: bl.World, spin: float, headings: list[float], seed: int,
             extra: tuple[int, ...] = ()) -> list[tuple[float, float, float]]:
     """A robot of spin bias ``spin`` driven through ``headings``: (heading, turns, seconds).

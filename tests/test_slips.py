@@ -20,13 +20,6 @@ MAPS = Path(__file__).resolve().parent.parent / "maps"
 SIGMA = 0.01
 
 
-@pytest.fixture(scope="module")
-def lab() -> bl.World:
-    w = bl.load(MAPS / "lab.yaml", cache=False)
-    w.visibility()
-    return w
-
-
 def _moves(part: JointBelief, w: bl.World, heading: float, t: float, clock: DriveClock
            ) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
     """One part's drive over the whole grid: timed (times the density), untimed, evidence."""
