@@ -8,7 +8,7 @@ from unittest.mock import patch
 import numpy as np
 import pytest
 import shapely
-from hypothesis import assume, event, given, settings
+from hypothesis import HealthCheck, assume, event, given, settings
 from shapely.geometry import LinearRing, Point, Polygon
 
 import blindloc.geometry.cspace as cspace_module
@@ -137,7 +137,9 @@ def edge_lengths(cspace):  # type: ignore[no-untyped-def]
     return np.hypot(*(b - a).T)
 
 
-@settings(max_examples=40, deadline=None, derandomize=True, database=None)
+# A shaken outline is often no valid polygon, and rejected: that filtering is the design.
+@settings(max_examples=40, deadline=None, derandomize=True, database=None,
+          suppress_health_check=[HealthCheck.filter_too_much])
 @given(case=near_duplicate_maps())
 def test_near_duplicate_vertices_are_merged(case):  # type: ignore[no-untyped-def]
     world, epsilon = case

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from blindloc._clock_kernels import cut_bins, ray_lengths, trace
+from blindloc._ray_kernels import cut_bins, ray_lengths, trace
 from blindloc.geometry.cells import Cells
 from blindloc.geometry.visibility import Profiles
 
