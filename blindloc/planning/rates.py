@@ -272,7 +272,7 @@ class Rates:
         if spacing * abs(st.turned) <= 2 * self._spread():
             return False
         (n1, d1), _ = self.estimate()
-        return unexplained or abs(n1 - m1) > 0.5 * s1 or not 0.5 * s1 < d1 < 2 * s1
+        return unexplained or _moved(m1, s1, n1, d1)
 
     def _spread(self) -> float:
         """Return the heading error's std. dev. after the stages so far, the rates left out."""
@@ -316,7 +316,7 @@ class Rates:
         for zoom in range(ZOOMS):
             m1, s1, m2, s2 = self.placed
             (n1, d1), (n2, d2) = self.estimate()
-            moved = any(s > 0 and (abs(m - mo) > 0.5 * s or not 0.5 * s < d < 2 * s)
+            moved = any(s > 0 and _moved(mo, s, m, d)
                         for m, mo, s, d in ((n1, m1, s1, d1), (n2, m2, s2, d2)))
             if not moved:
                 return zoom > 0
@@ -414,3 +414,8 @@ class Rates:
         clock = replace(self._clock(ms), speed_sigma=min(math.hypot(self.clock.speed_sigma,
                                                                      ds), 0.5))
         return Mixture(parts, ref.width, ref.centre, len(self.cells), clock)
+
+
+def _moved(placed: float, spread: float, mean: float, sd: float) -> bool:
+    """Whether a posterior (mean, sd) has left the normal its nodes were placed on."""
+    return abs(mean - placed) > 0.5 * spread or not 0.5 * spread < sd < 2 * spread
